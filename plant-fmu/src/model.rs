@@ -1,0 +1,333 @@
+//! The quadrotor as an FMU model: its variables' values, start values and one step.
+//! It implements the generic `fmi::Model` trait; it knows nothing about C pointers or FMI states.
+
+use crate::dynamics::{self, Inputs, Params, State, STATE_LEN};
+use crate::fmi::Model;
+use crate::variables::{Var, Variable, VARIABLES};
+
+/// Longest internal step we accept: beyond it RK4 on this vehicle is not meaningful.
+const MAX_INTERNAL_STEP: f64 = 0.1;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Quadrotor {
+    pub params: Params,
+    pub internal_step: f64,
+    pub initial: State,
+    pub inputs: Inputs,
+    pub state: State,
+}
+
+impl Default for Quadrotor {
+    fn default() -> Self {
+        let params = Params::default();
+        let hover = params.hover_rotor_speed();
+        let initial = State { rotor_speed: [hover; 4], ..State::default() };
+        let inputs = Inputs { rotor_speed_command: [hover; 4], wind_force: [0.0; 3] };
+        Quadrotor { params, internal_step: 1e-3, initial, inputs, state: initial }
+    }
+}
+
+impl Quadrotor {
+    fn clipped_command(&self) -> ([f64; 4], bool) {
+        dynamics::clip_commands(&self.params, &self.inputs.rotor_speed_command)
+    }
+
+    fn rate(&self) -> State {
+        let (cmd, _) = self.clipped_command();
+        dynamics::derivative(&self.params, &self.state, &cmd, &self.inputs.wind_force)
+    }
+
+    /// Every f64 the model holds, in a fixed order (for FMU state serialization).
+    fn to_values(&self) -> Vec<f64> {
+        let p = &self.params;
+        let mut out = Vec::with_capacity(SERIALIZED_VALUES);
+        out.extend([p.mass, p.arm_length]);
+        out.extend(p.inertia);
+        out.extend([p.thrust_coefficient, p.drag_torque_coefficient, p.rotor_inertia]);
+        out.extend(p.translational_drag);
+        out.extend(p.rotational_drag);
+        out.extend([p.max_rotor_speed, p.gravity, p.motor_time_constant, self.internal_step]);
+        out.extend(self.initial.to_array());
+        out.extend(self.inputs.rotor_speed_command);
+        out.extend(self.inputs.wind_force);
+        out.extend(self.state.to_array());
+        out
+    }
+
+    fn from_values(v: &[f64]) -> Option<Quadrotor> {
+        if v.len() != SERIALIZED_VALUES {
+            return None;
+        }
+        let mut i = 0;
+        let mut take = |n: usize| {
+            let s = &v[i..i + n];
+            i += n;
+            s
+        };
+        let a3 = |s: &[f64]| [s[0], s[1], s[2]];
+        let a4 = |s: &[f64]| [s[0], s[1], s[2], s[3]];
+        let mass = take(1)[0];
+        let arm_length = take(1)[0];
+        let inertia = a3(take(3));
+        let thrust_coefficient = take(1)[0];
+        let drag_torque_coefficient = take(1)[0];
+        let rotor_inertia = take(1)[0];
+        let translational_drag = a3(take(3));
+        let rotational_drag = a3(take(3));
+        let max_rotor_speed = take(1)[0];
+        let gravity = take(1)[0];
+        let motor_time_constant = take(1)[0];
+        let internal_step = take(1)[0];
+        let mut initial = [0.0; STATE_LEN];
+        initial.copy_from_slice(take(STATE_LEN));
+        let rotor_speed_command = a4(take(4));
+        let wind_force = a3(take(3));
+        let mut state = [0.0; STATE_LEN];
+        state.copy_from_slice(take(STATE_LEN));
+        Some(Quadrotor {
+            params: Params {
+                mass,
+                arm_length,
+                inertia,
+                thrust_coefficient,
+                drag_torque_coefficient,
+                rotor_inertia,
+                translational_drag,
+                rotational_drag,
+                max_rotor_speed,
+                gravity,
+                motor_time_constant,
+            },
+            internal_step,
+            initial: State::from_array(&initial),
+            inputs: Inputs { rotor_speed_command, wind_force },
+            state: State::from_array(&state),
+        })
+    }
+}
+
+const SERIALIZED_VALUES: usize = 17 + 1 + STATE_LEN + 7 + STATE_LEN;
+
+fn copy_into(out: &mut [f64], src: &[f64]) -> Result<(), String> {
+    if out.len() != src.len() {
+        return Err(format!("expected {} values, got {}", src.len(), out.len()));
+    }
+    out.copy_from_slice(src);
+    Ok(())
+}
+
+fn array<const N: usize>(values: &[f64]) -> Result<[f64; N], String> {
+    <[f64; N]>::try_from(values).map_err(|_| format!("expected {N} values, got {}", values.len()))
+}
+
+fn scalar(values: &[f64]) -> Result<f64, String> {
+    Ok(array::<1>(values)?[0])
+}
+
+impl Model for Quadrotor {
+    const MODEL_IDENTIFIER: &'static str = "quadrotor";
+    const NUMBER_OF_STATES: usize = STATE_LEN;
+
+    fn variables() -> &'static [Variable] {
+        VARIABLES
+    }
+
+    fn get_float64(&self, var: &Variable, out: &mut [f64]) -> Result<(), String> {
+        let p = &self.params;
+        let acting = || dynamics::acting_rotor_speeds(p, &self.state, &self.clipped_command().0);
+        match var.var {
+            Var::RotorSpeedCommand => copy_into(out, &self.inputs.rotor_speed_command),
+            Var::WindForce => copy_into(out, &self.inputs.wind_force),
+            Var::Position => copy_into(out, &self.state.position),
+            Var::Velocity => copy_into(out, &self.state.velocity),
+            Var::Attitude => copy_into(out, &self.state.attitude),
+            Var::BodyRates => copy_into(out, &self.state.body_rates),
+            Var::RotorSpeed => copy_into(out, &acting()),
+            Var::Acceleration => copy_into(out, &self.rate().velocity),
+            Var::AttitudeRate => copy_into(out, &self.rate().attitude),
+            Var::BodyAcceleration => copy_into(out, &self.rate().body_rates),
+            Var::RotorAcceleration => copy_into(out, &self.rate().rotor_speed),
+            Var::HoverRotorSpeed => copy_into(out, &[p.hover_rotor_speed()]),
+            Var::Mass => copy_into(out, &[p.mass]),
+            Var::ArmLength => copy_into(out, &[p.arm_length]),
+            Var::Inertia => copy_into(out, &p.inertia),
+            Var::ThrustCoefficient => copy_into(out, &[p.thrust_coefficient]),
+            Var::DragTorqueCoefficient => copy_into(out, &[p.drag_torque_coefficient]),
+            Var::RotorInertia => copy_into(out, &[p.rotor_inertia]),
+            Var::TranslationalDrag => copy_into(out, &p.translational_drag),
+            Var::RotationalDrag => copy_into(out, &p.rotational_drag),
+            Var::MaxRotorSpeed => copy_into(out, &[p.max_rotor_speed]),
+            Var::Gravity => copy_into(out, &[p.gravity]),
+            Var::MotorTimeConstant => copy_into(out, &[p.motor_time_constant]),
+            Var::InternalStep => copy_into(out, &[self.internal_step]),
+            Var::InitialPosition => copy_into(out, &self.initial.position),
+            Var::InitialVelocity => copy_into(out, &self.initial.velocity),
+            Var::InitialAttitude => copy_into(out, &self.initial.attitude),
+            Var::InitialBodyRates => copy_into(out, &self.initial.body_rates),
+            Var::InitialRotorSpeed => copy_into(out, &self.initial.rotor_speed),
+            Var::Time | Var::Saturated => Err(format!("{} is not a Float64 variable of the model", var.name)),
+        }
+    }
+
+    fn set_float64(&mut self, var: &Variable, values: &[f64]) -> Result<(), String> {
+        if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(format!("{}[{i}] = {v} is not finite", var.name));
+        }
+        let mut next = self.clone();
+        let p = &mut next.params;
+        match var.var {
+            Var::RotorSpeedCommand => next.inputs.rotor_speed_command = array(values)?,
+            Var::WindForce => next.inputs.wind_force = array(values)?,
+            Var::Mass => p.mass = scalar(values)?,
+            Var::ArmLength => p.arm_length = scalar(values)?,
+            Var::Inertia => p.inertia = array(values)?,
+            Var::ThrustCoefficient => p.thrust_coefficient = scalar(values)?,
+            Var::DragTorqueCoefficient => p.drag_torque_coefficient = scalar(values)?,
+            Var::RotorInertia => p.rotor_inertia = scalar(values)?,
+            Var::TranslationalDrag => p.translational_drag = array(values)?,
+            Var::RotationalDrag => p.rotational_drag = array(values)?,
+            Var::MaxRotorSpeed => p.max_rotor_speed = scalar(values)?,
+            Var::Gravity => p.gravity = scalar(values)?,
+            Var::MotorTimeConstant => p.motor_time_constant = scalar(values)?,
+            Var::InternalStep => {
+                let h = scalar(values)?;
+                if !(h > 0.0 && h <= MAX_INTERNAL_STEP) {
+                    return Err(format!("internal_step must be in (0, {MAX_INTERNAL_STEP}] s, got {h}"));
+                }
+                next.internal_step = h;
+            }
+            Var::InitialPosition => next.initial.position = array(values)?,
+            Var::InitialVelocity => next.initial.velocity = array(values)?,
+            Var::InitialAttitude => {
+                let a: [f64; 3] = array(values)?;
+                if a[1].abs() >= std::f64::consts::FRAC_PI_2 {
+                    return Err(format!("initial_attitude theta = {} must satisfy |theta| < pi/2 (eq 7 is singular there)", a[1]));
+                }
+                next.initial.attitude = a;
+            }
+            Var::InitialBodyRates => next.initial.body_rates = array(values)?,
+            Var::InitialRotorSpeed => {
+                let w: [f64; 4] = array(values)?;
+                if w.iter().any(|&x| x < 0.0) {
+                    return Err(format!("initial_rotor_speed must be >= 0, got {w:?}"));
+                }
+                next.initial.rotor_speed = w;
+            }
+            _ => return Err(format!("{} cannot be set", var.name)),
+        }
+        next.params.check().map_err(|e| format!("{}: {e}", var.name))?;
+        *self = next;
+        Ok(())
+    }
+
+    fn get_boolean(&self, var: &Variable, out: &mut [bool]) -> Result<(), String> {
+        match (var.var, out) {
+            (Var::Saturated, [flag]) => {
+                *flag = self.clipped_command().1;
+                Ok(())
+            }
+            (_, out) => Err(format!("{} is not a Boolean variable, or {} values were asked", var.name, out.len())),
+        }
+    }
+
+    fn set_boolean(&mut self, var: &Variable, _values: &[bool]) -> Result<(), String> {
+        Err(format!("{} cannot be set", var.name))
+    }
+
+    fn initialize(&mut self) -> Result<(), String> {
+        self.params.check()?;
+        let mut s = self.initial;
+        if self.params.motor_time_constant <= 0.0 {
+            s.rotor_speed = self.clipped_command().0;
+        } else {
+            for w in &mut s.rotor_speed {
+                *w = w.min(self.params.max_rotor_speed);
+            }
+        }
+        self.state = s;
+        Ok(())
+    }
+
+    fn do_step(&mut self, duration: f64) -> Result<(), String> {
+        let next = dynamics::advance(&self.params, &self.state, &self.inputs, duration, self.internal_step);
+        if !next.is_finite() {
+            return Err("the state became non-finite during the step; the step was not taken".into());
+        }
+        self.state = next;
+        Ok(())
+    }
+
+    fn continuous_states(&self, out: &mut [f64]) -> Result<(), String> {
+        copy_into(out, &self.state.to_array())
+    }
+
+    fn set_continuous_states(&mut self, x: &[f64]) -> Result<(), String> {
+        let a: [f64; STATE_LEN] = array(x)?;
+        if let Some((i, v)) = a.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(format!("continuous state {i} = {v} is not finite"));
+        }
+        self.state = State::from_array(&a);
+        Ok(())
+    }
+
+    fn state_derivatives(&self, out: &mut [f64]) -> Result<(), String> {
+        copy_into(out, &self.rate().to_array())
+    }
+
+    fn state_nominals(&self, out: &mut [f64]) -> Result<(), String> {
+        let mut n = [1.0; STATE_LEN];
+        for w in &mut n[12..] {
+            *w = self.params.max_rotor_speed;
+        }
+        copy_into(out, &n)
+    }
+
+    fn serialize(&self, out: &mut Vec<u8>) {
+        for v in self.to_values() {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+
+    fn deserialize(bytes: &[u8]) -> Result<Self, String> {
+        if bytes.len() != SERIALIZED_VALUES * 8 {
+            return Err(format!("model state must be {} bytes, got {}", SERIALIZED_VALUES * 8, bytes.len()));
+        }
+        let values: Vec<f64> = bytes
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
+            .collect();
+        let model = Quadrotor::from_values(&values).ok_or("model state has the wrong length")?;
+        model.params.check()?;
+        if !model.state.is_finite() || !model.initial.is_finite() {
+            return Err("model state holds non-finite values".into());
+        }
+        Ok(model)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn serialization_round_trips_every_value() {
+        let mut m = Quadrotor::default();
+        m.params.mass = 1.25;
+        m.inputs.wind_force = [0.1, -0.2, 0.3];
+        m.do_step(0.01).unwrap();
+        let mut bytes = Vec::new();
+        m.serialize(&mut bytes);
+        let back = Quadrotor::deserialize(&bytes).unwrap();
+        assert_eq!(back, m);
+        assert!(Quadrotor::deserialize(&bytes[1..]).is_err());
+    }
+
+    #[test]
+    fn a_rejected_set_changes_nothing() {
+        let mut m = Quadrotor::default();
+        let mass = crate::variables::by_var(Var::Mass).unwrap();
+        assert!(m.set_float64(mass, &[-1.0]).is_err());
+        assert!(m.set_float64(mass, &[f64::NAN]).is_err());
+        assert_eq!(m, Quadrotor::default());
+    }
+}

@@ -1,0 +1,60 @@
+//! Writes quadrotor.fmu: the shared library, modelDescription.xml and documentation.
+
+use crate::model_description;
+use std::fs::File;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use zip::write::SimpleFileOptions;
+
+/// File name of the compiled cdylib on this platform, as cargo writes it.
+pub const LIBRARY_FILE: &str = "libquadrotor.so";
+/// Platform folder and name FMI 3 requires for it inside the FMU.
+pub const FMU_BINARY: &str = "binaries/x86_64-linux/quadrotor.so";
+
+const DOC: &str = include_str!("../../docs/MODEL.md");
+
+/// Finds libquadrotor.so next to the running executable (cargo puts both in target/<profile>/).
+pub fn library_next_to_exe() -> Result<PathBuf, String> {
+    let exe = std::env::current_exe().map_err(|e| format!("cannot locate the running executable: {e}"))?;
+    let dir = exe.parent().ok_or("the executable has no parent directory")?;
+    for candidate in [dir.join(LIBRARY_FILE), dir.join("..").join(LIBRARY_FILE)] {
+        if candidate.is_file() {
+            return Ok(candidate);
+        }
+    }
+    Err(format!(
+        "{LIBRARY_FILE} not found next to {}: build it first with `cargo build --release -p plant-fmu`",
+        exe.display()
+    ))
+}
+
+/// Packages `library` (the built cdylib) into an FMU at `out`. Writes to a temporary file first,
+/// so a failure never leaves a half-written FMU behind.
+pub fn write_fmu(library: &Path, out: &Path) -> Result<(), String> {
+    let binary = std::fs::read(library).map_err(|e| format!("cannot read {}: {e}", library.display()))?;
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    }
+    let tmp = out.with_extension("fmu.partial");
+    let result = (|| -> Result<(), String> {
+        let file = File::create(&tmp).map_err(|e| format!("cannot create {}: {e}", tmp.display()))?;
+        let mut zip = zip::ZipWriter::new(file);
+        let options = SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);
+        let xml = model_description::xml();
+        let entries: [(&str, &[u8]); 3] = [
+            ("modelDescription.xml", xml.as_bytes()),
+            (FMU_BINARY, &binary),
+            ("documentation/MODEL.md", DOC.as_bytes()),
+        ];
+        for (name, bytes) in entries {
+            zip.start_file(name, options).map_err(|e| format!("zip {name}: {e}"))?;
+            zip.write_all(bytes).map_err(|e| format!("zip {name}: {e}"))?;
+        }
+        zip.finish().map_err(|e| format!("zip: {e}"))?;
+        std::fs::rename(&tmp, out).map_err(|e| format!("cannot move {} to {}: {e}", tmp.display(), out.display()))
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}

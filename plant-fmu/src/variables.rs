@@ -1,0 +1,263 @@
+//! The one table of model variables. Value references, names, units and FMI attributes live here
+//! only: the model code, the FMI layer and the generated modelDescription.xml all read it.
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Var {
+    Time,
+    RotorSpeedCommand,
+    WindForce,
+    Position,
+    Velocity,
+    Attitude,
+    BodyRates,
+    RotorSpeed,
+    Saturated,
+    Acceleration,
+    AttitudeRate,
+    BodyAcceleration,
+    RotorAcceleration,
+    HoverRotorSpeed,
+    Mass,
+    ArmLength,
+    Inertia,
+    ThrustCoefficient,
+    DragTorqueCoefficient,
+    RotorInertia,
+    TranslationalDrag,
+    RotationalDrag,
+    MaxRotorSpeed,
+    Gravity,
+    MotorTimeConstant,
+    InternalStep,
+    InitialPosition,
+    InitialVelocity,
+    InitialAttitude,
+    InitialBodyRates,
+    InitialRotorSpeed,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ValueType {
+    Float64,
+    Boolean,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Causality {
+    Independent,
+    Input,
+    Output,
+    Parameter,
+    CalculatedParameter,
+    Local,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Variability {
+    Fixed,
+    Discrete,
+    Continuous,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Initial {
+    Exact,
+    Calculated,
+}
+
+#[derive(Clone, Copy, Debug)]
+pub struct Variable {
+    pub var: Var,
+    pub vr: u32,
+    pub name: &'static str,
+    pub value_type: ValueType,
+    /// Number of elements: 1 for a scalar, otherwise a 1-D array of this length.
+    pub len: usize,
+    pub causality: Causality,
+    pub variability: Variability,
+    /// None where FMI forbids the attribute (the independent variable).
+    pub initial: Option<Initial>,
+    pub unit: Option<&'static str>,
+    pub description: &'static str,
+    /// For a continuous state's derivative: the state it is the derivative of.
+    pub derivative_of: Option<Var>,
+}
+
+impl Variable {
+    pub fn is_array(&self) -> bool {
+        self.len > 1
+    }
+
+    /// Whether the model carries a start value for it (FMI: exact or approx initial, or an input).
+    pub fn has_start(&self) -> bool {
+        self.initial == Some(Initial::Exact)
+    }
+}
+
+/// Units used by the variables: name and SI base-unit exponents (kg, m, s, rad).
+pub const UNITS: &[(&str, [i32; 4])] = &[
+    ("s", [0, 0, 1, 0]),
+    ("m", [0, 1, 0, 0]),
+    ("m/s", [0, 1, -1, 0]),
+    ("m/s2", [0, 1, -2, 0]),
+    ("rad", [0, 0, 0, 1]),
+    ("rad/s", [0, 0, -1, 1]),
+    ("rad/s2", [0, 0, -2, 1]),
+    ("kg", [1, 0, 0, 0]),
+    ("kg.m2", [1, 2, 0, 0]),
+    ("N", [1, 1, -2, 0]),
+    ("N.s2/rad2", [1, 1, 0, -2]),
+    ("N.m.s2/rad2", [1, 2, 0, -2]),
+    ("N.s/m", [1, 0, -1, 0]),
+    ("N.m.s/rad", [1, 2, -1, -1]),
+];
+
+const fn v(
+    var: Var,
+    vr: u32,
+    name: &'static str,
+    len: usize,
+    causality: Causality,
+    variability: Variability,
+    initial: Option<Initial>,
+    unit: Option<&'static str>,
+    description: &'static str,
+) -> Variable {
+    Variable {
+        var,
+        vr,
+        name,
+        value_type: ValueType::Float64,
+        len,
+        causality,
+        variability,
+        initial,
+        unit,
+        description,
+        derivative_of: None,
+    }
+}
+
+const fn output(var: Var, vr: u32, name: &'static str, len: usize, unit: &'static str, description: &'static str) -> Variable {
+    v(var, vr, name, len, Causality::Output, Variability::Continuous, Some(Initial::Calculated), Some(unit), description)
+}
+
+const fn derivative(var: Var, vr: u32, name: &'static str, len: usize, unit: &'static str, of: Var, description: &'static str) -> Variable {
+    let mut x = v(var, vr, name, len, Causality::Local, Variability::Continuous, Some(Initial::Calculated), Some(unit), description);
+    x.derivative_of = Some(of);
+    x
+}
+
+const fn parameter(var: Var, vr: u32, name: &'static str, len: usize, unit: &'static str, description: &'static str) -> Variable {
+    v(var, vr, name, len, Causality::Parameter, Variability::Fixed, Some(Initial::Exact), Some(unit), description)
+}
+
+use Causality as C;
+use Initial as I;
+use Variability as V;
+
+pub const VARIABLES: &[Variable] = &[
+    v(Var::Time, 0, "time", 1, C::Independent, V::Continuous, None, Some("s"), "Simulation time"),
+    v(Var::RotorSpeedCommand, 1, "rotor_speed_command", 4, C::Input, V::Continuous, Some(I::Exact), Some("rad/s"),
+        "Commanded rotor speeds w1..w4, clipped to [0, max_rotor_speed] before use"),
+    v(Var::WindForce, 2, "wind_force", 3, C::Input, V::Continuous, Some(I::Exact), Some("N"),
+        "World-frame disturbance force (wind) added to m P''"),
+    output(Var::Position, 3, "position", 3, "m", "World-frame position x, y, z (z up)"),
+    {
+        let mut x = output(Var::Velocity, 4, "velocity", 3, "m/s", "World-frame velocity");
+        x.derivative_of = Some(Var::Position);
+        x
+    },
+    output(Var::Attitude, 5, "attitude", 3, "rad", "ZYX Euler angles phi (roll), theta (pitch), psi (yaw)"),
+    output(Var::BodyRates, 6, "body_rates", 3, "rad/s", "Body angular rates p, q, r"),
+    output(Var::RotorSpeed, 7, "rotor_speed", 4, "rad/s", "Actual rotor speeds w1..w4 acting on the airframe"),
+    Variable {
+        var: Var::Saturated,
+        vr: 8,
+        name: "saturated",
+        value_type: ValueType::Boolean,
+        len: 1,
+        causality: C::Output,
+        variability: V::Discrete,
+        initial: Some(I::Calculated),
+        unit: None,
+        description: "True when any rotor speed command is outside [0, max_rotor_speed] and was clipped",
+        derivative_of: None,
+    },
+    derivative(Var::Acceleration, 9, "acceleration", 3, "m/s2", Var::Velocity, "World-frame acceleration (eq 5)"),
+    derivative(Var::AttitudeRate, 10, "attitude_rate", 3, "rad/s", Var::Attitude, "Euler angle rates (eq 7)"),
+    derivative(Var::BodyAcceleration, 11, "body_acceleration", 3, "rad/s2", Var::BodyRates, "Body angular acceleration (eq 6)"),
+    derivative(Var::RotorAcceleration, 12, "rotor_acceleration", 4, "rad/s2", Var::RotorSpeed,
+        "Rotor speed rates of the first-order motor lag (zero when motor_time_constant = 0)"),
+    v(Var::HoverRotorSpeed, 13, "hover_rotor_speed", 1, C::CalculatedParameter, V::Fixed, Some(I::Calculated), Some("rad/s"),
+        "Rotor speed that carries the weight: sqrt(m g / (4 b))"),
+    parameter(Var::Mass, 20, "mass", 1, "kg", "Total mass m (Table 1)"),
+    parameter(Var::ArmLength, 21, "arm_length", 1, "m", "Distance l from motor shaft to centre (Table 1)"),
+    parameter(Var::Inertia, 22, "inertia", 3, "kg.m2", "Airframe inertia I_x, I_y, I_z (Table 1)"),
+    parameter(Var::ThrustCoefficient, 23, "thrust_coefficient", 1, "N.s2/rad2", "Rotor lift coefficient b, f_i = b w_i^2"),
+    parameter(Var::DragTorqueCoefficient, 24, "drag_torque_coefficient", 1, "N.m.s2/rad2", "Rotor drag torque coefficient d"),
+    parameter(Var::RotorInertia, 25, "rotor_inertia", 1, "kg.m2", "Rotor inertia J_r (gyroscopic terms of eq 6)"),
+    parameter(Var::TranslationalDrag, 26, "translational_drag", 3, "N.s/m", "Translational drag K_dtx, K_dty, K_dtz"),
+    parameter(Var::RotationalDrag, 27, "rotational_drag", 3, "N.m.s/rad", "Rotational drag K_dmx, K_dmy, K_dmz"),
+    parameter(Var::MaxRotorSpeed, 28, "max_rotor_speed", 1, "rad/s", "Rotor saturation omega_max (Table 1)"),
+    parameter(Var::Gravity, 29, "gravity", 1, "m/s2", "Gravitational acceleration g, acting along -z"),
+    parameter(Var::MotorTimeConstant, 30, "motor_time_constant", 1, "s",
+        "First-order motor lag time constant; 0 = rotors follow the clipped command at once (the paper)"),
+    parameter(Var::InternalStep, 31, "internal_step", 1, "s", "Fixed RK4 step; a communication step runs as many of them as fit"),
+    parameter(Var::InitialPosition, 32, "initial_position", 3, "m", "Position at the start time"),
+    parameter(Var::InitialVelocity, 33, "initial_velocity", 3, "m/s", "World-frame velocity at the start time"),
+    parameter(Var::InitialAttitude, 34, "initial_attitude", 3, "rad", "Euler angles at the start time (|theta| < pi/2)"),
+    parameter(Var::InitialBodyRates, 35, "initial_body_rates", 3, "rad/s", "Body rates at the start time"),
+    parameter(Var::InitialRotorSpeed, 36, "initial_rotor_speed", 4, "rad/s", "Rotor speeds at the start time (used with the motor lag)"),
+];
+
+pub fn by_vr(vr: u32) -> Option<&'static Variable> {
+    VARIABLES.iter().find(|v| v.vr == vr)
+}
+
+pub fn by_var(var: Var) -> Option<&'static Variable> {
+    VARIABLES.iter().find(|v| v.var == var)
+}
+
+pub fn by_name(name: &str) -> Option<&'static Variable> {
+    VARIABLES.iter().find(|v| v.name == name)
+}
+
+/// The continuous states in the order of fmi3GetContinuousStates, with their derivatives.
+pub const STATES: [(Var, Var); 5] = [
+    (Var::Position, Var::Velocity),
+    (Var::Velocity, Var::Acceleration),
+    (Var::Attitude, Var::AttitudeRate),
+    (Var::BodyRates, Var::BodyAcceleration),
+    (Var::RotorSpeed, Var::RotorAcceleration),
+];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn value_references_and_names_are_unique() {
+        for (i, a) in VARIABLES.iter().enumerate() {
+            for b in &VARIABLES[i + 1..] {
+                assert_ne!(a.vr, b.vr, "{} and {}", a.name, b.name);
+                assert_ne!(a.name, b.name);
+                assert_ne!(a.var, b.var);
+            }
+        }
+    }
+
+    #[test]
+    fn every_unit_is_defined_and_states_add_up() {
+        for v in VARIABLES {
+            if let Some(u) = v.unit {
+                assert!(UNITS.iter().any(|(n, _)| *n == u), "unit {u} of {}", v.name);
+            }
+        }
+        let n: usize = STATES.iter().map(|(s, _)| by_var(*s).map_or(0, |v| v.len)).sum();
+        assert_eq!(n, crate::dynamics::STATE_LEN);
+        for (state, der) in STATES {
+            assert_eq!(by_var(der).and_then(|v| v.derivative_of), Some(state));
+        }
+    }
+}
