@@ -106,6 +106,15 @@ impl Quadrotor {
     }
 }
 
+/// The vector quantity a one-element variable belongs to (e.g. all four rotor commands).
+fn whole_of(element: &Variable) -> Variable {
+    let len = match element.var {
+        Var::RotorSpeedCommand => 4,
+        _ => 3,
+    };
+    Variable { element: None, len, ..*element }
+}
+
 const SERIALIZED_VALUES: usize = 17 + 1 + STATE_LEN + 7 + STATE_LEN;
 
 fn copy_into(out: &mut [f64], src: &[f64]) -> Result<(), String> {
@@ -133,6 +142,12 @@ impl Model for Quadrotor {
     }
 
     fn get_float64(&self, var: &Variable, out: &mut [f64]) -> Result<(), String> {
+        if let Some(i) = var.element {
+            let whole = whole_of(var);
+            let mut buf = [0.0; 4];
+            self.get_float64(&whole, &mut buf[..whole.len])?;
+            return copy_into(out, &buf[i..i + 1]);
+        }
         let p = &self.params;
         let acting = || dynamics::acting_rotor_speeds(p, &self.state, &self.clipped_command().0);
         match var.var {
@@ -172,6 +187,13 @@ impl Model for Quadrotor {
     fn set_float64(&mut self, var: &Variable, values: &[f64]) -> Result<(), String> {
         if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(format!("{}[{i}] = {v} is not finite", var.name));
+        }
+        if let Some(i) = var.element {
+            let whole = whole_of(var);
+            let mut buf = [0.0; 4];
+            self.get_float64(&whole, &mut buf[..whole.len])?;
+            buf[i] = scalar(values)?;
+            return self.set_float64(&whole, &buf[..whole.len]);
         }
         let mut next = self.clone();
         let p = &mut next.params;

@@ -73,6 +73,9 @@ pub struct Variable {
     pub value_type: ValueType,
     /// Number of elements: 1 for a scalar, otherwise a 1-D array of this length.
     pub len: usize,
+    /// For a scalar that is one element of a vector quantity (e.g. one rotor's command): which.
+    /// fmpy feeds inputs as one table, so inputs are scalars while outputs may be arrays.
+    pub element: Option<usize>,
     pub causality: Causality,
     pub variability: Variability,
     /// None where FMI forbids the attribute (the independent variable).
@@ -134,8 +137,15 @@ const fn v(
         initial,
         unit,
         description,
+        element: None,
         derivative_of: None,
     }
+}
+
+const fn input(var: Var, element: usize, vr: u32, name: &'static str, unit: &'static str, description: &'static str) -> Variable {
+    let mut x = v(var, vr, name, 1, Causality::Input, Variability::Continuous, Some(Initial::Exact), Some(unit), description);
+    x.element = Some(element);
+    x
 }
 
 const fn output(var: Var, vr: u32, name: &'static str, len: usize, unit: &'static str, description: &'static str) -> Variable {
@@ -158,22 +168,25 @@ use Variability as V;
 
 pub const VARIABLES: &[Variable] = &[
     v(Var::Time, 0, "time", 1, C::Independent, V::Continuous, None, Some("s"), "Simulation time"),
-    v(Var::RotorSpeedCommand, 1, "rotor_speed_command", 4, C::Input, V::Continuous, Some(I::Exact), Some("rad/s"),
-        "Commanded rotor speeds w1..w4, clipped to [0, max_rotor_speed] before use"),
-    v(Var::WindForce, 2, "wind_force", 3, C::Input, V::Continuous, Some(I::Exact), Some("N"),
-        "World-frame disturbance force (wind) added to m P''"),
-    output(Var::Position, 3, "position", 3, "m", "World-frame position x, y, z (z up)"),
+    input(Var::RotorSpeedCommand, 0, 1, "rotor_speed_command_1", "rad/s", "Commanded speed of rotor 1 (+x arm), clipped to [0, max_rotor_speed]"),
+    input(Var::RotorSpeedCommand, 1, 2, "rotor_speed_command_2", "rad/s", "Commanded speed of rotor 2 (-y arm), clipped to [0, max_rotor_speed]"),
+    input(Var::RotorSpeedCommand, 2, 3, "rotor_speed_command_3", "rad/s", "Commanded speed of rotor 3 (-x arm), clipped to [0, max_rotor_speed]"),
+    input(Var::RotorSpeedCommand, 3, 4, "rotor_speed_command_4", "rad/s", "Commanded speed of rotor 4 (+y arm), clipped to [0, max_rotor_speed]"),
+    input(Var::WindForce, 0, 5, "wind_force_x", "N", "World-frame disturbance force along x, added to m x''"),
+    input(Var::WindForce, 1, 6, "wind_force_y", "N", "World-frame disturbance force along y, added to m y''"),
+    input(Var::WindForce, 2, 7, "wind_force_z", "N", "World-frame disturbance force along z, added to m z''"),
+    output(Var::Position, 10, "position", 3, "m", "World-frame position x, y, z (z up)"),
     {
-        let mut x = output(Var::Velocity, 4, "velocity", 3, "m/s", "World-frame velocity");
+        let mut x = output(Var::Velocity, 11, "velocity", 3, "m/s", "World-frame velocity");
         x.derivative_of = Some(Var::Position);
         x
     },
-    output(Var::Attitude, 5, "attitude", 3, "rad", "ZYX Euler angles phi (roll), theta (pitch), psi (yaw)"),
-    output(Var::BodyRates, 6, "body_rates", 3, "rad/s", "Body angular rates p, q, r"),
-    output(Var::RotorSpeed, 7, "rotor_speed", 4, "rad/s", "Actual rotor speeds w1..w4 acting on the airframe"),
+    output(Var::Attitude, 12, "attitude", 3, "rad", "ZYX Euler angles phi (roll), theta (pitch), psi (yaw)"),
+    output(Var::BodyRates, 13, "body_rates", 3, "rad/s", "Body angular rates p, q, r"),
+    output(Var::RotorSpeed, 14, "rotor_speed", 4, "rad/s", "Actual rotor speeds w1..w4 acting on the airframe"),
     Variable {
         var: Var::Saturated,
-        vr: 8,
+        vr: 15,
         name: "saturated",
         value_type: ValueType::Boolean,
         len: 1,
@@ -182,33 +195,34 @@ pub const VARIABLES: &[Variable] = &[
         initial: Some(I::Calculated),
         unit: None,
         description: "True when any rotor speed command is outside [0, max_rotor_speed] and was clipped",
+        element: None,
         derivative_of: None,
     },
-    derivative(Var::Acceleration, 9, "acceleration", 3, "m/s2", Var::Velocity, "World-frame acceleration (eq 5)"),
-    derivative(Var::AttitudeRate, 10, "attitude_rate", 3, "rad/s", Var::Attitude, "Euler angle rates (eq 7)"),
-    derivative(Var::BodyAcceleration, 11, "body_acceleration", 3, "rad/s2", Var::BodyRates, "Body angular acceleration (eq 6)"),
-    derivative(Var::RotorAcceleration, 12, "rotor_acceleration", 4, "rad/s2", Var::RotorSpeed,
+    derivative(Var::Acceleration, 16, "acceleration", 3, "m/s2", Var::Velocity, "World-frame acceleration (eq 5)"),
+    derivative(Var::AttitudeRate, 17, "attitude_rate", 3, "rad/s", Var::Attitude, "Euler angle rates (eq 7)"),
+    derivative(Var::BodyAcceleration, 18, "body_acceleration", 3, "rad/s2", Var::BodyRates, "Body angular acceleration (eq 6)"),
+    derivative(Var::RotorAcceleration, 19, "rotor_acceleration", 4, "rad/s2", Var::RotorSpeed,
         "Rotor speed rates of the first-order motor lag (zero when motor_time_constant = 0)"),
-    v(Var::HoverRotorSpeed, 13, "hover_rotor_speed", 1, C::CalculatedParameter, V::Fixed, Some(I::Calculated), Some("rad/s"),
+    v(Var::HoverRotorSpeed, 20, "hover_rotor_speed", 1, C::CalculatedParameter, V::Fixed, Some(I::Calculated), Some("rad/s"),
         "Rotor speed that carries the weight: sqrt(m g / (4 b))"),
-    parameter(Var::Mass, 20, "mass", 1, "kg", "Total mass m (Table 1)"),
-    parameter(Var::ArmLength, 21, "arm_length", 1, "m", "Distance l from motor shaft to centre (Table 1)"),
-    parameter(Var::Inertia, 22, "inertia", 3, "kg.m2", "Airframe inertia I_x, I_y, I_z (Table 1)"),
-    parameter(Var::ThrustCoefficient, 23, "thrust_coefficient", 1, "N.s2/rad2", "Rotor lift coefficient b, f_i = b w_i^2"),
-    parameter(Var::DragTorqueCoefficient, 24, "drag_torque_coefficient", 1, "N.m.s2/rad2", "Rotor drag torque coefficient d"),
-    parameter(Var::RotorInertia, 25, "rotor_inertia", 1, "kg.m2", "Rotor inertia J_r (gyroscopic terms of eq 6)"),
-    parameter(Var::TranslationalDrag, 26, "translational_drag", 3, "N.s/m", "Translational drag K_dtx, K_dty, K_dtz"),
-    parameter(Var::RotationalDrag, 27, "rotational_drag", 3, "N.m.s/rad", "Rotational drag K_dmx, K_dmy, K_dmz"),
-    parameter(Var::MaxRotorSpeed, 28, "max_rotor_speed", 1, "rad/s", "Rotor saturation omega_max (Table 1)"),
-    parameter(Var::Gravity, 29, "gravity", 1, "m/s2", "Gravitational acceleration g, acting along -z"),
-    parameter(Var::MotorTimeConstant, 30, "motor_time_constant", 1, "s",
+    parameter(Var::Mass, 30, "mass", 1, "kg", "Total mass m (Table 1)"),
+    parameter(Var::ArmLength, 31, "arm_length", 1, "m", "Distance l from motor shaft to centre (Table 1)"),
+    parameter(Var::Inertia, 32, "inertia", 3, "kg.m2", "Airframe inertia I_x, I_y, I_z (Table 1)"),
+    parameter(Var::ThrustCoefficient, 33, "thrust_coefficient", 1, "N.s2/rad2", "Rotor lift coefficient b, f_i = b w_i^2"),
+    parameter(Var::DragTorqueCoefficient, 34, "drag_torque_coefficient", 1, "N.m.s2/rad2", "Rotor drag torque coefficient d"),
+    parameter(Var::RotorInertia, 35, "rotor_inertia", 1, "kg.m2", "Rotor inertia J_r (gyroscopic terms of eq 6)"),
+    parameter(Var::TranslationalDrag, 36, "translational_drag", 3, "N.s/m", "Translational drag K_dtx, K_dty, K_dtz"),
+    parameter(Var::RotationalDrag, 37, "rotational_drag", 3, "N.m.s/rad", "Rotational drag K_dmx, K_dmy, K_dmz"),
+    parameter(Var::MaxRotorSpeed, 38, "max_rotor_speed", 1, "rad/s", "Rotor saturation omega_max (Table 1)"),
+    parameter(Var::Gravity, 39, "gravity", 1, "m/s2", "Gravitational acceleration g, acting along -z"),
+    parameter(Var::MotorTimeConstant, 40, "motor_time_constant", 1, "s",
         "First-order motor lag time constant; 0 = rotors follow the clipped command at once (the paper)"),
-    parameter(Var::InternalStep, 31, "internal_step", 1, "s", "Fixed RK4 step; a communication step runs as many of them as fit"),
-    parameter(Var::InitialPosition, 32, "initial_position", 3, "m", "Position at the start time"),
-    parameter(Var::InitialVelocity, 33, "initial_velocity", 3, "m/s", "World-frame velocity at the start time"),
-    parameter(Var::InitialAttitude, 34, "initial_attitude", 3, "rad", "Euler angles at the start time (|theta| < pi/2)"),
-    parameter(Var::InitialBodyRates, 35, "initial_body_rates", 3, "rad/s", "Body rates at the start time"),
-    parameter(Var::InitialRotorSpeed, 36, "initial_rotor_speed", 4, "rad/s", "Rotor speeds at the start time (used with the motor lag)"),
+    parameter(Var::InternalStep, 41, "internal_step", 1, "s", "Fixed RK4 step; a communication step runs as many of them as fit"),
+    parameter(Var::InitialPosition, 42, "initial_position", 3, "m", "Position at the start time"),
+    parameter(Var::InitialVelocity, 43, "initial_velocity", 3, "m/s", "World-frame velocity at the start time"),
+    parameter(Var::InitialAttitude, 44, "initial_attitude", 3, "rad", "Euler angles at the start time (|theta| < pi/2)"),
+    parameter(Var::InitialBodyRates, 45, "initial_body_rates", 3, "rad/s", "Body rates at the start time"),
+    parameter(Var::InitialRotorSpeed, 46, "initial_rotor_speed", 4, "rad/s", "Rotor speeds at the start time (used with the motor lag)"),
 ];
 
 pub fn by_vr(vr: u32) -> Option<&'static Variable> {
@@ -242,7 +256,7 @@ mod tests {
             for b in &VARIABLES[i + 1..] {
                 assert_ne!(a.vr, b.vr, "{} and {}", a.name, b.name);
                 assert_ne!(a.name, b.name);
-                assert_ne!(a.var, b.var);
+                assert!(a.var != b.var || a.element != b.element, "{} and {}", a.name, b.name);
             }
         }
     }

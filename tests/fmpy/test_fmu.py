@@ -1,0 +1,216 @@
+"""quadrotor.fmu as third-party FMI tools see it: fmpy and fmu-manipulation-toolbox."""
+
+import ctypes
+import subprocess
+import xml.etree.ElementTree as ET
+import zipfile
+
+import fmpy
+import fmpy.validation
+import numpy as np
+import pytest
+from fmpy.fmi1 import FMICallException
+
+from helpers import Fmu, input_table
+
+# A gentle manoeuvre: unequal rotors (roll, pitch and yaw torques) plus the paper's wind at t = 0.
+COMMAND = (100.02, 100.01, 99.98, 100.0)
+WIND = (0.1, 0.15, 0.12)
+
+
+@pytest.fixture(scope="module")
+def fmu(fmu_path):
+    return Fmu(fmu_path)
+
+
+def test_fmpy_validate_finds_no_problem(fmu_path):
+    assert fmpy.validation.validate_fmu(str(fmu_path)) == []
+    cli = subprocess.run(["fmpy", "validate", str(fmu_path)], capture_output=True, text=True)
+    assert cli.returncode == 0, cli.stdout + cli.stderr
+
+
+def test_fmutool_check_passes(fmu_path):
+    run = subprocess.run(["fmutool", "-input", str(fmu_path), "-check"], capture_output=True, text=True)
+    out = run.stdout + run.stderr
+    assert run.returncode == 0, out
+    assert "compliant with FMI-3.0" in out and "No semantic error" in out, out
+
+
+def test_model_description_declares_capabilities(fmu, fmu_path):
+    md = fmu.md
+    assert md.fmiVersion == "3.0" and md.coSimulation is not None and md.modelExchange is not None
+    # fmpy does not parse every FMI 3 capability flag: read them from the XML itself.
+    with zipfile.ZipFile(fmu_path) as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+        assert "binaries/x86_64-linux/quadrotor.so" in z.namelist()
+    cs, me = root.find("CoSimulation").attrib, root.find("ModelExchange").attrib
+    for flags in (cs, me):
+        assert flags["canGetAndSetFMUState"] == "true" and flags["canSerializeFMUState"] == "true"
+        assert flags["needsExecutionTool"] == "false"
+    assert cs["canHandleVariableCommunicationStepSize"] == "true"
+    assert float(cs["fixedInternalStepSize"]) == 0.001
+    assert md.defaultExperiment.stopTime == "45" or float(md.defaultExperiment.stopTime) == 45.0
+    assert md.numberOfContinuousStates == 16
+    assert {c.name for c in md.logCategories} >= {"logEvents", "logStatusError"}
+
+
+def simulate(fmu_path, fmi_type, **kw):
+    return fmpy.simulate_fmu(str(fmu_path), fmi_type=fmi_type, stop_time=2.0,
+                             input=input_table(COMMAND, WIND, 2.0), output=["position", "attitude", "velocity"],
+                             output_interval=0.01, **kw)
+
+
+def reference(reference_bin, seconds, step):
+    out = subprocess.run([str(reference_bin), str(seconds), str(step), *map(str, COMMAND), *map(str, WIND)],
+                         capture_output=True, text=True, check=True).stdout
+    return np.array([[float(x) for x in line.split()] for line in out.splitlines()])
+
+
+def test_cs_me_and_rust_dynamics_agree(fmu_path, reference_bin):
+    cs = simulate(fmu_path, "CoSimulation")
+    me = simulate(fmu_path, "ModelExchange", solver="CVode", relative_tolerance=1e-10)
+    rust = reference(reference_bin, 2.0, 0.01)
+    # The CS FMU runs the very same RK4 code: equal to rounding of fmpy's time arithmetic.
+    assert np.allclose(cs["position"][1:], rust[:, 1:4], rtol=0, atol=1e-12)
+    assert np.allclose(cs["attitude"][1:], rust[:, 7:10], rtol=0, atol=1e-12)
+    # The manoeuvre moves the vehicle, so agreement is not trivial.
+    assert np.abs(cs["position"][-1]).max() > 0.3 and np.abs(cs["attitude"][-1]).max() > 0.1
+    # CVode on the ME interface against RK4 at 1 ms.
+    assert np.allclose(me["position"][-1], cs["position"][-1], rtol=0, atol=1e-6)
+    assert np.allclose(me["attitude"][-1], cs["attitude"][-1], rtol=0, atol=1e-6)
+    assert np.allclose(me["velocity"], cs["velocity"], rtol=0, atol=1e-6)
+
+
+def test_hover_run_holds_position(fmu_path):
+    # The inputs' start values are the hover speed: no input needed.
+    r = fmpy.simulate_fmu(str(fmu_path), fmi_type="CoSimulation", stop_time=10.0, output_interval=0.1,
+                          output=["position", "attitude", "saturated"])
+    assert np.abs(r["position"]).max() < 1e-9
+    assert np.abs(r["attitude"]).max() < 1e-12
+    assert not r["saturated"].any()
+
+
+def test_saturation_flag_and_clipped_rotor_speed(fmu):
+    inst = fmu.cs()
+    inst.enterInitializationMode()
+    inst.exitInitializationMode()
+    fmu.set_inputs(inst, (250.0, -5.0, 100.0, 100.0))
+    assert list(inst.getBoolean([fmu.vr("saturated")])) == [True]
+    assert fmu.get(inst, "rotor_speed") == [200.0, 0.0, 100.0, 100.0]
+    fmu.set_inputs(inst, (100.0, 100.0, 100.0, 100.0))
+    assert list(inst.getBoolean([fmu.vr("saturated")])) == [False]
+    inst.terminate()
+    inst.freeInstance()
+
+
+def run_cs(fmu, inst, seconds, step=0.01, start=0.0):
+    t = start
+    for _ in range(int(round(seconds / step))):
+        inst.doStep(t, step)
+        t += step
+    return t
+
+
+def outputs(fmu, inst):
+    return fmu.get(inst, "position") + fmu.get(inst, "velocity") + fmu.get(inst, "attitude") + fmu.get(inst, "body_rates")
+
+
+def test_fmu_state_save_restore_and_serialize_round_trip(fmu):
+    inst = fmu.cs()
+    inst.enterInitializationMode()
+    inst.exitInitializationMode()
+    fmu.set_inputs(inst, COMMAND, WIND)
+    t = run_cs(fmu, inst, 0.5)
+    saved = inst.getFMUState()
+    blob = inst.serializeFMUState(saved)
+    t_end = run_cs(fmu, inst, 0.5, start=t)
+    first = outputs(fmu, inst)
+    assert fmu.get(inst, "time") == [pytest.approx(t_end)]
+
+    inst.setFMUState(saved)
+    assert fmu.get(inst, "time") == [pytest.approx(t)]
+    run_cs(fmu, inst, 0.5, start=t)
+    assert outputs(fmu, inst) == first  # bit-identical replay
+
+    restored = inst.deserializeFMUState(blob)
+    inst.setFMUState(restored)
+    run_cs(fmu, inst, 0.5, start=t)
+    assert outputs(fmu, inst) == first
+
+    with pytest.raises(FMICallException):
+        inst.deserializeFMUState(blob[:-3])
+    assert "bytes" in inst.log.text()
+    inst.freeFMUState(saved)
+    inst.freeFMUState(restored)
+    inst.terminate()
+    inst.freeInstance()
+
+
+def test_reset_starts_over(fmu):
+    inst = fmu.cs()
+    runs = []
+    for _ in range(2):
+        fmu.set(inst, "mass", [1.2])
+        inst.enterInitializationMode()
+        inst.exitInitializationMode()
+        fmu.set_inputs(inst, COMMAND, WIND)
+        run_cs(fmu, inst, 0.3)
+        runs.append(outputs(fmu, inst))
+        inst.reset()
+        # After reset every value is back to its start value.
+        inst.enterInitializationMode()
+        assert fmu.get(inst, "mass") == [1.0] and fmu.get(inst, "position") == [0.0, 0.0, 0.0]
+        inst.reset()
+    assert runs[0] == runs[1]
+    inst.freeInstance()
+
+
+def test_two_instances_are_independent(fmu):
+    def solo(mass, command):
+        inst = fmu.cs("solo")
+        fmu.set(inst, "mass", [mass])
+        inst.enterInitializationMode()
+        inst.exitInitializationMode()
+        fmu.set_inputs(inst, command, WIND)
+        run_cs(fmu, inst, 0.4)
+        out = outputs(fmu, inst)
+        inst.freeInstance()
+        return out
+
+    a_alone, b_alone = solo(1.0, COMMAND), solo(1.3, (110.0, 112.0, 111.0, 110.5))
+    a, b = fmu.cs("a"), fmu.cs("b")
+    fmu.set(b, "mass", [1.3])
+    for inst in (a, b):
+        inst.enterInitializationMode()
+        inst.exitInitializationMode()
+    fmu.set_inputs(a, COMMAND, WIND)
+    fmu.set_inputs(b, (110.0, 112.0, 111.0, 110.5), WIND)
+    t = 0.0
+    for _ in range(40):  # interleaved steps
+        a.doStep(t, 0.01)
+        b.doStep(t, 0.01)
+        t += 0.01
+    assert outputs(fmu, a) == a_alone and outputs(fmu, b) == b_alone
+    assert a_alone != b_alone
+    a.freeInstance()
+    b.freeInstance()
+
+
+def test_model_exchange_low_level_protocol(fmu):
+    inst = fmu.me()
+    inst.enterInitializationMode()
+    inst.exitInitializationMode()
+    inst.updateDiscreteStates()
+    inst.enterContinuousTimeMode()
+    x = (ctypes.c_double * 16)()
+    inst.getContinuousStates(x, 16)
+    assert list(x)[:12] == [0.0] * 12 and list(x)[12:] == [100.0] * 4
+    fmu.set_inputs(inst, (100.0, 100.0, 100.0, 100.0), (0.0, 0.0, 1.0))
+    dx = (ctypes.c_double * 16)()
+    inst.getContinuousStateDerivatives(dx, 16)
+    assert dx[5] == pytest.approx(1.0)  # z'' = wind_z / m at hover
+    with pytest.raises(FMICallException):
+        inst.getContinuousStates(x, 15)
+    assert "nContinuousStates = 15" in inst.log.text()
+    inst.terminate()
+    inst.freeInstance()

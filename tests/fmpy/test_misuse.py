@@ -1,0 +1,166 @@
+"""Every misuse returns fmi3Error with a message naming the problem; none crashes the host."""
+
+import ctypes
+
+import pytest
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi3 import FMU3Slave
+
+from helpers import Fmu
+
+
+@pytest.fixture(scope="module")
+def fmu(fmu_path):
+    return Fmu(fmu_path)
+
+
+@pytest.fixture
+def inst(fmu):
+    i = fmu.cs()
+    yield i
+    i.freeInstance()
+
+
+def running(inst):
+    inst.enterInitializationMode()
+    inst.exitInitializationMode()
+    return inst
+
+
+def fails(inst, call, *expected):
+    """The call returns fmi3Error and the log says all of `expected`."""
+    before = len(inst.log.messages)
+    with pytest.raises(FMICallException) as e:
+        call()
+    assert e.value.status == 3
+    new = "\n".join(m for _, _, m in inst.log.messages[before:])
+    for text in expected:
+        assert text in new, f"{text!r} not in log: {new!r}"
+    assert all(status == 3 for status, _, _ in inst.log.messages[before:])
+
+
+def test_do_step_before_initialization(inst):
+    fails(inst, lambda: inst.doStep(0.0, 0.01), "fmi3DoStep", "not allowed in Instantiated mode")
+
+
+def test_get_before_initialization(fmu, inst):
+    fails(inst, lambda: inst.getFloat64([fmu.vr("position")], 3), "fmi3GetFloat64", "Instantiated")
+
+
+def test_unknown_value_reference(fmu, inst):
+    running(inst)
+    fails(inst, lambda: inst.getFloat64([999], 1), "unknown value reference 999")
+    fails(inst, lambda: inst.setFloat64([999], [1.0]), "unknown value reference 999")
+    fails(inst, lambda: inst.getInt32([fmu.vr("mass")], 1), "mass", "not Int32")
+
+
+def test_wrong_array_size(fmu, inst):
+    running(inst)
+    fails(inst, lambda: inst.getFloat64([fmu.vr("position")], 2), "need 3 values, nValues = 2")
+    fails(inst, lambda: inst.setFloat64([fmu.vr("wind_force_x"), fmu.vr("wind_force_y")], [0.0]), "need 2 values")
+
+
+def test_wrong_type(fmu, inst):
+    running(inst)
+    fails(inst, lambda: inst.getFloat64([fmu.vr("saturated")], 1), "saturated", "Boolean")
+
+
+def test_fixed_parameter_after_initialization(fmu, inst):
+    fmu.set(inst, "mass", [1.5])  # fine before initialization
+    running(inst)
+    fails(inst, lambda: fmu.set(inst, "mass", [2.0]), "mass is a fixed parameter")
+    assert fmu.get(inst, "mass") == [1.5]
+
+
+def test_outputs_cannot_be_set(fmu, inst):
+    fails(inst, lambda: fmu.set(inst, "position", [1.0, 2.0, 3.0]), "position has causality Output")
+
+
+def test_non_finite_input_is_rejected_and_nothing_changes(fmu, inst):
+    running(inst)
+    vrs = [fmu.vr("wind_force_x"), fmu.vr("wind_force_y")]
+    inst.setFloat64(vrs, [0.5, 0.25])
+    fails(inst, lambda: inst.setFloat64(vrs, [0.1, float("nan")]), "wind_force_y", "not finite")
+    fails(inst, lambda: inst.setFloat64(vrs, [float("inf"), 0.1]), "not finite")
+    assert list(inst.getFloat64(vrs, 2)) == [0.5, 0.25]
+    inst.doStep(0.0, 0.01)
+
+
+def test_out_of_range_parameters(fmu, inst):
+    fails(inst, lambda: fmu.set(inst, "mass", [-1.0]), "mass must be finite and > 0")
+    fails(inst, lambda: fmu.set(inst, "internal_step", [0.0]), "internal_step")
+    fails(inst, lambda: fmu.set(inst, "initial_attitude", [0.0, 1.6, 0.0]), "theta")
+
+
+def test_step_checks(inst):
+    running(inst)
+    fails(inst, lambda: inst.doStep(0.5, 0.01), "currentCommunicationPoint = 0.5")
+    fails(inst, lambda: inst.doStep(0.0, -0.01), "communicationStepSize")
+    fails(inst, lambda: inst.doStep(0.0, float("nan")), "communicationStepSize")
+
+
+def test_stop_time_is_honoured(fmu, inst):
+    inst.enterInitializationMode(startTime=0.0, stopTime=0.02)
+    inst.exitInitializationMode()
+    inst.doStep(0.0, 0.02)
+    fails(inst, lambda: inst.doStep(0.02, 0.01), "passes stopTime")
+
+
+def test_model_exchange_call_on_co_simulation_instance(inst):
+    running(inst)
+    fails(inst, lambda: inst.fmi3SetTime(inst.component, 1.0), "fmi3SetTime", "ModelExchange")
+    fails(inst, lambda: inst.fmi3EnterEventMode(inst.component), "fmi3EnterEventMode")
+
+
+def test_functions_not_offered_say_why(inst):
+    running(inst)
+    fails(inst, lambda: inst.fmi3EnterConfigurationMode(inst.component), "no structural parameters")
+    fails(inst, lambda: inst.fmi3EnterStepMode(inst.component), "event mode")
+
+
+def test_null_pointers(fmu, inst):
+    running(inst)
+    fails(inst, lambda: inst.fmi3GetFloat64(inst.component, None, 1, None, 1), "valueReferences is NULL")
+    vr = (ctypes.c_uint32 * 1)(fmu.vr("mass"))
+    fails(inst, lambda: inst.fmi3GetFloat64(inst.component, vr, 1, None, 1), "values is NULL")
+    fails(inst, lambda: inst.fmi3SetFMUState(inst.component, None), "FMUState is NULL")
+    fails(inst, lambda: inst.fmi3DoStep(inst.component, 0.0, 0.01, True, None, None, None, None), "NULL")
+    # A NULL instance cannot log, but must still fail cleanly.
+    with pytest.raises(FMICallException):
+        inst.fmi3DoStep(None, 0.0, 0.01, True, None, None, None, None)
+    # The instance is still usable after all that.
+    inst.doStep(0.0, 0.01)
+
+
+def test_wrong_instantiation_token(fmu):
+    bad = FMU3Slave(guid="{00000000-0000-0000-0000-000000000000}", unzipDirectory=fmu.dir,
+                    modelIdentifier="quadrotor", instanceName="bad")
+    messages = []
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        bad.instantiate(logMessage=lambda env, status, cat, msg: messages.append(msg.decode()))
+    assert any("instantiationToken" in m for m in messages), messages
+
+
+def test_event_mode_requested_but_not_offered(fmu):
+    inst = FMU3Slave(guid=fmu.md.guid, unzipDirectory=fmu.dir, modelIdentifier="quadrotor", instanceName="ev")
+    messages = []
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        inst.instantiate(eventModeUsed=True, logMessage=lambda env, status, cat, msg: messages.append(msg.decode()))
+    assert any("eventModeUsed" in m for m in messages), messages
+
+
+def test_terminated_instance_refuses_steps(inst):
+    running(inst)
+    inst.terminate()
+    fails(inst, lambda: inst.doStep(0.0, 0.01), "Terminated")
+    fails(inst, lambda: inst.terminate(), "Terminated")
+
+
+def test_debug_logging_reports_mode_changes(fmu):
+    inst = fmu.cs(logging_on=True)
+    running(inst)
+    assert any(cat == "logEvents" and "Initialization -> Step" in m for _, cat, m in inst.log.messages)
+    with pytest.raises(FMICallException):
+        inst.setDebugLogging(True, ["noSuchCategory"])
+    assert "unknown log category" in inst.log.text()
+    inst.freeInstance()
