@@ -115,6 +115,7 @@ pub const UNITS: &[(&str, [i32; 4])] = &[
     ("N.m.s/rad", [1, 2, -1, -1]),
 ];
 
+#[allow(clippy::too_many_arguments)] // one row of the table, read positionally
 const fn v(
     var: Var,
     vr: u32,
