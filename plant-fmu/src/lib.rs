@@ -6,6 +6,7 @@
 //! - [`fmi`]: the generic FMI 3.0 layer: C ABI exports, state machine, argument checks.
 //! - [`model_description`] and [`package`]: modelDescription.xml and the `.fmu` archive.
 
+pub mod disturbance;
 pub mod dynamics;
 pub mod fmi;
 pub mod model;

@@ -1,0 +1,169 @@
+//! The fuzzy tuner of Table 2: from the normalised error e and its rate de (each in [-1, 1]) to
+//! the gain increments (zeta_m, gamma_m, eta_m), each in [0, 1] before per-channel scaling.
+//!
+//! Inputs: three sets on [-1, 1], NB (1 at -1 falling to 0 at 0), ZO (triangle -1, 0, 1) and PB
+//! (0 at 0 rising to 1 at 1); inputs outside [-1, 1] saturate. Outputs: three triangles on [0, 1],
+//! PS (peak 0, foot 0.5), PM (0, 0.5, 1) and PB (foot 0.5, peak 1). Inference is Mamdani:
+//! rule strength = min of the two input memberships, aggregation = max, then either the centroid
+//! of the aggregated set or the weighted average of the set peaks (0, 0.5, 1).
+
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Input {
+    Nb,
+    Zo,
+    Pb,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Output {
+    Ps,
+    Pm,
+    Pb,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Defuzzification {
+    #[default]
+    Centroid,
+    WeightedAverage,
+}
+
+use Output::{Pb as B, Pm as M, Ps as S};
+
+/// Table 2: RULES[de][e] = (zeta_m, gamma_m, eta_m), index 0 = NB, 1 = ZO, 2 = PB.
+/// The paper labels the rows "e_theta"; they are the error rate (the only other input).
+pub const RULES: [[(Output, Output, Output); 3]; 3] = [
+    [(B, S, M), (B, S, S), (B, S, S)],
+    [(M, M, B), (S, B, M), (M, M, B)],
+    [(B, S, S), (B, S, S), (B, S, M)],
+];
+
+pub fn input_membership(set: Input, x: f64) -> f64 {
+    let x = x.clamp(-1.0, 1.0);
+    match set {
+        Input::Nb => (-x).max(0.0),
+        Input::Zo => 1.0 - x.abs(),
+        Input::Pb => x.max(0.0),
+    }
+}
+
+pub fn output_membership(set: Output, y: f64) -> f64 {
+    let tri = |a: f64, b: f64, c: f64| {
+        if y <= a || y >= c {
+            0.0
+        } else if y <= b {
+            (y - a) / (b - a)
+        } else {
+            (c - y) / (c - b)
+        }
+    };
+    match set {
+        Output::Ps => tri(-0.5, 0.0, 0.5),
+        Output::Pm => tri(0.0, 0.5, 1.0),
+        Output::Pb => tri(0.5, 1.0, 1.5),
+    }
+}
+
+fn peak(set: Output) -> f64 {
+    match set {
+        Output::Ps => 0.0,
+        Output::Pm => 0.5,
+        Output::Pb => 1.0,
+    }
+}
+
+/// Points of the output universe [0, 1] for the centroid.
+const CENTROID_POINTS: usize = 201;
+
+/// (zeta_m, gamma_m, eta_m) in [0, 1] for normalised error `e` and error rate `de`.
+pub fn infer(e: f64, de: f64, method: Defuzzification) -> [f64; 3] {
+    let sets = [Input::Nb, Input::Zo, Input::Pb];
+    // strengths[output index][set] = max over rules firing that set for that output.
+    let mut strength = [[0.0f64; 3]; 3];
+    for (i, &de_set) in sets.iter().enumerate() {
+        for (j, &e_set) in sets.iter().enumerate() {
+            let w = input_membership(de_set, de).min(input_membership(e_set, e));
+            let (z, g, n) = RULES[i][j];
+            for (k, out) in [z, g, n].into_iter().enumerate() {
+                let slot = out as usize;
+                strength[k][slot] = strength[k][slot].max(w);
+            }
+        }
+    }
+    let outs = [Output::Ps, Output::Pm, Output::Pb];
+    let mut result = [0.0; 3];
+    for k in 0..3 {
+        result[k] = match method {
+            Defuzzification::WeightedAverage => {
+                let total: f64 = strength[k].iter().sum();
+                let weighted: f64 = outs.iter().map(|&o| strength[k][o as usize] * peak(o)).sum();
+                if total > 0.0 { weighted / total } else { 0.0 }
+            }
+            Defuzzification::Centroid => {
+                let (mut num, mut den) = (0.0, 0.0);
+                for p in 0..CENTROID_POINTS {
+                    let y = p as f64 / (CENTROID_POINTS - 1) as f64;
+                    let mu = outs.iter().map(|&o| output_membership(o, y).min(strength[k][o as usize])).fold(0.0, f64::max);
+                    num += mu * y;
+                    den += mu;
+                }
+                if den > 0.0 { num / den } else { 0.0 }
+            }
+        };
+    }
+    result
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rule_table_is_table_2() {
+        // Spot-check every distinct cell against the paper's text.
+        assert_eq!(RULES[0][0], (B, S, M)); // de NB, e NB: PB/PS/PM
+        assert_eq!(RULES[0][1], (B, S, S)); // de NB, e ZO: PB/PS/PS
+        assert_eq!(RULES[1][0], (M, M, B)); // de ZO, e NB: PM/PM/PB
+        assert_eq!(RULES[1][1], (S, B, M)); // de ZO, e ZO: PS/PB/PM
+        assert_eq!(RULES[1][2], (M, M, B)); // de ZO, e PB: PM/PM/PB
+        assert_eq!(RULES[2][2], (B, S, M)); // de PB, e PB: PB/PS/PM
+        assert_eq!(RULES[2][0], (B, S, S));
+    }
+
+    #[test]
+    fn memberships_partition_the_inputs() {
+        for i in -20..=20 {
+            let x = i as f64 / 10.0;
+            let sum: f64 = [Input::Nb, Input::Zo, Input::Pb].iter().map(|&s| input_membership(s, x)).sum();
+            assert!((sum - 1.0).abs() < 1e-12, "at {x}");
+        }
+        assert_eq!(input_membership(Input::Nb, -0.25), 0.25);
+        assert_eq!(input_membership(Input::Zo, -0.25), 0.75);
+        assert_eq!(output_membership(Output::Pm, 0.75), 0.5);
+        assert_eq!(output_membership(Output::Ps, 0.25), 0.5);
+    }
+
+    #[test]
+    fn inference_at_hand_computed_points() {
+        // e = 0, de = 0: only rule (ZO, ZO) fires, fully: zeta PS, gamma PB, eta PM.
+        let w = infer(0.0, 0.0, Defuzzification::WeightedAverage);
+        assert_eq!(w, [0.0, 1.0, 0.5]);
+        let c = infer(0.0, 0.0, Defuzzification::Centroid);
+        // Centroid of PS on [0, 1] is 1/6, of PM 1/2, of PB 5/6 (triangles cut at the universe).
+        assert!((c[0] - 1.0 / 6.0).abs() < 2e-3, "{c:?}");
+        assert!((c[1] - 5.0 / 6.0).abs() < 2e-3, "{c:?}");
+        assert!((c[2] - 0.5).abs() < 1e-9, "{c:?}");
+        // e = 0.5, de = 0: rules (ZO,ZO) and (ZO,PB) fire at 0.5 each.
+        // zeta: PS 0.5, PM 0.5 -> weighted (0*0.5 + 0.5*0.5) / 1 = 0.25.
+        // gamma: PB 0.5, PM 0.5 -> 0.75. eta: PM 0.5, PB 0.5 -> 0.75.
+        let w = infer(0.5, 0.0, Defuzzification::WeightedAverage);
+        assert!((w[0] - 0.25).abs() < 1e-12 && (w[1] - 0.75).abs() < 1e-12 && (w[2] - 0.75).abs() < 1e-12, "{w:?}");
+        // e = -1, de = -1: only (NB, NB): PB/PS/PM.
+        assert_eq!(infer(-1.0, -1.0, Defuzzification::WeightedAverage), [1.0, 0.0, 0.5]);
+        // Saturation beyond the universe.
+        assert_eq!(infer(-7.0, -3.0, Defuzzification::WeightedAverage), [1.0, 0.0, 0.5]);
+    }
+}

@@ -1,0 +1,254 @@
+//! The learning controller across trials: the inner loop plus the learned feed-forward of each
+//! channel, the trial's error record, and the update between trials.
+
+use crate::fuzzy::Defuzzification;
+use crate::ilc::{self, ChannelLaw};
+use crate::inner_loop::{self, CommandFilter, InnerLoopConfig, StepOutput};
+use crate::trajectory::Trajectory;
+use crate::Measurement;
+use nalgebra::Vector3;
+use quadrotor::dynamics::State;
+
+/// Channel order of eq 18's vectors.
+pub const CHANNELS: [&str; 6] = ["x", "y", "z", "psi", "theta", "phi"];
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Scheme {
+    /// Backstepping alone: nothing is learned.
+    Backstepping,
+    /// Eq 18 with fixed gains.
+    PidIlc,
+    /// Eq 18 with the gains tuned by Table 2.
+    FuzzyPidIlc,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct LearningConfig {
+    pub scheme: Scheme,
+    /// Base learning rate per channel: (zeta0, gamma0, eta0) = rate * (k1 k2 + 1, k1 + k2, 1).
+    pub base_rate: [f64; 6],
+    /// Largest fuzzy increment, as a rate on the same structure.
+    pub fuzzy_rate: [f64; 6],
+    /// Anticipation per channel [steps].
+    pub shift: [usize; 6],
+    /// Zero-phase Q-filter cutoff [Hz]; None = no filter.
+    pub q_filter_hz: Option<f64>,
+    pub defuzzification: Defuzzification,
+    /// Start each trial in the attitude and body rates that the learned input demands at t = 0
+    /// (position and velocity always start on the reference).
+    pub learned_initial_trim: bool,
+}
+
+impl Default for LearningConfig {
+    fn default() -> Self {
+        LearningConfig {
+            scheme: Scheme::FuzzyPidIlc,
+            base_rate: [0.5; 6],
+            fuzzy_rate: [0.4; 6],
+            shift: [1; 6],
+            q_filter_hz: Some(5.0),
+            defuzzification: Defuzzification::Centroid,
+            learned_initial_trim: true,
+        }
+    }
+}
+
+/// Max |e| and RMS e per channel over one trial.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrialMetrics {
+    pub trial: u32,
+    pub max_abs: [f64; 6],
+    /// When each channel's max |e| occurred [s].
+    pub max_at: [f64; 6],
+    pub rms: [f64; 6],
+}
+
+impl TrialMetrics {
+    pub fn max_position_error(&self) -> f64 {
+        self.max_abs[0].max(self.max_abs[1]).max(self.max_abs[2])
+    }
+}
+
+pub struct LearningController {
+    pub inner: InnerLoopConfig,
+    pub learning: LearningConfig,
+    pub trajectory: Trajectory,
+    step_s: f64,
+    steps: usize,
+    /// Learned feed-forward u_k per channel, one value per control step.
+    learned: [Vec<f64>; 6],
+    /// This trial's errors per channel, one per step plus the final sample.
+    errors: [Vec<f64>; 6],
+    filters: [CommandFilter; 2],
+    trial: u32,
+}
+
+impl LearningController {
+    /// `steps` control steps of `step_ns` nanoseconds make one trial.
+    pub fn new(inner: InnerLoopConfig, learning: LearningConfig, trajectory: Trajectory, step_ns: u64, steps: usize) -> Self {
+        let zeros = || vec![0.0; steps];
+        LearningController {
+            inner,
+            learning,
+            trajectory,
+            step_s: step_ns as f64 * 1e-9,
+            steps,
+            learned: std::array::from_fn(|_| zeros()),
+            errors: std::array::from_fn(|_| Vec::with_capacity(steps + 1)),
+            filters: [CommandFilter::default(); 2],
+            trial: 0,
+        }
+    }
+
+    pub fn trial(&self) -> u32 {
+        self.trial
+    }
+
+    pub fn learned(&self) -> &[Vec<f64>; 6] {
+        &self.learned
+    }
+
+    /// This trial's errors so far (x, y, z, psi, theta, phi).
+    pub fn errors(&self) -> &[Vec<f64>; 6] {
+        &self.errors
+    }
+
+    fn time(&self, step: usize) -> f64 {
+        step as f64 * self.step_s
+    }
+
+    /// The learned input at `step`; the final sample (step = steps) sees the last step's input,
+    /// as the plant did.
+    fn feedforward(&self, step: usize) -> [f64; 6] {
+        let j = step.min(self.steps.saturating_sub(1));
+        std::array::from_fn(|c| self.learned[c].get(j).copied().unwrap_or(0.0))
+    }
+
+    /// Roll and pitch that make the thrust point along the acceleration the loop demands at
+    /// `step` when it is exactly on the reference (feedback zero, learned input only).
+    fn trim_attitude(&self, step: usize) -> [f64; 3] {
+        let r = self.trajectory.sample(self.time(step));
+        let u = self.feedforward(step);
+        let model = &self.inner.nominal;
+        let a = Vector3::new(r.acceleration[0] + u[0], r.acceleration[1] + u[1], r.acceleration[2] + u[2]);
+        let f = inner_loop::thrust_force(model.mass, model.gravity, &a, self.inner.max_tilt);
+        let (phi, theta) = inner_loop::attitude_for_force(&f, r.yaw[0]);
+        [phi, theta, r.yaw[0]]
+    }
+
+    /// The plant state the coming trial starts from (eq 20: the same position and velocity every
+    /// trial; with `learned_initial_trim`, the attitude and rates the learned input demands).
+    pub fn initial_state(&self) -> State {
+        let r = self.trajectory.sample(0.0);
+        let model = &self.inner.nominal;
+        let mut s = State {
+            position: r.position,
+            velocity: r.velocity,
+            attitude: [0.0, 0.0, r.yaw[0]],
+            body_rates: [0.0; 3],
+            rotor_speed: [model.hover_rotor_speed(); 4],
+        };
+        if self.learning.learned_initial_trim {
+            let a0 = self.trim_attitude(0);
+            let a1 = self.trim_attitude(1);
+            let rates = Vector3::new(
+                (a1[0] - a0[0]) / self.step_s,
+                (a1[1] - a0[1]) / self.step_s,
+                (a1[2] - a0[2]) / self.step_s,
+            );
+            let body = inner_loop::body_rate_matrix(a0[0], a0[1]) * rates;
+            s.attitude = a0;
+            s.body_rates = [body.x, body.y, body.z];
+        }
+        s
+    }
+
+    /// Resets the per-trial state; call before the first step of every trial.
+    pub fn begin_trial(&mut self, initial: &State) {
+        for e in &mut self.errors {
+            e.clear();
+        }
+        let rates = inner_loop::euler_rate_matrix(initial.attitude[0], initial.attitude[1]) * Vector3::from(initial.body_rates);
+        self.filters = [
+            CommandFilter { value: initial.attitude[0], rate: rates.x },
+            CommandFilter { value: initial.attitude[1], rate: rates.y },
+        ];
+    }
+
+    fn evaluate(&self, step: usize, m: &Measurement) -> StepOutput {
+        let r = self.trajectory.sample(self.time(step));
+        inner_loop::control(&self.inner, &r, &self.feedforward(step), &self.filters, m)
+    }
+
+    fn record(&mut self, step: usize, m: &Measurement, out: &StepOutput) {
+        let r = self.trajectory.sample(self.time(step));
+        let e = [
+            r.position[0] - m.position[0],
+            r.position[1] - m.position[1],
+            r.position[2] - m.position[2],
+            r.yaw[0] - m.attitude[2],
+            out.attitude_command[1] - m.attitude[1],
+            out.attitude_command[0] - m.attitude[0],
+        ];
+        for (c, v) in e.into_iter().enumerate() {
+            self.errors[c].push(v);
+        }
+    }
+
+    /// One control step: measurement at step `step` in, rotor speed commands out.
+    pub fn step(&mut self, step: usize, m: &Measurement) -> StepOutput {
+        let out = self.evaluate(step, m);
+        self.record(step, m, &out);
+        let bw = self.inner.command_filter_bandwidth;
+        self.filters[0].advance(bw, out.attitude_command[0], self.step_s);
+        self.filters[1].advance(bw, out.attitude_command[1], self.step_s);
+        out
+    }
+
+    /// Ends the trial with the measurement after the last step, learns, and returns the metrics.
+    pub fn end_trial(&mut self, last: &Measurement) -> TrialMetrics {
+        let out = self.evaluate(self.steps, last);
+        self.record(self.steps, last, &out);
+        let metrics = self.metrics();
+        self.learn();
+        self.trial += 1;
+        metrics
+    }
+
+    fn metrics(&self) -> TrialMetrics {
+        let peak = |c: usize| {
+            self.errors[c].iter().enumerate().fold((0, 0.0f64), |(i, m), (j, v)| if v.abs() > m { (j, v.abs()) } else { (i, m) })
+        };
+        let max_abs = std::array::from_fn(|c| peak(c).1);
+        let max_at = std::array::from_fn(|c| self.time(peak(c).0));
+        let rms = std::array::from_fn(|c| {
+            let e = &self.errors[c];
+            (e.iter().map(|v| v * v).sum::<f64>() / e.len().max(1) as f64).sqrt()
+        });
+        TrialMetrics { trial: self.trial, max_abs, max_at, rms }
+    }
+
+    fn learn(&mut self) {
+        let fuzzy = match self.learning.scheme {
+            Scheme::Backstepping => return,
+            Scheme::PidIlc => None,
+            Scheme::FuzzyPidIlc => Some(self.learning.defuzzification),
+        };
+        if self.errors[0].len() != self.steps + 1 {
+            return; // an incomplete trial teaches nothing
+        }
+        for c in 0..6 {
+            let law = ChannelLaw::scaled(
+                self.inner.gains[c],
+                self.learning.base_rate[c],
+                if fuzzy.is_some() { self.learning.fuzzy_rate[c] } else { 0.0 },
+                self.learning.shift[c],
+            );
+            let next = ilc::update(&self.learned[c], &self.errors[c], self.step_s, &law, fuzzy);
+            self.learned[c] = match self.learning.q_filter_hz {
+                Some(hz) => ilc::zero_phase_lowpass(&next, hz, self.step_s),
+                None => next,
+            };
+        }
+    }
+}

@@ -1,0 +1,140 @@
+//! Reference trajectories with analytic derivatives (position to jerk) and the desired yaw.
+
+use serde::{Deserialize, Serialize};
+
+/// Desired position and its derivatives at one instant, world frame, z up.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Reference {
+    pub position: [f64; 3],
+    pub velocity: [f64; 3],
+    pub acceleration: [f64; 3],
+    pub jerk: [f64; 3],
+    /// psi_d and its first two derivatives
+    pub yaw: [f64; 3],
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Path {
+    /// The paper's helix P_d = [a t cos(w t), a t sin(w t), c t] (paper: a = w = 1/2, c = 1/10).
+    Helix { radius_rate: f64, angular_rate: f64, climb_rate: f64 },
+    /// Hold a point.
+    Hover { position: [f64; 3] },
+    /// Circle of `radius` around `centre` at height centre[2], starting at angle 0.
+    Circle { centre: [f64; 3], radius: f64, angular_rate: f64 },
+    /// Figure-8 (lemniscate of Gerono): x = a sin(w t), y = b sin(2 w t) / 2, at height `height`.
+    Figure8 { amplitude_x: f64, amplitude_y: f64, angular_rate: f64, height: f64 },
+    /// Jump from `from` to `to` at `time`.
+    Step { from: [f64; 3], to: [f64; 3], time: f64 },
+}
+
+impl Path {
+    pub fn paper_helix() -> Path {
+        Path::Helix { radius_rate: 0.5, angular_rate: 0.5, climb_rate: 0.1 }
+    }
+}
+
+/// A path plus the desired yaw psi_d(t) = yaw + yaw_rate t.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Trajectory {
+    pub path: Path,
+    #[serde(default)]
+    pub yaw: f64,
+    #[serde(default)]
+    pub yaw_rate: f64,
+}
+
+impl Trajectory {
+    pub fn paper() -> Trajectory {
+        Trajectory { path: Path::paper_helix(), yaw: 0.0, yaw_rate: 0.0 }
+    }
+
+    pub fn sample(&self, t: f64) -> Reference {
+        let mut r = match self.path {
+            Path::Helix { radius_rate: a, angular_rate: w, climb_rate: c } => {
+                let (s, co) = (w * t).sin_cos();
+                Reference {
+                    position: [a * t * co, a * t * s, c * t],
+                    velocity: [a * co - a * w * t * s, a * s + a * w * t * co, c],
+                    acceleration: [-2.0 * a * w * s - a * w * w * t * co, 2.0 * a * w * co - a * w * w * t * s, 0.0],
+                    jerk: [
+                        -3.0 * a * w * w * co + a * w * w * w * t * s,
+                        -3.0 * a * w * w * s - a * w * w * w * t * co,
+                        0.0,
+                    ],
+                    yaw: [0.0; 3],
+                }
+            }
+            Path::Hover { position } => Reference { position, ..Reference::default() },
+            Path::Circle { centre, radius: r, angular_rate: w } => {
+                let (s, co) = (w * t).sin_cos();
+                Reference {
+                    position: [centre[0] + r * co, centre[1] + r * s, centre[2]],
+                    velocity: [-r * w * s, r * w * co, 0.0],
+                    acceleration: [-r * w * w * co, -r * w * w * s, 0.0],
+                    jerk: [r * w * w * w * s, -r * w * w * w * co, 0.0],
+                    yaw: [0.0; 3],
+                }
+            }
+            Path::Figure8 { amplitude_x: a, amplitude_y: b, angular_rate: w, height } => {
+                let (s1, c1) = (w * t).sin_cos();
+                let (s2, c2) = (2.0 * w * t).sin_cos();
+                Reference {
+                    position: [a * s1, b * s2 / 2.0, height],
+                    velocity: [a * w * c1, b * w * c2, 0.0],
+                    acceleration: [-a * w * w * s1, -2.0 * b * w * w * s2, 0.0],
+                    jerk: [-a * w * w * w * c1, -4.0 * b * w * w * w * c2, 0.0],
+                    yaw: [0.0; 3],
+                }
+            }
+            Path::Step { from, to, time } => Reference { position: if t < time { from } else { to }, ..Reference::default() },
+        };
+        r.yaw = [self.yaw + self.yaw_rate * t, self.yaw_rate, 0.0];
+        r
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Central differences of the sampled path agree with the analytic derivatives.
+    fn check_derivatives(traj: &Trajectory) {
+        let h = 1e-5;
+        for &t in &[0.0, 0.7, 3.1, 12.0, 44.9] {
+            let (a, b, c) = (traj.sample(t - h), traj.sample(t), traj.sample(t + h));
+            for i in 0..3 {
+                let num_v = (c.position[i] - a.position[i]) / (2.0 * h);
+                let num_a = (c.velocity[i] - a.velocity[i]) / (2.0 * h);
+                let num_j = (c.acceleration[i] - a.acceleration[i]) / (2.0 * h);
+                assert!((num_v - b.velocity[i]).abs() < 1e-6, "{traj:?} v{i} at {t}");
+                assert!((num_a - b.acceleration[i]).abs() < 1e-6, "{traj:?} a{i} at {t}");
+                assert!((num_j - b.jerk[i]).abs() < 1e-6, "{traj:?} j{i} at {t}");
+            }
+        }
+    }
+
+    #[test]
+    fn analytic_derivatives_are_right() {
+        check_derivatives(&Trajectory::paper());
+        check_derivatives(&Trajectory {
+            path: Path::Circle { centre: [1.0, 2.0, 3.0], radius: 2.0, angular_rate: 0.7 },
+            yaw: 0.0,
+            yaw_rate: 0.0,
+        });
+        check_derivatives(&Trajectory {
+            path: Path::Figure8 { amplitude_x: 2.0, amplitude_y: 1.0, angular_rate: 0.4, height: 1.0 },
+            yaw: 0.3,
+            yaw_rate: 0.1,
+        });
+    }
+
+    #[test]
+    fn paper_helix_matches_the_paper_formula() {
+        let r = Trajectory::paper().sample(10.0);
+        assert!((r.position[0] - 5.0 * 5.0f64.cos()).abs() < 1e-12);
+        assert!((r.position[1] - 5.0 * 5.0f64.sin()).abs() < 1e-12);
+        assert!((r.position[2] - 1.0).abs() < 1e-12);
+    }
+}
