@@ -166,8 +166,11 @@ mod tests {
         let fast: Vec<f64> = (0..5000).map(|j| (2.0 * std::f64::consts::PI * 100.0 * j as f64 * h).sin()).collect();
         let ys = zero_phase_lowpass(&slow, 5.0, h);
         let yf = zero_phase_lowpass(&fast, 5.0, h);
-        let err = slow.iter().zip(&ys).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-        assert!(err < 1e-5, "slow signal changed by {err}");
+        let err = |r: std::ops::Range<usize>| r.map(|j| (slow[j] - ys[j]).abs()).fold(0.0, f64::max);
+        // Inside: only the (w / wc)^4 attenuation, ~1e-7. At the edges the odd reflection keeps
+        // value and slope, so only the curvature leaks.
+        assert!(err(500..4500) < 1e-6, "slow signal changed by {}", err(500..4500));
+        assert!(err(0..5000) < 1e-4, "slow signal changed at the edges by {}", err(0..5000));
         assert!(yf[500..4500].iter().all(|v| v.abs() < 1e-3));
     }
 }

@@ -127,9 +127,9 @@ pub struct InnerLoopConfig {
 impl Default for InnerLoopConfig {
     fn default() -> Self {
         InnerLoopConfig {
-            gains: [[2.0, 2.0], [2.0, 2.0], [2.0, 2.0], [8.0, 8.0], [20.0, 20.0], [20.0, 20.0]],
+            gains: [[2.0, 2.0], [2.0, 2.0], [2.0, 2.0], [8.0, 8.0], [60.0, 60.0], [60.0, 60.0]],
             max_tilt: 45f64.to_radians(),
-            command_filter_bandwidth: 40.0,
+            command_filter_bandwidth: 200.0,
             nominal: Params::default(),
         }
     }

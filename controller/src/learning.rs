@@ -43,10 +43,12 @@ impl Default for LearningConfig {
     fn default() -> Self {
         LearningConfig {
             scheme: Scheme::FuzzyPidIlc,
-            base_rate: [0.5; 6],
-            fuzzy_rate: [0.4; 6],
+            // theta and phi do not learn by default: their learned input fights the x and y
+            // channels' through the same tilt (docs/MODEL.md, "Learning").
+            base_rate: [0.6, 0.6, 0.6, 0.6, 0.0, 0.0],
+            fuzzy_rate: [0.4, 0.4, 0.4, 0.4, 0.0, 0.0],
             shift: [1; 6],
-            q_filter_hz: Some(5.0),
+            q_filter_hz: Some(20.0),
             defuzzification: Defuzzification::Centroid,
             learned_initial_trim: true,
         }

@@ -1,70 +1,159 @@
-//! Runs the paper's scenario in one process and prints the per-iteration error table.
-//! `paper-loop [ITERATIONS] [backstepping|pid-ilc|fuzzy-pid-ilc]`
+//! Runs the paper's scenario in one process (45 s helix, 1 ms step, the paper's wind) and prints
+//! the per-iteration error table.
+//!
+//! paper-loop [--iterations N] [--scheme backstepping|pid-ilc|fuzzy-pid-ilc] [--results FILE]
+//!
+//! With --results it runs all three schemes and writes the comparison as Markdown to FILE
+//! (this is how docs/RESULTS.md is made).
 
-use quadhil_controller::closed_loop::{run_trial, Plant, Wind};
-use quadhil_controller::inner_loop::InnerLoopConfig;
-use quadhil_controller::learning::{LearningConfig, LearningController, Scheme, CHANNELS};
-use quadhil_controller::trajectory::Trajectory;
-use quadrotor::dynamics::Params;
+use quadhil_controller::closed_loop::Session;
+use quadhil_controller::learning::{Scheme, TrialMetrics, CHANNELS};
+use std::fmt::Write;
 use std::process::ExitCode;
+use std::time::Instant;
+
+const USAGE: &str = "usage: paper-loop [--iterations N] [--scheme backstepping|pid-ilc|fuzzy-pid-ilc] [--results FILE]";
+
+struct Args {
+    iterations: u32,
+    scheme: Scheme,
+    results: Option<String>,
+}
+
+fn parse_scheme(s: &str) -> Result<Scheme, String> {
+    match s {
+        "backstepping" => Ok(Scheme::Backstepping),
+        "pid-ilc" => Ok(Scheme::PidIlc),
+        "fuzzy-pid-ilc" => Ok(Scheme::FuzzyPidIlc),
+        other => Err(format!("unknown scheme {other:?}: backstepping, pid-ilc or fuzzy-pid-ilc")),
+    }
+}
+
+fn parse() -> Result<Args, String> {
+    let mut args = Args { iterations: 10, scheme: Scheme::FuzzyPidIlc, results: None };
+    let mut it = std::env::args().skip(1);
+    while let Some(a) = it.next() {
+        let mut value = || it.next().ok_or_else(|| format!("{a} needs a value"));
+        match a.as_str() {
+            "--iterations" => {
+                let v = value()?;
+                args.iterations = v.parse().ok().filter(|&n| n > 0).ok_or(format!("--iterations {v}: want an integer > 0"))?;
+            }
+            "--scheme" => args.scheme = parse_scheme(&value()?)?,
+            "--results" => args.results = Some(value()?),
+            "-h" | "--help" => return Err(String::new()),
+            other => return Err(format!("unknown argument {other:?}")),
+        }
+    }
+    Ok(args)
+}
+
+fn name(s: Scheme) -> &'static str {
+    match s {
+        Scheme::Backstepping => "backstepping",
+        Scheme::PidIlc => "pid-ilc",
+        Scheme::FuzzyPidIlc => "fuzzy-pid-ilc",
+    }
+}
+
+fn print_row(m: &TrialMetrics) {
+    let cols: Vec<String> = (0..6).map(|c| format!("{:>11.3e} {:>11.3e}", m.max_abs[c], m.rms[c])).collect();
+    println!("{:>4} {}", m.trial, cols.join(" "));
+}
+
+fn run(scheme: Scheme, iterations: u32, echo: bool) -> (Vec<TrialMetrics>, f64) {
+    let mut session = Session::paper(scheme);
+    let start = Instant::now();
+    let mut out = Vec::new();
+    for _ in 0..iterations {
+        let m = session.trial();
+        if echo {
+            print_row(&m);
+        }
+        out.push(m);
+    }
+    (out, start.elapsed().as_secs_f64())
+}
+
+fn first_below(ms: &[TrialMetrics], bound: f64) -> String {
+    ms.iter().find(|m| m.max_position_error() < bound).map_or("not reached".into(), |m| m.trial.to_string())
+}
+
+fn markdown(runs: &[(Scheme, Vec<TrialMetrics>, f64)]) -> String {
+    let mut md = String::new();
+    let _ = writeln!(md, "# Results: the paper's scenario, in process\n");
+    let _ = writeln!(md, "45 s helix P_d = [t/2 cos(t/2), t/2 sin(t/2), t/10], psi_d = 0, 1 ms step, the paper's wind");
+    let _ = writeln!(md, "d_f = [0.1 sin(0.1 pi t), 0.15 cos(0.1 pi t), 0.12 cos(0.1 pi t)] N, Table 1 vehicle with the");
+    let _ = writeln!(md, "coefficients of docs/MODEL.md, default controller settings. Errors in metres (x, y, z) and");
+    let _ = writeln!(md, "radians (psi, theta, phi); theta and phi errors are against the attitude the position loop");
+    let _ = writeln!(md, "commands. Iteration 0 is backstepping alone (nothing learned yet).\n");
+    let _ = writeln!(md, "Made by `cargo run --release -p quadhil-controller --bin paper-loop -- --results docs/RESULTS.md`.\n");
+    let _ = writeln!(md, "## Summary\n");
+    let _ = writeln!(md, "| scheme | iterations | max position error at 0 | first below 1 mm | below 0.1 mm | below 10 um | best | last | wall time per trial |");
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|");
+    for (s, ms, secs) in runs {
+        let best = ms.iter().map(TrialMetrics::max_position_error).fold(f64::INFINITY, f64::min);
+        let last = ms.last().map_or(f64::NAN, TrialMetrics::max_position_error);
+        let _ = writeln!(
+            md,
+            "| {} | {} | {:.3e} m | {} | {} | {} | {:.3e} m | {:.3e} m | {:.2} s |",
+            name(*s),
+            ms.len(),
+            ms.first().map_or(f64::NAN, TrialMetrics::max_position_error),
+            first_below(ms, 1e-3),
+            first_below(ms, 1e-4),
+            first_below(ms, 1e-5),
+            best,
+            last,
+            secs / ms.len().max(1) as f64
+        );
+    }
+    for (s, ms, _) in runs {
+        let _ = writeln!(md, "\n## {}\n", name(*s));
+        let header: Vec<String> = CHANNELS.iter().map(|c| format!("max abs e_{c} | rms e_{c}")).collect();
+        let _ = writeln!(md, "| iter | {} |", header.join(" | "));
+        let _ = writeln!(md, "|---|{}", "---|".repeat(12));
+        for m in ms {
+            let cells: Vec<String> = (0..6).map(|c| format!("{:.3e} | {:.3e}", m.max_abs[c], m.rms[c])).collect();
+            let _ = writeln!(md, "| {} | {} |", m.trial, cells.join(" | "));
+        }
+    }
+    md
+}
 
 fn main() -> ExitCode {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let iterations: u32 = match args.first().map(|a| a.parse()) {
-        None => 10,
-        Some(Ok(n)) if n > 0 => n,
-        Some(_) => {
-            eprintln!("usage: paper-loop [ITERATIONS > 0] [backstepping|pid-ilc|fuzzy-pid-ilc]");
+    let args = match parse() {
+        Ok(a) => a,
+        Err(e) if e.is_empty() => {
+            println!("{USAGE}");
+            return ExitCode::SUCCESS;
+        }
+        Err(e) => {
+            eprintln!("paper-loop: {e}\n{USAGE}");
             return ExitCode::from(2);
         }
     };
-    let scheme = match args.get(1).map(String::as_str) {
-        None | Some("fuzzy-pid-ilc") => Scheme::FuzzyPidIlc,
-        Some("pid-ilc") => Scheme::PidIlc,
-        Some("backstepping") => Scheme::Backstepping,
-        Some(other) => {
-            eprintln!("unknown scheme {other:?}: backstepping, pid-ilc or fuzzy-pid-ilc");
-            return ExitCode::from(2);
+    let header: Vec<String> = CHANNELS.iter().map(|c| format!("{:>11} {:>11}", format!("max|e_{c}|"), format!("rms e_{c}"))).collect();
+    let Some(path) = args.results else {
+        println!("{} over {} iterations", name(args.scheme), args.iterations);
+        println!("{:>4} {}", "iter", header.join(" "));
+        run(args.scheme, args.iterations, true);
+        return ExitCode::SUCCESS;
+    };
+    let mut runs = Vec::new();
+    for (scheme, n) in [(Scheme::Backstepping, 1), (Scheme::PidIlc, args.iterations), (Scheme::FuzzyPidIlc, args.iterations)] {
+        eprintln!("running {} for {n} iterations", name(scheme));
+        let (ms, secs) = run(scheme, n, false);
+        runs.push((scheme, ms, secs));
+    }
+    match std::fs::write(&path, markdown(&runs)) {
+        Ok(()) => {
+            println!("wrote {path}");
+            ExitCode::SUCCESS
         }
-    };
-    let step_ns = 1_000_000;
-    let steps = 45_000;
-    let mut learning = LearningConfig { scheme, ..LearningConfig::default() };
-    let list = |name: &str| -> Option<Vec<f64>> {
-        std::env::var(name).ok().map(|v| v.split(',').filter_map(|x| x.parse().ok()).collect())
-    };
-    if let Some(v) = list("QUADHIL_BASE") { learning.base_rate.copy_from_slice(&v); }
-    if let Some(v) = list("QUADHIL_FUZZY") { learning.fuzzy_rate.copy_from_slice(&v); }
-    if let Some(v) = list("QUADHIL_SHIFT") { for (d, s) in learning.shift.iter_mut().zip(v) { *d = s as usize; } }
-    if let Some(v) = list("QUADHIL_Q") { learning.q_filter_hz = v.first().copied().filter(|&x| x > 0.0); }
-    let mut inner = InnerLoopConfig::default();
-    if let Some(v) = list("QUADHIL_BW") { inner.command_filter_bandwidth = v[0]; }
-    if let Some(v) = list("QUADHIL_KATT") { inner.gains[4] = [v[0], v[0]]; inner.gains[5] = [v[0], v[0]]; }
-    if let Some(v) = list("QUADHIL_KPOS") { for c in 0..3 { inner.gains[c] = [v[0], v[0]]; } }
-    let mut controller = LearningController::new(
-        inner,
-        learning,
-        Trajectory::paper(),
-        step_ns,
-        steps,
-    );
-    let mut plant = Plant { params: Params::default(), internal_step: 1e-3, state: Default::default() };
-    println!("{:>4} {}", "iter", CHANNELS.map(|c| format!("{:>12} {:>12}", format!("max|e_{c}|"), format!("rms e_{c}"))).join(" "));
-    for _ in 0..iterations {
-        let m = run_trial(&mut controller, &mut plant, &Wind::Paper, step_ns, steps, |_, _, _| {});
-        let cols: Vec<String> = (0..6).map(|c| format!("{:>12.3e} {:>12.3e}", m.max_abs[c], m.rms[c])).collect();
-        println!("{:>4} {}", m.trial, cols.join(" "));
-        if std::env::var_os("QUADHIL_DEBUG").is_some() {
-            println!("     max at {:?}", m.max_at);
+        Err(e) => {
+            eprintln!("paper-loop: cannot write {path}: {e}");
+            ExitCode::FAILURE
         }
     }
-    if let Ok(path) = std::env::var("QUADHIL_DUMP") {
-        let e = controller.errors();
-        let u = controller.learned();
-        let rows: Vec<String> = (0..steps).step_by(5).map(|j| {
-            format!("{} {} {} {} {} {} {} {} {}", j as f64 * 1e-3, e[0][j], e[1][j], e[2][j], e[4][j], e[5][j], u[0][j], u[1][j], u[2][j])
-        }).collect();
-        let _ = std::fs::write(path, rows.join("\n"));
-    }
-    ExitCode::SUCCESS
 }
