@@ -59,7 +59,7 @@ pub fn update(u: &[f64], e: &[f64], h: f64, law: &ChannelLaw, fuzzy: Option<Defu
         .map(|(j, &uj)| {
             let s = (j + law.shift).min(last);
             let mut gains = law.base;
-            if let Some(method) = fuzzy {
+            if let Some(method) = fuzzy.filter(|_| law.fuzzy_max.iter().any(|&g| g != 0.0)) {
                 let inc = fuzzy::infer(norm(e[s], e_max), norm(de[s], de_max), method);
                 for i in 0..3 {
                     gains[i] += law.fuzzy_max[i] * inc[i];

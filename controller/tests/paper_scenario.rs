@@ -39,3 +39,16 @@ fn backstepping_alone_learns_nothing_and_repeats_exactly() {
     assert_eq!(ms[0].max_abs, ms[1].max_abs);
     assert_eq!(ms[0].rms, ms[1].rms);
 }
+
+/// The mechanism the defaults fix: with the wind, a trial that starts level (as eq 20 is usually
+/// read) has an acceleration error at t = 0 that no learned input can remove at once, since only a
+/// tilt produces lateral acceleration. The dde term of eq 18 pumps it up trial after trial.
+#[test]
+fn without_the_learned_initial_trim_the_scheme_diverges() {
+    let mut s = Session::paper(Scheme::FuzzyPidIlc);
+    s.controller.learning.learned_initial_trim = false;
+    let e = max_errors(&s.run(9));
+    eprintln!("no trim: {e:?}");
+    assert!(e[1] < e[0], "the first update still helps: {e:?}");
+    assert!(e[8] > 10.0 * e[1], "then the error grows: {e:?}");
+}

@@ -79,7 +79,7 @@ fn first_below(ms: &[TrialMetrics], bound: f64) -> String {
     ms.iter().find(|m| m.max_position_error() < bound).map_or("not reached".into(), |m| m.trial.to_string())
 }
 
-fn markdown(runs: &[(Scheme, Vec<TrialMetrics>, f64)]) -> String {
+fn markdown(runs: &[(Scheme, Vec<TrialMetrics>, f64)], iterations: u32) -> String {
     let mut md = String::new();
     let _ = writeln!(md, "# Results: the paper's scenario, in process\n");
     let _ = writeln!(md, "45 s helix P_d = [t/2 cos(t/2), t/2 sin(t/2), t/10], psi_d = 0, 1 ms step, the paper's wind");
@@ -87,7 +87,10 @@ fn markdown(runs: &[(Scheme, Vec<TrialMetrics>, f64)]) -> String {
     let _ = writeln!(md, "coefficients of docs/MODEL.md, default controller settings. Errors in metres (x, y, z) and");
     let _ = writeln!(md, "radians (psi, theta, phi); theta and phi errors are against the attitude the position loop");
     let _ = writeln!(md, "commands. Iteration 0 is backstepping alone (nothing learned yet).\n");
-    let _ = writeln!(md, "Made by `cargo run --release -p quadhil-controller --bin paper-loop -- --results docs/RESULTS.md`.\n");
+    let _ = writeln!(
+        md,
+        "Made by `cargo run --release -p quadhil-controller --bin paper-loop -- --iterations {iterations} --results docs/RESULTS.md`.\n"
+    );
     let _ = writeln!(md, "## Summary\n");
     let _ = writeln!(md, "| scheme | iterations | max position error at 0 | first below 1 mm | below 0.1 mm | below 10 um | best | last | wall time per trial |");
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|");
@@ -146,7 +149,7 @@ fn main() -> ExitCode {
         let (ms, secs) = run(scheme, n, false);
         runs.push((scheme, ms, secs));
     }
-    match std::fs::write(&path, markdown(&runs)) {
+    match std::fs::write(&path, markdown(&runs, args.iterations)) {
         Ok(()) => {
             println!("wrote {path}");
             ExitCode::SUCCESS

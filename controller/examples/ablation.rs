@@ -1,0 +1,26 @@
+//! Which remedy does what: runs the paper scenario with each of them switched off in turn.
+//! `cargo run --release -p quadhil-controller --example ablation -- [ITERATIONS]`
+
+use quadhil_controller::closed_loop::Session;
+use quadhil_controller::learning::Scheme;
+
+fn main() {
+    let iterations: u32 = std::env::args().nth(1).and_then(|a| a.parse().ok()).unwrap_or(20);
+    let variants: [(&str, fn(&mut Session)); 5] = [
+        ("all remedies (default)", |_| {}),
+        ("no initial trim", |s| s.controller.learning.learned_initial_trim = false),
+        ("no Q-filter", |s| s.controller.learning.q_filter_hz = None),
+        ("no anticipation shift", |s| s.controller.learning.shift = [0; 6]),
+        ("as printed: none of them", |s| {
+            s.controller.learning.learned_initial_trim = false;
+            s.controller.learning.q_filter_hz = None;
+            s.controller.learning.shift = [0; 6];
+        }),
+    ];
+    for (name, apply) in variants {
+        let mut s = Session::paper(Scheme::FuzzyPidIlc);
+        apply(&mut s);
+        let errs: Vec<String> = s.run(iterations).iter().map(|m| format!("{:.1e}", m.max_position_error())).collect();
+        println!("{name:>26}: {}", errs.join(" "));
+    }
+}
