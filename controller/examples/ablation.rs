@@ -4,9 +4,12 @@
 use quadhil_controller::closed_loop::Session;
 use quadhil_controller::learning::Scheme;
 
+/// A variant: its name and how it changes the default session.
+type Variant = (&'static str, fn(&mut Session));
+
 fn main() {
     let iterations: u32 = std::env::args().nth(1).and_then(|a| a.parse().ok()).unwrap_or(20);
-    let variants: [(&str, fn(&mut Session)); 5] = [
+    let variants: [Variant; 5] = [
         ("all remedies (default)", |_| {}),
         ("no initial trim", |s| s.controller.learning.learned_initial_trim = false),
         ("no Q-filter", |s| s.controller.learning.q_filter_hz = None),
