@@ -1,0 +1,325 @@
+//! Validation with locations, and the runtime pieces a scenario configures.
+
+use crate::spec::*;
+use quadhil_controller::closed_loop::{Plant, Session};
+use quadhil_controller::inner_loop::InnerLoopConfig;
+use quadhil_controller::learning::{LearningConfig, LearningController, Scheme};
+use quadhil_controller::trajectory::{Path, Trajectory};
+use quadrotor::fmi::Model;
+use quadrotor::model::Quadrotor;
+use quadrotor::variables::{self, Causality};
+use std::fmt;
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum ScenarioError {
+    Io { file: String, message: String },
+    /// Syntax, unknown key, wrong type or missing section.
+    Parse { file: String, line: usize, column: usize, message: String },
+    /// Parsed, but a value is not acceptable.
+    Invalid { file: String, line: Option<usize>, field: String, message: String },
+}
+
+impl fmt::Display for ScenarioError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ScenarioError::Io { file, message } => write!(f, "{file}: {message}"),
+            ScenarioError::Parse { file, line, column, message } => write!(f, "{file}:{line}:{column}: {message}"),
+            ScenarioError::Invalid { file, line: Some(line), field, message } => write!(f, "{file}:{line}: {field}: {message}"),
+            ScenarioError::Invalid { file, line: None, field, message } => write!(f, "{file}: {field}: {message}"),
+        }
+    }
+}
+
+impl std::error::Error for ScenarioError {}
+
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let column = before.rfind('\n').map_or(before.len(), |i| before.len() - i - 1) + 1;
+    (line, column)
+}
+
+/// The line where `field` ("section.key" or "section.sub.key") is written, if it is.
+fn locate(text: &str, field: &str) -> Option<usize> {
+    let parts: Vec<&str> = field.split('.').collect();
+    let (key, sections) = parts.split_last()?;
+    let header = format!("[{}]", sections.join("."));
+    let mut in_section = sections.is_empty();
+    let mut section_line = None;
+    for (i, raw) in text.lines().enumerate() {
+        let line = raw.trim();
+        if line.starts_with('[') {
+            in_section = line == header;
+            if in_section {
+                section_line = Some(i + 1);
+            }
+            continue;
+        }
+        let is_key = line.strip_prefix(key).is_some_and(|rest| rest.trim_start().starts_with('='));
+        if in_section && is_key {
+            return Some(i + 1);
+        }
+    }
+    section_line
+}
+
+/// "section.key" for a `key = value` line, from the nearest table header above it.
+fn field_at(text: &str, line: usize) -> Option<String> {
+    let lines: Vec<&str> = text.lines().collect();
+    let current = lines.get(line.checked_sub(1)?)?.trim();
+    let key = current.split_once('=')?.0.trim();
+    if key.is_empty() || key.starts_with('[') || key.starts_with('#') {
+        return None;
+    }
+    let section = lines[..line - 1]
+        .iter()
+        .rev()
+        .map(|l| l.trim())
+        .find(|l| l.starts_with('[') && l.ends_with(']'))
+        .map(|h| h.trim_matches(|c| c == '[' || c == ']').to_string());
+    Some(match section {
+        Some(s) => format!("{s}.{key}"),
+        None => key.to_string(),
+    })
+}
+
+impl ScenarioError {
+    pub(crate) fn parse(file: &str, text: &str, e: &toml::de::Error) -> ScenarioError {
+        let (mut line, mut column) = e.span().map_or((1, 1), |s| line_col(text, s.start));
+        let message = e.message().trim().to_string();
+        // toml points an unknown key at its table; point at the key itself.
+        if let Some(key) = message.strip_prefix("unknown field `").and_then(|m| m.split('`').next()) {
+            let found = text.lines().enumerate().skip(line.saturating_sub(1)).find(|(_, l)| {
+                l.trim_start().strip_prefix(key).is_some_and(|rest| rest.trim_start().starts_with('='))
+            });
+            if let Some((i, l)) = found {
+                line = i + 1;
+                column = l.len() - l.trim_start().len() + 1;
+            }
+        }
+        let message = match field_at(text, line) {
+            Some(field) if !message.contains(&field) => format!("{field}: {message}"),
+            _ => message,
+        };
+        ScenarioError::Parse { file: file.into(), line, column, message }
+    }
+
+    pub(crate) fn invalid(file: &str, text: &str, field: &str, message: String) -> ScenarioError {
+        ScenarioError::Invalid { file: file.into(), line: locate(text, field), field: field.into(), message }
+    }
+}
+
+type Check = Result<(), (String, String)>;
+
+fn fail(field: &str, message: impl Into<String>) -> Check {
+    Err((field.to_string(), message.into()))
+}
+
+fn finite(field: &str, values: &[f64]) -> Check {
+    match values.iter().find(|v| !v.is_finite()) {
+        Some(v) => fail(field, format!("{v} is not a finite number")),
+        None => Ok(()),
+    }
+}
+
+fn positive(field: &str, v: f64) -> Check {
+    finite(field, &[v])?;
+    if v > 0.0 { Ok(()) } else { fail(field, format!("must be > 0, got {v}")) }
+}
+
+impl Scenario {
+    pub(crate) fn validate(&self) -> Check {
+        if self.name.trim().is_empty() {
+            return fail("name", "must not be empty");
+        }
+        self.validate_trajectory()?;
+        finite("heading.psi", &[self.heading.psi])?;
+        finite("heading.psi_rate", &[self.heading.psi_rate])?;
+        let t = &self.timing;
+        positive("timing.duration", t.duration)?;
+        positive("timing.step", t.step)?;
+        let ns = t.step * 1e9;
+        if (ns - ns.round()).abs() > 1e-6 || ns.round() < 1.0 {
+            return fail("timing.step", format!("{} s is not a whole number of nanoseconds", t.step));
+        }
+        let ratio = t.duration / t.step;
+        if (ratio - ratio.round()).abs() > 1e-9 * ratio.max(1.0) {
+            return fail("timing.step", format!("{} s does not divide timing.duration = {} s", t.step, t.duration));
+        }
+        if let Disturbance::Constant { force } = &self.disturbance {
+            finite("disturbance.force", force)?;
+        }
+        self.plant_model()?;
+        self.validate_controller()?;
+        if self.learning.iterations == 0 {
+            return fail("learning.iterations", "must be at least 1");
+        }
+        if let Some(eps) = self.learning.epsilon {
+            positive("learning.epsilon", eps)?;
+        }
+        if self.transport.timeout_ms == 0 {
+            return fail("transport.timeout_ms", "must be > 0");
+        }
+        if self.output.decimation == 0 {
+            return fail("output.decimation", "must be at least 1");
+        }
+        Ok(())
+    }
+
+    fn validate_trajectory(&self) -> Check {
+        let (field, values): (&str, Vec<f64>) = match &self.trajectory {
+            Path::Helix { radius_rate, angular_rate, climb_rate } => ("trajectory", vec![*radius_rate, *angular_rate, *climb_rate]),
+            Path::Hover { position } => ("trajectory.position", position.to_vec()),
+            Path::Circle { centre, radius, angular_rate } => ("trajectory", [centre.as_slice(), &[*radius, *angular_rate]].concat()),
+            Path::Figure8 { amplitude_x, amplitude_y, angular_rate, height } => {
+                ("trajectory", vec![*amplitude_x, *amplitude_y, *angular_rate, *height])
+            }
+            Path::Step { from, to, time } => ("trajectory", [from.as_slice(), to.as_slice(), &[*time]].concat()),
+        };
+        finite(field, &values)
+    }
+
+    /// The FMU model with the overrides applied, which checks names, sizes and ranges with the
+    /// FMU's own rules.
+    pub(crate) fn plant_model(&self) -> Result<Quadrotor, (String, String)> {
+        let mut model = Quadrotor::default();
+        for (name, value) in &self.plant.0 {
+            let field = format!("plant.{name}");
+            let var = variables::by_name(name)
+                .filter(|v| v.causality == Causality::Parameter)
+                .ok_or_else(|| (field.clone(), format!("{name:?} is not a parameter of the quadrotor FMU")))?;
+            let values = value.values();
+            if values.len() != var.len {
+                return Err((field, format!("needs {} value(s), got {}", var.len, values.len())));
+            }
+            model.set_float64(var, &values).map_err(|e| (field.clone(), e))?;
+        }
+        Ok(model)
+    }
+
+    fn validate_controller(&self) -> Check {
+        let c = &self.controller;
+        let gains = [("controller.position_gains", c.position_gains), ("controller.attitude_gains", c.attitude_gains), ("controller.yaw_gains", c.yaw_gains)];
+        for (field, g) in gains {
+            if let Some(g) = g {
+                positive(field, g[0])?;
+                positive(field, g[1])?;
+            }
+        }
+        if let Some(t) = c.max_tilt_deg {
+            positive("controller.max_tilt_deg", t)?;
+            if t >= 85.0 {
+                return fail("controller.max_tilt_deg", format!("must be below 85 degrees, got {t}"));
+            }
+        }
+        if let Some(w) = c.command_filter {
+            positive("controller.command_filter", w)?;
+        }
+        for (field, rates) in [("controller.base_rate", c.base_rate), ("controller.fuzzy_rate", c.fuzzy_rate)] {
+            if let Some(r) = rates {
+                finite(field, &r)?;
+                if let Some(bad) = r.iter().find(|&&x| !(0.0..2.0).contains(&x)) {
+                    return fail(field, format!("rates must be in [0, 2) (eq 19), got {bad}"));
+                }
+            }
+        }
+        if let (Some(b), Some(f)) = (c.base_rate, c.fuzzy_rate) {
+            if let Some(i) = (0..6).find(|&i| b[i] + f[i] >= 2.0) {
+                return fail("controller.fuzzy_rate", format!("base + fuzzy rate of channel {i} reaches {} >= 2 (eq 19)", b[i] + f[i]));
+            }
+        }
+        if let Some(q) = c.q_filter_hz {
+            finite("controller.q_filter_hz", &[q])?;
+            if q < 0.0 {
+                return fail("controller.q_filter_hz", "must be >= 0 (0 switches the filter off)");
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The runtime pieces of a scenario.
+#[derive(Clone, Debug)]
+pub struct Setup {
+    pub scenario: Scenario,
+    pub steps: usize,
+    pub step_ns: u64,
+    pub plant: Quadrotor,
+    pub inner: InnerLoopConfig,
+    pub learning: LearningConfig,
+    pub trajectory: Trajectory,
+}
+
+impl Setup {
+    /// For a scenario that passed `Scenario::parse` (which runs the same checks).
+    pub fn new(scenario: &Scenario) -> Result<Setup, (String, String)> {
+        scenario.validate()?;
+        let plant = scenario.plant_model()?;
+        let c = &scenario.controller;
+        let mut inner = InnerLoopConfig { nominal: plant.params, ..InnerLoopConfig::default() };
+        if let Some(g) = c.position_gains {
+            inner.gains[..3].fill(g);
+        }
+        if let Some(g) = c.yaw_gains {
+            inner.gains[3] = g;
+        }
+        if let Some(g) = c.attitude_gains {
+            inner.gains[4..].fill(g);
+        }
+        if let Some(t) = c.max_tilt_deg {
+            inner.max_tilt = t.to_radians();
+        }
+        if let Some(w) = c.command_filter {
+            inner.command_filter_bandwidth = w;
+        }
+        let scheme = match c.scheme {
+            SchemeSpec::Backstepping => Scheme::Backstepping,
+            SchemeSpec::PidIlc => Scheme::PidIlc,
+            SchemeSpec::FuzzyPidIlc => Scheme::FuzzyPidIlc,
+        };
+        let mut learning = LearningConfig { scheme, ..LearningConfig::default() };
+        if let Some(r) = c.base_rate {
+            learning.base_rate = r;
+        }
+        if let Some(r) = c.fuzzy_rate {
+            learning.fuzzy_rate = r;
+        }
+        if let Some(q) = c.q_filter_hz {
+            learning.q_filter_hz = (q > 0.0).then_some(q);
+        }
+        if let Some(d) = c.defuzzification {
+            learning.defuzzification = d;
+        }
+        if let Some(t) = c.learned_initial_trim {
+            learning.learned_initial_trim = t;
+        }
+        if let Some(s) = c.shift {
+            learning.shift = s;
+        }
+        let t = &scenario.timing;
+        let step_ns = (t.step * 1e9).round() as u64;
+        let steps = (t.duration / t.step).round() as usize;
+        let trajectory = Trajectory { path: scenario.trajectory.clone(), yaw: scenario.heading.psi, yaw_rate: scenario.heading.psi_rate };
+        Ok(Setup { scenario: scenario.clone(), steps, step_ns, plant, inner, learning, trajectory })
+    }
+
+    pub fn controller(&self) -> LearningController {
+        LearningController::new(self.inner.clone(), self.learning.clone(), self.trajectory.clone(), self.step_ns, self.steps)
+    }
+
+    /// The in-process closed loop of this scenario.
+    pub fn session(&self) -> Session {
+        Session {
+            controller: self.controller(),
+            plant: Plant { params: self.plant.params, internal_step: self.plant.internal_step, state: self.plant.initial },
+            wind: self.scenario.disturbance.wind(),
+            step_ns: self.step_ns,
+            steps: self.steps,
+        }
+    }
+
+    /// FMU parameters to set before each trial, by name (the scenario's plant overrides).
+    pub fn fmu_parameters(&self) -> Vec<(String, Vec<f64>)> {
+        self.scenario.plant.0.iter().map(|(k, v)| (k.clone(), v.values())).collect()
+    }
+}

@@ -1,0 +1,252 @@
+//! The scenario file's sections, as serde reads them.
+
+use quadhil_controller::trajectory::Path;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    /// The path to follow (kind = helix | hover | circle | figure8 | step).
+    pub trajectory: Path,
+    #[serde(default)]
+    pub heading: Heading,
+    pub timing: Timing,
+    #[serde(default)]
+    pub disturbance: Disturbance,
+    /// FMU parameter overrides by FMU variable name (mass, inertia, thrust_coefficient, ...).
+    #[serde(default)]
+    pub plant: PlantSpec,
+    #[serde(default)]
+    pub controller: ControllerSpec,
+    pub learning: LearningSpec,
+    #[serde(default)]
+    pub transport: TransportSpec,
+    #[serde(default)]
+    pub output: OutputSpec,
+}
+
+/// psi_d(t) = psi + psi_rate t.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Heading {
+    #[serde(default)]
+    pub psi: f64,
+    #[serde(default)]
+    pub psi_rate: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Timing {
+    /// Trial length [s].
+    pub duration: f64,
+    /// Control and communication step [s].
+    pub step: f64,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Disturbance {
+    #[default]
+    None,
+    /// The paper's wind, section 5.
+    PaperWind,
+    /// A constant world-frame force [N].
+    Constant { force: [f64; 3] },
+}
+
+impl Disturbance {
+    /// The runtime form the loops use.
+    pub fn wind(&self) -> quadhil_controller::closed_loop::Wind {
+        use quadhil_controller::closed_loop::Wind;
+        match self {
+            Disturbance::None => Wind::None,
+            Disturbance::PaperWind => Wind::Paper,
+            Disturbance::Constant { force } => Wind::Constant(*force),
+        }
+    }
+}
+
+/// A scalar or an array parameter value.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum ParamValue {
+    Scalar(f64),
+    Array(Vec<f64>),
+}
+
+impl ParamValue {
+    pub fn values(&self) -> Vec<f64> {
+        match self {
+            ParamValue::Scalar(v) => vec![*v],
+            ParamValue::Array(v) => v.clone(),
+        }
+    }
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct PlantSpec(pub BTreeMap<String, ParamValue>);
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SchemeSpec {
+    Backstepping,
+    PidIlc,
+    #[default]
+    FuzzyPidIlc,
+}
+
+/// Controller settings; anything left out keeps the defaults of docs/MODEL.md.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerSpec {
+    #[serde(default)]
+    pub scheme: SchemeSpec,
+    /// Backstepping (k1, k2) for x, y, z.
+    pub position_gains: Option<[f64; 2]>,
+    /// Backstepping (k1, k2) for roll and pitch.
+    pub attitude_gains: Option<[f64; 2]>,
+    /// Backstepping (k1, k2) for yaw.
+    pub yaw_gains: Option<[f64; 2]>,
+    pub max_tilt_deg: Option<f64>,
+    /// Command filter bandwidth [rad/s].
+    pub command_filter: Option<f64>,
+    /// Base learning rate per channel (x, y, z, psi, theta, phi).
+    pub base_rate: Option<[f64; 6]>,
+    /// Largest fuzzy increment per channel.
+    pub fuzzy_rate: Option<[f64; 6]>,
+    /// Zero-phase Q-filter cut-off [Hz]; 0 switches it off.
+    pub q_filter_hz: Option<f64>,
+    /// "centroid" or "weighted-average".
+    pub defuzzification: Option<quadhil_controller::fuzzy::Defuzzification>,
+    pub learned_initial_trim: Option<bool>,
+    /// Anticipation per channel [steps].
+    pub shift: Option<[usize; 6]>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LearningSpec {
+    pub iterations: u32,
+    /// Eq 21: stop once the max position error of a trial is below epsilon [m].
+    pub epsilon: Option<f64>,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TransportKind {
+    #[default]
+    InProcess,
+    Iceoryx2,
+    Zenoh,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ZenohMode {
+    /// Plant and controller talk directly; the plant listens, the controller connects.
+    #[default]
+    Peer,
+    /// Both connect to a router (zenohd) at `router`.
+    Client,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ZenohSpec {
+    #[serde(default)]
+    pub mode: ZenohMode,
+    /// Peer mode: where the plant listens and the controller connects.
+    #[serde(default = "default_peer_endpoint")]
+    pub endpoint: String,
+    /// Client mode: the router's endpoint.
+    #[serde(default = "default_router")]
+    pub router: String,
+    /// A zenoh JSON5 config file to start from (explicit endpoints above still apply).
+    pub config_file: Option<String>,
+}
+
+fn default_peer_endpoint() -> String {
+    "tcp/127.0.0.1:7461".into()
+}
+
+fn default_router() -> String {
+    "tcp/127.0.0.1:7447".into()
+}
+
+impl Default for ZenohSpec {
+    fn default() -> Self {
+        ZenohSpec { mode: ZenohMode::Peer, endpoint: default_peer_endpoint(), router: default_router(), config_file: None }
+    }
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WaitMode {
+    /// Block on an iceoryx2 event (lowest CPU use).
+    #[default]
+    Event,
+    /// Spin a while, then block (lowest latency).
+    SpinThenBlock,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Iceoryx2Spec {
+    #[serde(default)]
+    pub wait: WaitMode,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TransportSpec {
+    #[serde(default)]
+    pub kind: TransportKind,
+    /// A peer silent this long ends the run with an error [ms].
+    #[serde(default = "default_timeout_ms")]
+    pub timeout_ms: u64,
+    #[serde(default)]
+    pub zenoh: ZenohSpec,
+    #[serde(default)]
+    pub iceoryx2: Iceoryx2Spec,
+}
+
+fn default_timeout_ms() -> u64 {
+    5_000
+}
+
+impl Default for TransportSpec {
+    fn default() -> Self {
+        TransportSpec { kind: TransportKind::InProcess, timeout_ms: default_timeout_ms(), zenoh: ZenohSpec::default(), iceoryx2: Iceoryx2Spec::default() }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputSpec {
+    /// Where run directories go.
+    #[serde(default = "default_output_dir")]
+    pub dir: String,
+    /// Keep every n-th sample in the trace files.
+    #[serde(default = "default_decimation")]
+    pub decimation: u32,
+}
+
+fn default_output_dir() -> String {
+    "runs".into()
+}
+
+fn default_decimation() -> u32 {
+    10
+}
+
+impl Default for OutputSpec {
+    fn default() -> Self {
+        OutputSpec { dir: default_output_dir(), decimation: default_decimation() }
+    }
+}
