@@ -4,7 +4,7 @@
 use crate::fmi::instance::LOG_CATEGORIES;
 use crate::fmi::Model;
 use crate::model::Quadrotor;
-use crate::variables::{by_var, Causality, Initial, ValueType, Variability, Variable, STATES, UNITS, VARIABLES};
+use crate::variables::{by_var, type_of_unit, Causality, Initial, ValueType, Variability, Variable, STATES, UNITS, VARIABLES};
 use std::fmt::Write;
 use std::sync::OnceLock;
 
@@ -101,7 +101,7 @@ fn render(token: &str) -> String {
         number(step)
     );
     let _ = writeln!(x, "  <UnitDefinitions>");
-    for (name, [kg, m, s, rad]) in UNITS {
+    for (name, _, [kg, m, s, rad]) in UNITS {
         let mut base = String::new();
         for (k, e) in [("kg", kg), ("m", m), ("s", s), ("rad", rad)] {
             if *e != 0 {
@@ -111,6 +111,11 @@ fn render(token: &str) -> String {
         let _ = writeln!(x, r#"    <Unit name="{}"><BaseUnit{base}/></Unit>"#, escape(name));
     }
     let _ = writeln!(x, "  </UnitDefinitions>");
+    let _ = writeln!(x, "  <TypeDefinitions>");
+    for (unit, type_name, _) in UNITS {
+        let _ = writeln!(x, r#"    <Float64Type name="{type_name}" quantity="{type_name}" unit="{}"/>"#, escape(unit));
+    }
+    let _ = writeln!(x, "  </TypeDefinitions>");
     let _ = writeln!(x, "  <LogCategories>");
     for (name, description) in LOG_CATEGORIES {
         let _ = writeln!(x, r#"    <Category name="{name}" description="{}"/>"#, escape(description));
@@ -152,8 +157,8 @@ fn write_variable(x: &mut String, model: &Quadrotor, var: &Variable) {
         causality(var.causality),
         variability(var.variability)
     );
-    if let Some(unit) = var.unit {
-        let _ = write!(attrs, r#" unit="{}""#, escape(unit));
+    if let Some(declared) = var.unit.and_then(type_of_unit) {
+        let _ = write!(attrs, r#" declaredType="{declared}""#);
     }
     if let Some(start) = start_value(model, var) {
         let _ = write!(attrs, r#" start="{start}""#);

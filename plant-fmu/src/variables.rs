@@ -97,23 +97,29 @@ impl Variable {
     }
 }
 
-/// Units used by the variables: name and SI base-unit exponents (kg, m, s, rad).
-pub const UNITS: &[(&str, [i32; 4])] = &[
-    ("s", [0, 0, 1, 0]),
-    ("m", [0, 1, 0, 0]),
-    ("m/s", [0, 1, -1, 0]),
-    ("m/s2", [0, 1, -2, 0]),
-    ("rad", [0, 0, 0, 1]),
-    ("rad/s", [0, 0, -1, 1]),
-    ("rad/s2", [0, 0, -2, 1]),
-    ("kg", [1, 0, 0, 0]),
-    ("kg.m2", [1, 2, 0, 0]),
-    ("N", [1, 1, -2, 0]),
-    ("N.s2/rad2", [1, 1, 0, -2]),
-    ("N.m.s2/rad2", [1, 2, 0, -2]),
-    ("N.s/m", [1, 0, -1, 0]),
-    ("N.m.s/rad", [1, 2, -1, -1]),
+/// Units used by the variables: unit name, the Float64Type that carries it (FMI 3 importers such
+/// as the `fmi` crate read units from declared types), and SI base-unit exponents (kg, m, s, rad).
+pub const UNITS: &[(&str, &str, [i32; 4])] = &[
+    ("s", "Time", [0, 0, 1, 0]),
+    ("m", "Length", [0, 1, 0, 0]),
+    ("m/s", "Velocity", [0, 1, -1, 0]),
+    ("m/s2", "Acceleration", [0, 1, -2, 0]),
+    ("rad", "Angle", [0, 0, 0, 1]),
+    ("rad/s", "AngularVelocity", [0, 0, -1, 1]),
+    ("rad/s2", "AngularAcceleration", [0, 0, -2, 1]),
+    ("kg", "Mass", [1, 0, 0, 0]),
+    ("kg.m2", "Inertia", [1, 2, 0, 0]),
+    ("N", "Force", [1, 1, -2, 0]),
+    ("N.s2/rad2", "ThrustCoefficient", [1, 1, 0, -2]),
+    ("N.m.s2/rad2", "TorqueCoefficient", [1, 2, 0, -2]),
+    ("N.s/m", "TranslationalDamping", [1, 0, -1, 0]),
+    ("N.m.s/rad", "RotationalDamping", [1, 2, -1, -1]),
 ];
+
+/// The declared type that carries `unit`.
+pub fn type_of_unit(unit: &str) -> Option<&'static str> {
+    UNITS.iter().find(|(u, _, _)| *u == unit).map(|(_, t, _)| *t)
+}
 
 #[allow(clippy::too_many_arguments)] // one row of the table, read positionally
 const fn v(
@@ -266,7 +272,7 @@ mod tests {
     fn every_unit_is_defined_and_states_add_up() {
         for v in VARIABLES {
             if let Some(u) = v.unit {
-                assert!(UNITS.iter().any(|(n, _)| *n == u), "unit {u} of {}", v.name);
+                assert!(type_of_unit(u).is_some(), "unit {u} of {}", v.name);
             }
         }
         let n: usize = STATES.iter().map(|(s, _)| by_var(*s).map_or(0, |v| v.len)).sum();

@@ -1,0 +1,175 @@
+//! Hosts an FMI 3 Co-Simulation FMU with the `fmi` crate: load from the .fmu, instantiate, set
+//! parameters, reset between trials, step, read outputs. Works with any FMU whose variables it is
+//! told (`FmuVariables`); the defaults are quadrotor.fmu's.
+
+use fmi::fmi3::import::Fmi3Import;
+use fmi::fmi3::instance::InstanceCS;
+use fmi::fmi3::{CoSimulation, Common, Fmi3Model, GetSet};
+use fmi::schema::fmi3::{AbstractVariableTrait, ArrayableVariableTrait, Variable};
+use fmi::traits::FmiImport;
+use std::path::Path;
+
+/// Names of the FMU variables the lockstep exchanges.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FmuVariables {
+    /// Inputs that take the 4 rotor speed commands, in order (arrays allowed).
+    pub commands: Vec<String>,
+    /// Inputs that take the 3 world-frame disturbance force components.
+    pub disturbance: Vec<String>,
+    /// Outputs that make up the 16-element state message, in order.
+    pub outputs: Vec<String>,
+    /// Parameters that take the 16-element trial start state, in order.
+    pub initial_state: Vec<String>,
+}
+
+impl Default for FmuVariables {
+    fn default() -> Self {
+        let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect();
+        FmuVariables {
+            commands: s(&["rotor_speed_command_1", "rotor_speed_command_2", "rotor_speed_command_3", "rotor_speed_command_4"]),
+            disturbance: s(&["wind_force_x", "wind_force_y", "wind_force_z"]),
+            outputs: s(&["position", "velocity", "attitude", "body_rates", "rotor_speed"]),
+            initial_state: s(&["initial_position", "initial_velocity", "initial_attitude", "initial_body_rates", "initial_rotor_speed"]),
+        }
+    }
+}
+
+/// Value references and total element count of a list of variable names.
+#[derive(Clone, Debug)]
+struct Resolved {
+    vrs: Vec<u32>,
+    len: usize,
+}
+
+pub struct FmuPlant {
+    // The instance borrows the library the import loaded: drop it first.
+    instance: InstanceCS,
+    _import: Fmi3Import,
+    commands: Resolved,
+    disturbance: Resolved,
+    outputs: Resolved,
+    initial_state: Resolved,
+    parameters: Vec<(Resolved, Vec<f64>)>,
+    inputs: Vec<f64>,
+    vrs_inputs: Vec<u32>,
+}
+
+fn element_count(v: &Variable) -> usize {
+    let dims: &[fmi::schema::fmi3::Dimension] = match v {
+        Variable::Float64(f) => f.dimensions(),
+        _ => &[],
+    };
+    dims.iter().map(|d| d.as_fixed().unwrap_or(1) as usize).product::<usize>().max(1)
+}
+
+fn resolve(import: &Fmi3Import, names: &[String], want: Option<usize>, what: &str) -> Result<Resolved, String> {
+    let vars = &import.model_description().model_variables;
+    let mut vrs = Vec::new();
+    let mut len = 0;
+    for n in names {
+        let var = vars
+            .variables
+            .iter()
+            .find(|v| var_name(v) == n)
+            .ok_or_else(|| format!("the FMU has no variable {n:?} (wanted for {what})"))?;
+        if !matches!(var, Variable::Float64(_)) {
+            return Err(format!("FMU variable {n:?} ({what}) is not Float64"));
+        }
+        vrs.push(var_vr(var));
+        len += element_count(var);
+    }
+    if let Some(w) = want.filter(|&w| w != len) {
+        return Err(format!("{what}: the FMU variables {names:?} have {len} elements, the protocol needs {w}"));
+    }
+    Ok(Resolved { vrs, len })
+}
+
+fn var_name(v: &Variable) -> &str {
+    abstract_var(v).name()
+}
+
+fn var_vr(v: &Variable) -> u32 {
+    abstract_var(v).value_reference()
+}
+
+fn abstract_var(v: &Variable) -> &dyn AbstractVariableTrait {
+    match v {
+        Variable::Int8(x) => x,
+        Variable::UInt8(x) => x,
+        Variable::Int16(x) => x,
+        Variable::UInt16(x) => x,
+        Variable::Int32(x) => x,
+        Variable::UInt32(x) => x,
+        Variable::Int64(x) => x,
+        Variable::UInt64(x) => x,
+        Variable::Float32(x) => x,
+        Variable::Float64(x) => x,
+        Variable::Boolean(x) => x,
+        Variable::String(x) => x,
+        Variable::Binary(x) => x,
+        Variable::Clock(x) => x,
+    }
+}
+
+fn call<T>(what: &str, r: Result<T, fmi::fmi3::Fmi3Error>) -> Result<T, String> {
+    r.map_err(|e| format!("FMU {what} failed: {e:?} (see the FMU's log above)"))
+}
+
+impl FmuPlant {
+    pub fn load(path: &Path, variables: &FmuVariables, parameters: &[(String, Vec<f64>)]) -> Result<Self, String> {
+        let import: Fmi3Import = fmi::import::from_path(path).map_err(|e| format!("cannot load FMU {}: {e}", path.display()))?;
+        let commands = resolve(&import, &variables.commands, Some(4), "rotor speed commands")?;
+        let disturbance = resolve(&import, &variables.disturbance, Some(3), "disturbance force")?;
+        let outputs = resolve(&import, &variables.outputs, Some(16), "state outputs")?;
+        let initial_state = resolve(&import, &variables.initial_state, Some(16), "trial start state")?;
+        let mut params = Vec::new();
+        for (name, values) in parameters {
+            let r = resolve(&import, std::slice::from_ref(name), Some(values.len()), &format!("parameter {name}"))?;
+            params.push((r, values.clone()));
+        }
+        let instance = import
+            .instantiate_cs("plant", false, false, false, false, &[])
+            .map_err(|e| format!("cannot instantiate {} for Co-Simulation: {e}", path.display()))?;
+        let vrs_inputs = [commands.vrs.clone(), disturbance.vrs.clone()].concat();
+        Ok(FmuPlant { instance, _import: import, commands, disturbance, outputs, initial_state, parameters: params, inputs: vec![0.0; 7], vrs_inputs })
+    }
+
+    /// Reset, parameters, the trial's start state, initialization: ready to step from t = 0.
+    pub fn start_trial(&mut self, initial: &[f64; 16]) -> Result<(), String> {
+        call("fmi3Reset", self.instance.reset())?;
+        for (r, values) in &self.parameters {
+            call("fmi3SetFloat64 (parameters)", self.instance.set_float64(&r.vrs, values))?;
+        }
+        call("fmi3SetFloat64 (start state)", self.instance.set_float64(&self.initial_state.vrs, initial))?;
+        // The first measurement reports the rotors at the start speeds, as the in-process loop does.
+        self.inputs[..4].copy_from_slice(&initial[12..16]);
+        self.inputs[4..].fill(0.0);
+        call("fmi3SetFloat64 (inputs)", self.instance.set_float64(&self.vrs_inputs, &self.inputs))?;
+        call("fmi3EnterInitializationMode", self.instance.enter_initialization_mode(None, 0.0, None))?;
+        call("fmi3ExitInitializationMode", self.instance.exit_initialization_mode())?;
+        Ok(())
+    }
+
+    pub fn outputs(&mut self) -> Result<[f64; 16], String> {
+        let mut out = [0.0; 16];
+        call("fmi3GetFloat64 (outputs)", self.instance.get_float64(&self.outputs.vrs, &mut out))?;
+        Ok(out)
+    }
+
+    /// Applies the command and the disturbance and steps from `time` by `step`.
+    pub fn step(&mut self, time: f64, step: f64, command: &[f64; 4], force: &[f64; 3]) -> Result<(), String> {
+        self.inputs[..4].copy_from_slice(command);
+        self.inputs[4..].copy_from_slice(force);
+        call("fmi3SetFloat64 (inputs)", self.instance.set_float64(&self.vrs_inputs, &self.inputs))?;
+        let (mut event, mut terminate, mut early, mut last) = (false, false, false, 0.0);
+        call("fmi3DoStep", self.instance.do_step(time, step, true, &mut event, &mut terminate, &mut early, &mut last))?;
+        if terminate {
+            return Err(format!("the FMU asked to terminate at t = {last}"));
+        }
+        Ok(())
+    }
+
+    pub fn sizes(&self) -> (usize, usize) {
+        (self.commands.len, self.disturbance.len)
+    }
+}

@@ -1,0 +1,227 @@
+//! The lockstep messages and their fixed little-endian layout (protocol version 1).
+//!
+//! Header (24 bytes): magic "QH", version u8, kind u8, trial u32, step u64, time_ns u64.
+//! Payload by kind: Hello = role u8 + scenario digest [32]; TrialStart = 16 f64 (start state);
+//! State = 16 f64 (outputs); Command = 4 f64 (rotor speed commands); TrialEnd, Shutdown = none;
+//! Error = u16 length + UTF-8 reason. Decoding checks every byte count, the magic, the version,
+//! the kind and that every number is finite.
+
+pub const VERSION: u8 = 1;
+const MAGIC: [u8; 2] = *b"QH";
+const HEADER: usize = 24;
+pub const STATE_LEN: usize = 16;
+pub const COMMAND_LEN: usize = 4;
+const MAX_REASON: usize = 400;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Role {
+    Plant = 1,
+    Controller = 2,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum Message {
+    Hello { role: Role, digest: [u8; 32] },
+    TrialStart { trial: u32, initial: [f64; STATE_LEN] },
+    State { trial: u32, step: u64, time_ns: u64, outputs: [f64; STATE_LEN] },
+    Command { trial: u32, step: u64, rotor_speed: [f64; COMMAND_LEN] },
+    TrialEnd { trial: u32 },
+    Shutdown,
+    Error { trial: u32, step: u64, reason: String },
+}
+
+impl Message {
+    fn kind(&self) -> u8 {
+        match self {
+            Message::Hello { .. } => 1,
+            Message::TrialStart { .. } => 2,
+            Message::State { .. } => 3,
+            Message::Command { .. } => 4,
+            Message::TrialEnd { .. } => 5,
+            Message::Shutdown => 6,
+            Message::Error { .. } => 7,
+        }
+    }
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            Message::Hello { .. } => "Hello",
+            Message::TrialStart { .. } => "TrialStart",
+            Message::State { .. } => "State",
+            Message::Command { .. } => "Command",
+            Message::TrialEnd { .. } => "TrialEnd",
+            Message::Shutdown => "Shutdown",
+            Message::Error { .. } => "Error",
+        }
+    }
+
+    pub fn encode(&self) -> Vec<u8> {
+        let (trial, step, time_ns) = match self {
+            Message::TrialStart { trial, .. } | Message::TrialEnd { trial } => (*trial, 0, 0),
+            Message::State { trial, step, time_ns, .. } => (*trial, *step, *time_ns),
+            Message::Command { trial, step, .. } | Message::Error { trial, step, .. } => (*trial, *step, 0),
+            Message::Hello { .. } | Message::Shutdown => (0, 0, 0),
+        };
+        let mut out = Vec::with_capacity(HEADER + STATE_LEN * 8);
+        out.extend_from_slice(&MAGIC);
+        out.push(VERSION);
+        out.push(self.kind());
+        out.extend_from_slice(&trial.to_le_bytes());
+        out.extend_from_slice(&step.to_le_bytes());
+        out.extend_from_slice(&time_ns.to_le_bytes());
+        let floats = |out: &mut Vec<u8>, v: &[f64]| v.iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes()));
+        match self {
+            Message::Hello { role, digest } => {
+                out.push(*role as u8);
+                out.extend_from_slice(digest);
+            }
+            Message::TrialStart { initial, .. } => floats(&mut out, initial),
+            Message::State { outputs, .. } => floats(&mut out, outputs),
+            Message::Command { rotor_speed, .. } => floats(&mut out, rotor_speed),
+            Message::Error { reason, .. } => {
+                let mut r = reason.as_bytes();
+                if r.len() > MAX_REASON {
+                    r = &r[..MAX_REASON];
+                    while std::str::from_utf8(r).is_err() {
+                        r = &r[..r.len() - 1];
+                    }
+                }
+                out.extend_from_slice(&(r.len() as u16).to_le_bytes());
+                out.extend_from_slice(r);
+            }
+            Message::TrialEnd { .. } | Message::Shutdown => {}
+        }
+        out
+    }
+
+    pub fn decode(bytes: &[u8]) -> Result<Message, String> {
+        if bytes.len() < HEADER {
+            return Err(format!("message of {} bytes is shorter than the {HEADER}-byte header", bytes.len()));
+        }
+        if bytes[..2] != MAGIC {
+            return Err(format!("bad magic {:02x}{:02x}: not a quadhil message", bytes[0], bytes[1]));
+        }
+        if bytes[2] != VERSION {
+            return Err(format!("protocol version {} but this node speaks {VERSION}", bytes[2]));
+        }
+        let u32_at = |i: usize| u32::from_le_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
+        let u64_at = |i: usize| {
+            let mut b = [0u8; 8];
+            b.copy_from_slice(&bytes[i..i + 8]);
+            u64::from_le_bytes(b)
+        };
+        let (kind, trial, step, time_ns) = (bytes[3], u32_at(4), u64_at(8), u64_at(16));
+        let body = &bytes[HEADER..];
+        let want = |n: usize, what: &str| {
+            if body.len() == n {
+                Ok(())
+            } else {
+                Err(format!("{what} needs {n} payload bytes, got {}", body.len()))
+            }
+        };
+        fn floats<const N: usize>(body: &[u8], what: &str) -> Result<[f64; N], String> {
+            let mut v = [0.0; N];
+            for (i, x) in v.iter_mut().enumerate() {
+                let mut b = [0u8; 8];
+                b.copy_from_slice(&body[i * 8..i * 8 + 8]);
+                *x = f64::from_le_bytes(b);
+                if !x.is_finite() {
+                    return Err(format!("{what} value {i} is not finite ({x})"));
+                }
+            }
+            Ok(v)
+        }
+        match kind {
+            1 => {
+                want(33, "Hello")?;
+                let role = match body[0] {
+                    1 => Role::Plant,
+                    2 => Role::Controller,
+                    r => return Err(format!("Hello with unknown role {r}")),
+                };
+                let mut digest = [0u8; 32];
+                digest.copy_from_slice(&body[1..33]);
+                Ok(Message::Hello { role, digest })
+            }
+            2 => {
+                want(STATE_LEN * 8, "TrialStart")?;
+                Ok(Message::TrialStart { trial, initial: floats(body, "TrialStart")? })
+            }
+            3 => {
+                want(STATE_LEN * 8, "State")?;
+                Ok(Message::State { trial, step, time_ns, outputs: floats(body, "State")? })
+            }
+            4 => {
+                want(COMMAND_LEN * 8, "Command")?;
+                Ok(Message::Command { trial, step, rotor_speed: floats(body, "Command")? })
+            }
+            5 => want(0, "TrialEnd").map(|_| Message::TrialEnd { trial }),
+            6 => want(0, "Shutdown").map(|_| Message::Shutdown),
+            7 => {
+                if body.len() < 2 {
+                    return Err("Error message without a length".into());
+                }
+                let n = u16::from_le_bytes([body[0], body[1]]) as usize;
+                want(2 + n, "Error")?;
+                let reason = std::str::from_utf8(&body[2..]).map_err(|_| "Error reason is not UTF-8".to_string())?;
+                Ok(Message::Error { trial, step, reason: reason.to_string() })
+            }
+            k => Err(format!("unknown message kind {k}")),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn all() -> Vec<Message> {
+        vec![
+            Message::Hello { role: Role::Controller, digest: [7; 32] },
+            Message::TrialStart { trial: 3, initial: std::array::from_fn(|i| i as f64 * 0.5) },
+            Message::State { trial: 2, step: 44_999, time_ns: 44_999_000_000, outputs: std::array::from_fn(|i| -(i as f64)) },
+            Message::Command { trial: 9, step: 12, rotor_speed: [100.0, 101.5, 99.0, 1e-300] },
+            Message::TrialEnd { trial: 4 },
+            Message::Shutdown,
+            Message::Error { trial: 1, step: 2, reason: "controller silent ✗".into() },
+        ]
+    }
+
+    #[test]
+    fn every_message_round_trips() {
+        for m in all() {
+            assert_eq!(Message::decode(&m.encode()).unwrap(), m);
+        }
+    }
+
+    #[test]
+    fn malformed_bytes_are_rejected() {
+        let good = Message::Command { trial: 1, step: 2, rotor_speed: [1.0; 4] }.encode();
+        assert!(Message::decode(&good[..10]).unwrap_err().contains("shorter"));
+        assert!(Message::decode(&good[..good.len() - 1]).unwrap_err().contains("payload bytes"));
+        let mut bad = good.clone();
+        bad[0] = b'X';
+        assert!(Message::decode(&bad).unwrap_err().contains("magic"));
+        let mut bad = good.clone();
+        bad[2] = 9;
+        assert!(Message::decode(&bad).unwrap_err().contains("version"));
+        let mut bad = good.clone();
+        bad[3] = 42;
+        assert!(Message::decode(&bad).unwrap_err().contains("kind"));
+        let mut bad = good.clone();
+        bad[24..32].copy_from_slice(&f64::NAN.to_le_bytes());
+        assert!(Message::decode(&bad).unwrap_err().contains("not finite"));
+        let mut bad = Message::Error { trial: 0, step: 0, reason: "ab".into() }.encode();
+        bad[26] = 0xff;
+        assert!(Message::decode(&bad).unwrap_err().contains("UTF-8"));
+    }
+
+    #[test]
+    fn long_reasons_are_cut_on_a_char_boundary() {
+        let m = Message::Error { trial: 0, step: 0, reason: "é".repeat(500) };
+        match Message::decode(&m.encode()).unwrap() {
+            Message::Error { reason, .. } => assert!(reason.len() <= MAX_REASON && reason.chars().all(|c| c == 'é')),
+            other => panic!("{other:?}"),
+        }
+    }
+}

@@ -1,0 +1,43 @@
+//! In-process transport: two std channels between threads. The reference the others must match.
+
+use super::Transport;
+use std::sync::mpsc::{channel, Receiver, RecvTimeoutError, Sender};
+use std::time::Duration;
+
+pub struct ChannelTransport {
+    tx: Sender<Vec<u8>>,
+    rx: Receiver<Vec<u8>>,
+    name: &'static str,
+}
+
+/// A connected pair: (plant end, controller end).
+pub fn pair() -> (ChannelTransport, ChannelTransport) {
+    let (to_controller, from_plant) = channel();
+    let (to_plant, from_controller) = channel();
+    (
+        ChannelTransport { tx: to_controller, rx: from_controller, name: "in-process (plant)" },
+        ChannelTransport { tx: to_plant, rx: from_plant, name: "in-process (controller)" },
+    )
+}
+
+impl Transport for ChannelTransport {
+    fn wait_for_peer(&mut self, _timeout: Duration) -> Result<(), String> {
+        Ok(())
+    }
+
+    fn send(&mut self, message: &[u8]) -> Result<(), String> {
+        self.tx.send(message.to_vec()).map_err(|_| "the peer thread has gone".to_string())
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, String> {
+        match self.rx.recv_timeout(timeout) {
+            Ok(m) => Ok(Some(m)),
+            Err(RecvTimeoutError::Timeout) => Ok(None),
+            Err(RecvTimeoutError::Disconnected) => Err("the peer thread has gone".into()),
+        }
+    }
+
+    fn name(&self) -> String {
+        self.name.into()
+    }
+}

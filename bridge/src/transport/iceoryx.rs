@@ -1,0 +1,137 @@
+//! iceoryx2 transport: publish-subscribe over shared memory, plus an event per direction so the
+//! receiver can block instead of polling. Two wait modes: block on the event, or spin a little
+//! first (lowest latency). Dead nodes of a crashed run are cleaned up when the next node starts
+//! (iceoryx2's `cleanup_dead_nodes_on_creation`, on by default).
+
+use super::{Side, Transport};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
+use std::time::{Duration, Instant};
+
+const MAX_MESSAGE: usize = 512;
+/// How long spin-then-block polls before it blocks.
+const SPIN: Duration = Duration::from_micros(50);
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Wait {
+    Event,
+    SpinThenBlock,
+}
+
+pub struct IceoryxTransport {
+    publisher: Publisher<ipc::Service, [u8], ()>,
+    subscriber: Subscriber<ipc::Service, [u8], ()>,
+    notifier: Notifier<ipc::Service>,
+    listener: Listener<ipc::Service>,
+    tx_service: PubSubFactory<ipc::Service, [u8], ()>,
+    tx_event: EventFactory<ipc::Service>,
+    _node: Node<ipc::Service>,
+    wait: Wait,
+}
+
+fn name(s: &str) -> Result<ServiceName, String> {
+    ServiceName::new(s).map_err(|e| format!("iceoryx2 service name {s:?}: {e:?}"))
+}
+
+impl IceoryxTransport {
+    pub fn open(side: Side, session: &str, wait: Wait) -> Result<Self, String> {
+        let node = NodeBuilder::new().create::<ipc::Service>().map_err(|e| format!("iceoryx2 node: {e:?}"))?;
+        let (tx, rx) = side.topics(session);
+        let pubsub = |topic: &str| {
+            node.service_builder(&name(topic)?)
+                .publish_subscribe::<[u8]>()
+                .subscriber_max_buffer_size(8)
+                .history_size(0)
+                .open_or_create()
+                .map_err(|e| format!("iceoryx2 service {topic}: {e:?}"))
+        };
+        let event = |topic: &str| {
+            let topic = format!("{topic}/event");
+            node.service_builder(&name(&topic)?).event().open_or_create().map_err(|e| format!("iceoryx2 event {topic}: {e:?}"))
+        };
+        let tx_service = pubsub(&tx)?;
+        let rx_service = pubsub(&rx)?;
+        let tx_event = event(&tx)?;
+        let rx_event = event(&rx)?;
+        let publisher = tx_service
+            .publisher_builder()
+            .initial_max_slice_len(MAX_MESSAGE)
+            .create()
+            .map_err(|e| format!("iceoryx2 publisher {tx}: {e:?}"))?;
+        let subscriber = rx_service.subscriber_builder().create().map_err(|e| format!("iceoryx2 subscriber {rx}: {e:?}"))?;
+        let notifier = tx_event.notifier_builder().create().map_err(|e| format!("iceoryx2 notifier: {e:?}"))?;
+        let listener = rx_event.listener_builder().create().map_err(|e| format!("iceoryx2 listener: {e:?}"))?;
+        Ok(IceoryxTransport { publisher, subscriber, notifier, listener, tx_service, tx_event, _node: node, wait })
+    }
+
+    fn try_take(&mut self) -> Result<Option<Vec<u8>>, String> {
+        match self.subscriber.receive().map_err(|e| format!("iceoryx2 receive: {e:?}"))? {
+            Some(sample) => Ok(Some(sample.payload().to_vec())),
+            None => Ok(None),
+        }
+    }
+}
+
+impl Transport for IceoryxTransport {
+    fn wait_for_peer(&mut self, timeout: Duration) -> Result<(), String> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let subscribers = self.tx_service.dynamic_config().number_of_subscribers();
+            let listeners = self.tx_event.dynamic_config().number_of_listeners();
+            if subscribers >= 1 && listeners >= 1 {
+                return Ok(());
+            }
+            if Instant::now() >= deadline {
+                return Err(format!("no peer subscribed within {timeout:?} ({subscribers} subscribers, {listeners} listeners)"));
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    fn send(&mut self, message: &[u8]) -> Result<(), String> {
+        if message.len() > MAX_MESSAGE {
+            return Err(format!("message of {} bytes exceeds {MAX_MESSAGE}", message.len()));
+        }
+        let sample = self.publisher.loan_slice_uninit(message.len()).map_err(|e| format!("iceoryx2 loan: {e:?}"))?;
+        let sample = sample.write_from_slice(message);
+        sample.send().map_err(|e| format!("iceoryx2 send: {e:?}"))?;
+        self.notifier.notify().map_err(|e| format!("iceoryx2 notify: {e:?}"))?;
+        Ok(())
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, String> {
+        let start = Instant::now();
+        let deadline = start + timeout;
+        if self.wait == Wait::SpinThenBlock {
+            while start.elapsed() < SPIN.min(timeout) {
+                if let Some(m) = self.try_take()? {
+                    return Ok(Some(m));
+                }
+                std::hint::spin_loop();
+            }
+        }
+        loop {
+            if let Some(m) = self.try_take()? {
+                return Ok(Some(m));
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(None);
+            }
+            // Wakes on the peer's notify; the sample is then already in our buffer.
+            self.listener.timed_wait(|_| {}, deadline - now).map_err(|e| format!("iceoryx2 wait: {e:?}"))?;
+        }
+    }
+
+    fn name(&self) -> String {
+        match self.wait {
+            Wait::Event => "iceoryx2 (event wait)".into(),
+            Wait::SpinThenBlock => "iceoryx2 (spin then block)".into(),
+        }
+    }
+}

@@ -1,0 +1,119 @@
+//! zenoh transport: pub/sub with explicit endpoints and scouting off. Peer mode (the plant
+//! listens, the controller connects) or client mode through a router (zenohd). Sync API only:
+//! zenoh runs its own runtime threads, we never start tokio.
+
+use super::{Side, Transport};
+use std::time::{Duration, Instant};
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::sample::Sample;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::{Session, Wait};
+
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum ZenohMode {
+    /// Plant listens on `endpoint`, the controller connects to it.
+    Peer { endpoint: String },
+    /// Both connect to a router.
+    Client { router: String },
+}
+
+pub struct ZenohTransport {
+    // Field order matters for drop: ports before the session.
+    publisher: Publisher<'static>,
+    subscriber: Subscriber<FifoChannelHandler<Sample>>,
+    _session: Session,
+    name: String,
+}
+
+fn set(config: &mut zenoh::Config, key: &str, value: &str) -> Result<(), String> {
+    config.insert_json5(key, value).map_err(|e| format!("zenoh config {key} = {value}: {e}"))
+}
+
+pub fn config(side: Side, mode: &ZenohMode, base: Option<&str>) -> Result<zenoh::Config, String> {
+    let mut c = match base {
+        Some(path) => zenoh::Config::from_file(path).map_err(|e| format!("zenoh config file {path}: {e}"))?,
+        None => zenoh::Config::default(),
+    };
+    set(&mut c, "scouting/multicast/enabled", "false")?;
+    set(&mut c, "scouting/gossip/enabled", "false")?;
+    // Retry fast when the other side is not up yet (the default waits 1, 2, 4 s...).
+    set(&mut c, "connect/retry", r#"{ period_init_ms: 20, period_max_ms: 200, period_increase_factor: 1.5 }"#)?;
+    match mode {
+        ZenohMode::Peer { endpoint } => {
+            set(&mut c, "mode", r#""peer""#)?;
+            let quoted = format!(r#"["{endpoint}"]"#);
+            match side {
+                Side::Plant => {
+                    set(&mut c, "listen/endpoints", &quoted)?;
+                    set(&mut c, "connect/endpoints", "[]")?;
+                }
+                Side::Controller => {
+                    set(&mut c, "listen/endpoints", "[]")?;
+                    set(&mut c, "connect/endpoints", &quoted)?;
+                }
+            }
+            // Both peers agree on the low-latency transport (no fragmentation; our messages are small).
+            set(&mut c, "transport/unicast/lowlatency", "true")?;
+            set(&mut c, "transport/unicast/qos/enabled", "false")?;
+        }
+        ZenohMode::Client { router } => {
+            set(&mut c, "mode", r#""client""#)?;
+            set(&mut c, "connect/endpoints", &format!(r#"["{router}"]"#))?;
+        }
+    }
+    Ok(c)
+}
+
+impl ZenohTransport {
+    pub fn open(side: Side, session_name: &str, mode: &ZenohMode, config_file: Option<&str>) -> Result<Self, String> {
+        let cfg = config(side, mode, config_file)?;
+        let session = zenoh::open(cfg).wait().map_err(|e| format!("zenoh open ({mode:?}): {e}"))?;
+        let (tx, rx) = side.topics(session_name);
+        let publisher = session
+            .declare_publisher(tx.clone())
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::RealTime)
+            .express(true)
+            .wait()
+            .map_err(|e| format!("zenoh publisher {tx}: {e}"))?;
+        let subscriber = session.declare_subscriber(rx.clone()).wait().map_err(|e| format!("zenoh subscriber {rx}: {e}"))?;
+        let name = match mode {
+            ZenohMode::Peer { endpoint } => format!("zenoh peer {endpoint}"),
+            ZenohMode::Client { router } => format!("zenoh client via {router}"),
+        };
+        Ok(ZenohTransport { publisher, subscriber, _session: session, name })
+    }
+}
+
+impl Transport for ZenohTransport {
+    fn wait_for_peer(&mut self, timeout: Duration) -> Result<(), String> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let matched = self.publisher.matching_status().wait().map_err(|e| format!("zenoh matching status: {e}"))?.matching();
+            if matched {
+                return Ok(());
+            }
+            if Instant::now() >= deadline {
+                return Err(format!("no peer subscribed to {} within {timeout:?}", self.publisher.key_expr()));
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    fn send(&mut self, message: &[u8]) -> Result<(), String> {
+        self.publisher.put(message.to_vec()).wait().map_err(|e| format!("zenoh put: {e}"))
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, String> {
+        match self.subscriber.recv_timeout(timeout) {
+            Ok(Some(sample)) => Ok(Some(sample.payload().to_bytes().into_owned())),
+            Ok(None) => Ok(None),
+            Err(e) => Err(format!("zenoh receive: {e}")),
+        }
+    }
+
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+}
