@@ -53,7 +53,7 @@ impl TraceWriter {
     pub fn record(&mut self, trial: u32, step: u64, time: f64, outputs: &[f64; 16], command: &[f64; 4]) -> Result<(), String> {
         self.digest.add(time, outputs, command);
         self.samples += 1;
-        if let Some(w) = self.csv.as_mut().filter(|_| step % self.decimation == 0) {
+        if let Some(w) = self.csv.as_mut().filter(|_| step.is_multiple_of(self.decimation)) {
             let values: Vec<String> = outputs.iter().chain(command).map(|v| format!("{v:?}")).collect();
             writeln!(w, "{trial},{step},{time:?},{}", values.join(",")).map_err(|e| format!("trace write: {e}"))?;
         }

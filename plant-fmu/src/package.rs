@@ -35,7 +35,11 @@ pub fn write_fmu(library: &Path, out: &Path) -> Result<(), String> {
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     }
-    let tmp = out.with_extension("fmu.partial");
+    // A name of its own per writer: parallel runs may package the same FMU at the same time,
+    // and the final rename is atomic.
+    static WRITES: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+    let n = WRITES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let tmp = out.with_extension(format!("fmu.{}.{n}.partial", std::process::id()));
     let result = (|| -> Result<(), String> {
         let file = File::create(&tmp).map_err(|e| format!("cannot create {}: {e}", tmp.display()))?;
         let mut zip = zip::ZipWriter::new(file);

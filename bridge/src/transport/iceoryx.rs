@@ -40,6 +40,8 @@ fn name(s: &str) -> Result<ServiceName, String> {
 
 impl IceoryxTransport {
     pub fn open(side: Side, session: &str, wait: Wait) -> Result<Self, String> {
+        // Its default config notice is noise here; real problems come back as errors.
+        set_log_level_from_env_or(LogLevel::Error);
         let node = NodeBuilder::new().create::<ipc::Service>().map_err(|e| format!("iceoryx2 node: {e:?}"))?;
         let (tx, rx) = side.topics(session);
         let pubsub = |topic: &str| {

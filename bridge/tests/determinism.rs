@@ -1,0 +1,65 @@
+//! One scenario, the same bits: over in-process, iceoryx2 and zenoh (peer and through a router),
+//! run after run, with the controller or the plant randomly delayed, and equal to the controller
+//! crate's in-process closed loop.
+
+mod common;
+use common::*;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+#[test]
+fn every_transport_gives_the_reference_digest() {
+    let d = dir("determinism");
+    // 3 trials of 10 s of the paper scenario.
+    let s = scenario(&d, "paper-short", 10.0, 3, 5000);
+    let reference = reference_digest(&s);
+    assert_eq!(reference.len(), 64);
+
+    let (o, in_process) = hil(&s, "in-process", &d.join("in-process"), &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(in_process, reference, "in-process bridge (FMU via fmi crate) vs closed loop");
+
+    for wait in ["event", "spin-then-block"] {
+        let (o, digest) = hil(&s, "iceoryx2", &d.join(format!("iceoryx2-{wait}")), &["--iceoryx-wait", wait]);
+        assert!(o.status.success(), "{}", text(&o));
+        assert_eq!(digest, reference, "iceoryx2 {wait}");
+    }
+
+    for run in 0..2 {
+        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+        let (o, digest) = hil(&s, "zenoh", &d.join(format!("zenoh-peer-{run}")), &["--zenoh-endpoint", &endpoint]);
+        assert!(o.status.success(), "{}", text(&o));
+        assert_eq!(digest, reference, "zenoh peer, run {run}");
+    }
+
+    // Client mode through a router.
+    let router_endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut router = Command::new(ROUTER)
+        .args(["--listen", &router_endpoint, "--lifetime-s", "600"])
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let (o, digest) = hil(&s, "zenoh", &d.join("zenoh-client"), &["--zenoh-mode", "client", "--zenoh-router", &router_endpoint]);
+    let _ = router.kill();
+    let _ = router.wait();
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(digest, reference, "zenoh client through a router");
+}
+
+#[test]
+fn delays_change_nothing() {
+    let d = dir("chaos");
+    let s = scenario(&d, "paper-chaos", 2.0, 2, 5000);
+    let reference = reference_digest(&s);
+    let (o, digest) = hil(&s, "iceoryx2", &d.join("controller-delayed"), &["--chaos-max-us", "300", "--chaos-seed", "11"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(digest, reference, "controller delayed by 0..300 us per reply");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let (o, digest) = hil(&s, "zenoh", &d.join("plant-slowed"), &["--slow-us", "300", "--chaos-seed", "5", "--zenoh-endpoint", &endpoint]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(digest, reference, "plant slowed by 0..300 us per step");
+    let (o, digest) = hil(&s, "in-process", &d.join("in-process-delayed"), &["--chaos-max-us", "200", "--slow-us", "200"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(digest, reference);
+    let _ = Duration::ZERO;
+}
