@@ -85,8 +85,17 @@ pub struct PlantReport {
     pub dropped: u64,
 }
 
+/// A failed send means the peer's end is gone (shared memory or connection torn down).
 fn send(t: &mut dyn Transport, m: &Message) -> Result<(), NodeError> {
-    t.send(&m.encode()).map_err(|e| NodeError::other(format!("sending {} over {}: {e}", m.name(), t.name())))
+    let (trial, step) = match m {
+        Message::State { trial, step, .. } | Message::Command { trial, step, .. } => (*trial, *step),
+        Message::TrialStart { trial, .. } | Message::TrialEnd { trial } => (*trial, 0),
+        _ => (0, 0),
+    };
+    t.send(&m.encode()).map_err(|e| NodeError {
+        code: 3,
+        message: format!("peer gone: cannot send {} at trial {trial}, step {step} over {}: {e}", m.name(), t.name()),
+    })
 }
 
 /// Tells the peer why we stop (best effort: it may be gone) and returns the error.

@@ -17,7 +17,7 @@ fn node(exe: &str, scenario: &std::path::Path, session: &str, transport: &str, e
 #[test]
 fn killing_the_controller_mid_trial_ends_the_plant_with_an_error() {
     let d = dir("kill");
-    let s = scenario(&d, "kill", 30.0, 2, TIMEOUT_MS);
+    let s = scenario(&d, "kill", 120.0, 2, TIMEOUT_MS);
     let sess = session("kill");
     let trace = d.join("trace.csv");
     let trace_arg = trace.display().to_string();
@@ -30,7 +30,8 @@ fn killing_the_controller_mid_trial_ends_the_plant_with_an_error() {
     let out = wait(plant, Duration::from_secs(30));
     let log = text(&out);
     assert_eq!(out.status.code(), Some(3), "{log}");
-    assert!(log.contains("controller silent for 1000 ms at trial 0, step"), "{log}");
+    // Either the plant waits out the timeout, or its next send finds the controller's end gone.
+    assert!(log.contains("controller silent for 1000 ms at trial 0, step") || log.contains("peer gone: cannot send State at trial 0, step"), "{log}");
     assert!(killed_at.elapsed() < Duration::from_secs(10), "the plant took {:?} to give up", killed_at.elapsed());
     assert!(trace_rows(&trace) > 10, "the trace up to the fault is on disk");
     assert!(log.contains("the trace up to the error is in"), "{log}");
@@ -39,7 +40,7 @@ fn killing_the_controller_mid_trial_ends_the_plant_with_an_error() {
 #[test]
 fn killing_the_plant_ends_the_controller_with_an_error() {
     let d = dir("kill-plant");
-    let s = scenario(&d, "kill-plant", 30.0, 2, TIMEOUT_MS);
+    let s = scenario(&d, "kill-plant", 120.0, 2, TIMEOUT_MS);
     let sess = session("killp");
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let mut plant = node(PLANT, &s, &sess, "zenoh", &["--zenoh-endpoint", &endpoint]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
@@ -50,7 +51,7 @@ fn killing_the_plant_ends_the_controller_with_an_error() {
     let out = wait(controller, Duration::from_secs(30));
     let log = text(&out);
     assert_eq!(out.status.code(), Some(3), "{log}");
-    assert!(log.contains("plant silent for 1000 ms at trial 0, step"), "{log}");
+    assert!(log.contains("plant silent for 1000 ms at trial 0, step") || log.contains("peer gone: cannot send Command at trial 0"), "{log}");
 }
 
 #[test]
@@ -103,4 +104,30 @@ fn a_node_alone_gives_up_instead_of_waiting_forever() {
     let out = run(node(CONTROLLER, &s, &session("alone"), "iceoryx2", &[]), Duration::from_secs(30));
     assert_eq!(out.status.code(), Some(3), "{}", text(&out));
     assert!(text(&out).contains("the plant did not appear"), "{}", text(&out));
+}
+
+#[test]
+fn a_crashed_iceoryx2_run_does_not_block_the_next_one() {
+    let d = dir("crash");
+    let s = scenario(&d, "crash", 20.0, 1, TIMEOUT_MS);
+    let sess = session("crash");
+    // Both nodes die hard in the middle of a trial, leaving their shared-memory resources behind.
+    let mut plant = node(PLANT, &s, &sess, "iceoryx2", &[]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let mut controller = node(CONTROLLER, &s, &sess, "iceoryx2", &[]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    std::thread::sleep(Duration::from_millis(1200));
+    plant.kill().unwrap();
+    controller.kill().unwrap();
+    let _ = (plant.wait(), controller.wait());
+    // The same session again: the dead nodes are cleaned up and the run completes correctly.
+    let short = scenario(&d, "crash-again", 2.0, 1, TIMEOUT_MS);
+    let trace = d.join("again.csv").display().to_string();
+    let digest_file = d.join("digest.txt");
+    let digest_arg = digest_file.display().to_string();
+    let plant = node(PLANT, &short, &sess, "iceoryx2", &["--trace", &trace, "--digest-file", &digest_arg]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let controller = node(CONTROLLER, &short, &sess, "iceoryx2", &[]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let (p, c) = (wait(plant, Duration::from_secs(60)), wait(controller, Duration::from_secs(60)));
+    assert!(p.status.success(), "{}", text(&p));
+    assert!(c.status.success(), "{}", text(&c));
+    let digest = std::fs::read_to_string(&digest_file).unwrap();
+    assert_eq!(digest.trim(), reference_digest(&short));
 }

@@ -168,6 +168,42 @@ fn lockstep(setup: &Setup, case: &Case, scenario_path: &std::path::Path) -> Resu
     Ok(marks.windows(2).map(|w| (w[1] - w[0]).as_secs_f64()).collect())
 }
 
+/// The same per-step work as the lockstep (FMU step and outputs, controller step, message encode
+/// and decode, trace digest) in one thread with no transport: what a step costs besides the wire.
+fn compute_per_step(setup: &Setup) -> Result<f64, String> {
+    use quadhil_bridge::protocol::Message;
+    let fmu_path = launch::fmu_path(None)?;
+    let mut fmu = FmuPlant::load(&fmu_path, &FmuVariables::default(), &setup.fmu_parameters())?;
+    let mut controller = setup.controller();
+    let mut trace = TraceWriter::new(None, 1)?;
+    let wind = setup.scenario.disturbance.wind();
+    let h = setup.step_ns as f64 * 1e-9;
+    let trials = 3;
+    let start = Instant::now();
+    for trial in 0..trials {
+        let initial = controller.initial_state();
+        controller.begin_trial(&initial);
+        fmu.start_trial(&initial.to_array())?;
+        for step in 0..=setup.steps as u64 {
+            let time = (step * setup.step_ns) as f64 * 1e-9;
+            let outputs = fmu.outputs()?;
+            let state = Message::decode(&Message::State { trial, step, time_ns: step * setup.step_ns, outputs }.encode())?;
+            let Message::State { outputs, .. } = state else { return Err("decode".into()) };
+            let m = quadhil_controller::Measurement::from_array(&outputs);
+            if step == setup.steps as u64 {
+                controller.end_trial(&m);
+                break;
+            }
+            let cmd = controller.step(step as usize, &m).rotor_speed_command;
+            let reply = Message::decode(&Message::Command { trial, step, rotor_speed: cmd }.encode())?;
+            let Message::Command { rotor_speed, .. } = reply else { return Err("decode".into()) };
+            trace.record(trial, step, time, &outputs, &rotor_speed)?;
+            fmu.step(time, h, &rotor_speed, &wind.force(time))?;
+        }
+    }
+    Ok(start.elapsed().as_secs_f64() / f64::from(trials) / (setup.steps + 1) as f64 * 1e6)
+}
+
 fn stats(v: &[f64]) -> (f64, f64, f64) {
     let mut s = v.to_vec();
     s.sort_by(|a, b| a.total_cmp(b));
@@ -195,8 +231,12 @@ fn main() -> ExitCode {
         Case { label: "zenoh peer, tcp", kind: TransportKind::Zenoh, wait: WaitMode::Event },
     ];
     let mut md = String::new();
-    let _ = writeln!(md, "| transport | raw ping-pong median / mean / p99 [us] | lockstep per step, mean [us] | lockstep / raw mean | paper scenario, {} x 45 s trials [s] |", args.paper_iterations);
-    let _ = writeln!(md, "|---|---|---|---|---|");
+    let _ = writeln!(
+        md,
+        "| transport | raw ping-pong median / mean / p99 [us] | lockstep per step, mean [us] | compute per step, no transport [us] | lockstep / raw | (lockstep - compute) / raw | paper scenario, {} x 45 s trials [s] |",
+        args.paper_iterations
+    );
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|");
     for case in &cases {
         eprintln!("hil-bench: {}", case.label);
         let result = (|| -> Result<String, String> {
@@ -215,6 +255,7 @@ fn main() -> ExitCode {
             let setup = Setup::new(&short).map_err(|(f, m)| format!("{f}: {m}"))?;
             let trials = lockstep(&setup, case, &path)?;
             let per_step = trials[1..].iter().sum::<f64>() / (trials.len() - 1) as f64 / setup.steps as f64 * 1e6;
+            let compute = compute_per_step(&setup)?;
             let mut paper = base.clone();
             paper.learning.iterations = args.paper_iterations;
             paper.learning.epsilon = None;
@@ -223,13 +264,14 @@ fn main() -> ExitCode {
             let paper_trials = lockstep(&setup, case, &path)?;
             let _ = std::fs::remove_file(&path);
             Ok(format!(
-                "| {} | {med:.1} / {mean:.1} / {p99:.1} | {per_step:.1} | {:.2} | {:.2} |",
+                "| {} | {med:.1} / {mean:.1} / {p99:.1} | {per_step:.1} | {compute:.1} | {:.2} | {:.2} | {:.2} |",
                 case.label,
                 per_step / mean,
+                (per_step - compute) / mean,
                 paper_trials.iter().sum::<f64>()
             ))
         })();
-        let row = result.unwrap_or_else(|e| format!("| {} | failed: {e} | | | |", case.label));
+        let row = result.unwrap_or_else(|e| format!("| {} | failed: {e} | | | | | |", case.label));
         println!("{row}");
         let _ = writeln!(md, "{row}");
     }
