@@ -249,3 +249,45 @@ pub fn supervise(mut children: Vec<(&'static str, Child)>, grace: Duration, dead
 pub fn spawn(name: &'static str, exe: &Path, args: &[String]) -> Result<(&'static str, Child), String> {
     Command::new(exe).args(args).spawn().map(|c| (name, c)).map_err(|e| format!("cannot start {}: {e}", exe.display()))
 }
+
+/// What `run_processes` starts.
+pub struct Nodes<'a> {
+    pub scenario_file: &'a Path,
+    pub fmu: Option<&'a Path>,
+    /// Gets trace.csv, digest.txt (on success) and metrics.csv.
+    pub out: &'a Path,
+    pub plant_extra: Vec<String>,
+    pub controller_extra: Vec<String>,
+}
+
+/// Runs a plant node and a controller node as child processes for the scenario's transport and
+/// waits for both; returns the worst exit code (0 = both succeeded).
+pub fn run_processes(nodes: &Nodes<'_>, scenario: &Scenario, transport: &TransportArgs) -> Result<u8, String> {
+    let plant_exe = sibling("plant-node")?;
+    let controller_exe = sibling("controller-node")?;
+    let common = transport.to_args(scenario);
+    let path = nodes.scenario_file.display().to_string();
+    let out = |f: &str| nodes.out.join(f).display().to_string();
+    let mut plant_args = vec!["--scenario".into(), path.clone(), "--trace".into(), out("trace.csv"), "--digest-file".into(), out("digest.txt")];
+    if let Some(f) = nodes.fmu {
+        plant_args.extend(["--fmu".into(), f.display().to_string()]);
+    }
+    plant_args.extend(nodes.plant_extra.iter().cloned());
+    plant_args.extend(common.iter().cloned());
+    let mut controller_args = vec!["--scenario".into(), path, "--metrics".into(), out("metrics.csv")];
+    controller_args.extend(nodes.controller_extra.iter().cloned());
+    controller_args.extend(common);
+    let _ = std::fs::remove_file(nodes.out.join("digest.txt"));
+    let children = vec![spawn("plant", &plant_exe, &plant_args)?, spawn("controller", &controller_exe, &controller_args)?];
+    let timeout = Duration::from_millis(scenario.transport.timeout_ms);
+    let results = supervise(children, timeout * 3 + Duration::from_secs(2), Duration::from_secs(24 * 3600));
+    let mut code = 0u8;
+    for r in results {
+        let c = r.status.and_then(|s| s.code()).map_or(1, |c| c.clamp(0, 255) as u8);
+        if c != 0 || r.killed {
+            eprintln!("{} node {}", r.name, if r.killed { "had to be killed".to_string() } else { format!("exited with {c}") });
+            code = code.max(c.max(1));
+        }
+    }
+    Ok(code)
+}

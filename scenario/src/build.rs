@@ -146,8 +146,17 @@ impl Scenario {
         if (ratio - ratio.round()).abs() > 1e-9 * ratio.max(1.0) {
             return fail("timing.step", format!("{} s does not divide timing.duration = {} s", t.step, t.duration));
         }
-        if let Disturbance::Constant { force } = &self.disturbance {
-            finite("disturbance.force", force)?;
+        match &self.disturbance {
+            Disturbance::Constant { force } => finite("disturbance.force", force)?,
+            Disturbance::Gust { mean, intensity, bandwidth, .. } => {
+                finite("disturbance.mean", mean)?;
+                finite("disturbance.intensity", &[*intensity])?;
+                if *intensity < 0.0 {
+                    return fail("disturbance.intensity", "must be >= 0");
+                }
+                positive("disturbance.bandwidth", *bandwidth)?;
+            }
+            Disturbance::None | Disturbance::PaperWind => {}
         }
         self.plant_model()?;
         self.validate_controller()?;

@@ -57,6 +57,20 @@ pub enum Disturbance {
     PaperWind,
     /// A constant world-frame force [N].
     Constant { force: [f64; 3] },
+    /// Seeded turbulence around `mean`, rms `intensity` [N] per axis, up to `bandwidth` [rad/s];
+    /// the same in every trial.
+    Gust {
+        seed: u64,
+        #[serde(default)]
+        mean: [f64; 3],
+        intensity: f64,
+        #[serde(default = "default_gust_bandwidth")]
+        bandwidth: f64,
+    },
+}
+
+fn default_gust_bandwidth() -> f64 {
+    5.0
 }
 
 impl Disturbance {
@@ -67,6 +81,9 @@ impl Disturbance {
             Disturbance::None => Wind::None,
             Disturbance::PaperWind => Wind::Paper,
             Disturbance::Constant { force } => Wind::Constant(*force),
+            Disturbance::Gust { seed, mean, intensity, bandwidth } => {
+                quadhil_controller::closed_loop::gust(*seed, *mean, *intensity, *bandwidth, 24)
+            }
         }
     }
 }

@@ -123,47 +123,23 @@ fn in_process(args: &Args, scenario: &Scenario) -> u8 {
 }
 
 fn processes(args: &Args, scenario: &Scenario) -> u8 {
-    let run = || -> Result<u8, String> {
-        let plant_exe = launch::sibling("plant-node")?;
-        let controller_exe = launch::sibling("controller-node")?;
-        let common = args.transport.to_args(scenario);
-        let path = args.scenario.display().to_string();
-        let out = |f: &str| args.out.join(f).display().to_string();
-        let mut plant_args = vec!["--scenario".into(), path.clone(), "--trace".into(), out("trace.csv"), "--digest-file".into(), out("digest.txt")];
-        if let Some(f) = &args.fmu {
-            plant_args.extend(["--fmu".into(), f.display().to_string()]);
-        }
-        if let Some(us) = args.slow_us {
-            plant_args.extend(["--slow-us".into(), us.to_string()]);
-        }
-        let mut controller_args = vec!["--scenario".into(), path, "--metrics".into(), out("metrics.csv")];
-        if let Some(us) = args.chaos_max_us {
-            controller_args.extend(["--chaos-max-us".into(), us.to_string()]);
-        }
-        if let Some(s) = args.chaos_seed {
-            controller_args.extend(["--chaos-seed".into(), s.to_string()]);
-            plant_args.extend(["--chaos-seed".into(), s.to_string()]);
-        }
-        if let Some(f) = &args.fault {
-            controller_args.extend(["--fault".into(), f.clone()]);
-        }
-        plant_args.extend(common.iter().cloned());
-        controller_args.extend(common);
-        let _ = std::fs::remove_file(args.out.join("digest.txt"));
-        let children = vec![launch::spawn("plant", &plant_exe, &plant_args)?, launch::spawn("controller", &controller_exe, &controller_args)?];
-        let timeout = Duration::from_millis(scenario.transport.timeout_ms);
-        let results = launch::supervise(children, timeout * 3 + Duration::from_secs(2), Duration::from_secs(24 * 3600));
-        let mut code = 0u8;
-        for r in results {
-            let c = r.status.and_then(|s| s.code()).map_or(1, |c| c.clamp(0, 255) as u8);
-            if c != 0 || r.killed {
-                eprintln!("hil: {} node {}", r.name, if r.killed { "had to be killed".to_string() } else { format!("exited with {c}") });
-                code = code.max(c.max(1));
-            }
-        }
-        Ok(code)
-    };
-    run().unwrap_or_else(|e| {
+    let mut plant_extra = Vec::new();
+    let mut controller_extra = Vec::new();
+    if let Some(us) = args.slow_us {
+        plant_extra.extend(["--slow-us".into(), us.to_string()]);
+    }
+    if let Some(us) = args.chaos_max_us {
+        controller_extra.extend(["--chaos-max-us".into(), us.to_string()]);
+    }
+    if let Some(s) = args.chaos_seed {
+        controller_extra.extend(["--chaos-seed".into(), s.to_string()]);
+        plant_extra.extend(["--chaos-seed".into(), s.to_string()]);
+    }
+    if let Some(f) = &args.fault {
+        controller_extra.extend(["--fault".into(), f.clone()]);
+    }
+    let nodes = launch::Nodes { scenario_file: &args.scenario, fmu: args.fmu.as_deref(), out: &args.out, plant_extra, controller_extra };
+    launch::run_processes(&nodes, scenario, &args.transport).unwrap_or_else(|e| {
         eprintln!("hil: {e}");
         1
     })

@@ -1,0 +1,112 @@
+//! `quadhil`: run scenario files end to end, check them, plot and compare runs.
+
+mod plots;
+mod rundir;
+mod run;
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "quadhil", version, about = "Co-simulation and HIL bench for learning flight controllers")]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run a scenario end to end: learning iterations, per-iteration metrics, traces and plots,
+    /// all in a run directory. In-process by default; --transport iceoryx2|zenoh runs the plant
+    /// FMU and the controller as two processes in lockstep.
+    Run(run::RunArgs),
+    /// Validate scenario files without running them (exit 2 on the first bad one)
+    Check {
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+    },
+    /// List the scenario files in a directory with their descriptions
+    List {
+        #[arg(default_value = "scenarios")]
+        dir: PathBuf,
+    },
+    /// Regenerate a run directory's plots from its files, without simulating
+    Plot { run: PathBuf },
+    /// Overlay two runs (e.g. fuzzy vs fixed-gain PID-ILC) in the same plots
+    Compare {
+        run_a: PathBuf,
+        run_b: PathBuf,
+        /// Where the comparison plots go (default: RUN_A/compare)
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Package quadrotor.fmu from the libquadrotor.so of this build
+    BuildFmu {
+        #[arg(long, default_value = "target/fmu/quadrotor.fmu")]
+        out: PathBuf,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Cmd::Run(args) => run::run(&args),
+        Cmd::Check { files } => check(&files),
+        Cmd::List { dir } => list(&dir),
+        Cmd::Plot { run } => report(plots::plot_run(&run).map(|files| format!("wrote {} plots in {}", files.len(), run.join("plots").display()))),
+        Cmd::Compare { run_a, run_b, out } => {
+            let out = out.unwrap_or_else(|| run_a.join("compare"));
+            report(plots::compare(&run_a, &run_b, &out).map(|files| format!("wrote {} plots in {}", files.len(), out.display())))
+        }
+        Cmd::BuildFmu { out } => report(
+            quadrotor::package::library_next_to_exe()
+                .and_then(|lib| quadrotor::package::write_fmu(&lib, &out))
+                .map(|()| format!("wrote {}", out.display())),
+        ),
+    }
+}
+
+fn report(r: Result<String, String>) -> ExitCode {
+    match r {
+        Ok(msg) => {
+            println!("{msg}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("quadhil: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn check(files: &[PathBuf]) -> ExitCode {
+    for f in files {
+        match quadhil_scenario::Scenario::load(f) {
+            Ok(s) => println!("{}: ok ({}, {} iterations)", f.display(), s.name, s.learning.iterations),
+            Err(e) => {
+                eprintln!("quadhil: {e}");
+                return ExitCode::from(2);
+            }
+        }
+    }
+    ExitCode::SUCCESS
+}
+
+fn list(dir: &std::path::Path) -> ExitCode {
+    let mut entries: Vec<PathBuf> = match std::fs::read_dir(dir) {
+        Ok(rd) => rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|x| x == "toml")).collect(),
+        Err(e) => {
+            eprintln!("quadhil: cannot read {}: {e}", dir.display());
+            return ExitCode::from(2);
+        }
+    };
+    entries.sort();
+    for p in entries {
+        match quadhil_scenario::Scenario::load(&p) {
+            Ok(s) => println!("{:<40} {}", p.display(), s.description),
+            Err(e) => println!("{:<40} INVALID: {e}", p.display()),
+        }
+    }
+    ExitCode::SUCCESS
+}

@@ -1,0 +1,261 @@
+//! The run's figures, as PNG and SVG: the 3D path (desired vs actual, first and last iteration),
+//! max |e| per channel against iteration on a log scale, and the last iteration's error curves.
+//! These mirror the paper's Figures 6, 7 and 8.
+
+use crate::rundir::{read_iterations, read_trace, traces};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use quadhil_controller::learning::{TrialMetrics, CHANNELS};
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+const FONT_FILES: &[&str] = &[
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+];
+
+/// plotters draws text with a font we register once (pure Rust, no fontconfig).
+fn font() -> Result<(), String> {
+    static DONE: OnceLock<Result<(), String>> = OnceLock::new();
+    DONE.get_or_init(|| {
+        let bytes = FONT_FILES
+            .iter()
+            .find_map(|p| std::fs::read(p).ok())
+            .ok_or_else(|| format!("no font for the plots: install fonts-dejavu-core (looked for {})", FONT_FILES.join(", ")))?;
+        let leaked: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+        plotters::style::register_font("sans-serif", FontStyle::Normal, leaked).map_err(|_| "the DejaVu font did not load".to_string())
+    })
+    .clone()
+}
+
+const COLOURS: [RGBColor; 6] = [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(44, 160, 44), RGBColor(214, 39, 40), RGBColor(148, 103, 189), RGBColor(140, 86, 75)];
+
+fn err<E: std::fmt::Debug>(e: E) -> String {
+    format!("plotting failed: {e:?}")
+}
+
+/// Draws with `draw` into name.png and name.svg.
+fn both(dir: &Path, name: &str, size: (u32, u32), draw: &dyn Fn(&DrawingArea<BitMapBackend, Shift>) -> Result<(), String>, draw_svg: &dyn Fn(&DrawingArea<SVGBackend, Shift>) -> Result<(), String>) -> Result<Vec<PathBuf>, String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    let png = dir.join(format!("{name}.png"));
+    let svg = dir.join(format!("{name}.svg"));
+    {
+        let root = BitMapBackend::new(&png, size).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        draw(&root)?;
+        root.present().map_err(err)?;
+    }
+    {
+        let root = SVGBackend::new(&svg, size).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        draw_svg(&root)?;
+        root.present().map_err(err)?;
+    }
+    Ok(vec![png, svg])
+}
+
+/// A labelled series for the 2D charts.
+struct Series {
+    label: String,
+    colour: RGBColor,
+    dashed: bool,
+    points: Vec<(f64, f64)>,
+}
+
+fn line_chart<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, x_desc: &str, y_desc: &str, log_y: bool, series: &[Series]) -> Result<(), String>
+where
+    DB::ErrorType: 'static,
+{
+    let xs = series.iter().flat_map(|s| s.points.iter().map(|p| p.0));
+    let ys: Vec<f64> = series.iter().flat_map(|s| s.points.iter().map(|p| p.1)).filter(|v| v.is_finite()).collect();
+    let (x0, x1) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
+    let (x0, x1) = if x0 < x1 { (x0, x1) } else { (0.0, 1.0) };
+    let mut chart = ChartBuilder::on(root);
+    chart.caption(title, ("sans-serif", 22)).margin(12).x_label_area_size(45).y_label_area_size(80);
+    let draw_lines = |series: &[Series]| series.iter().map(|s| (s.label.clone(), s.colour, s.dashed, s.points.clone())).collect::<Vec<_>>();
+    if log_y {
+        let pos: Vec<f64> = ys.iter().copied().filter(|v| *v > 0.0).collect();
+        let lo = pos.iter().copied().fold(f64::INFINITY, f64::min).max(1e-15) / 2.0;
+        let hi = pos.iter().copied().fold(0.0, f64::max).max(lo * 10.0) * 2.0;
+        let mut c = chart.build_cartesian_2d(x0..x1, (lo..hi).log_scale()).map_err(err)?;
+        // The log charts are per iteration: whole-number ticks.
+        let ticks = ((x1 - x0).round() as usize + 1).min(12);
+        c.configure_mesh()
+            .x_desc(x_desc)
+            .y_desc(y_desc)
+            .x_labels(ticks)
+            .x_label_formatter(&|v| format!("{v:.0}"))
+            .y_label_formatter(&|v| format!("{v:.0e}"))
+            .draw()
+            .map_err(err)?;
+        for (label, colour, dashed, points) in draw_lines(series) {
+            let style = ShapeStyle::from(&colour).stroke_width(2);
+            let pts: Vec<(f64, f64)> = points.into_iter().filter(|p| p.1 > 0.0).collect();
+            let marker = pts.clone();
+            if dashed {
+                c.draw_series(DashedLineSeries::new(pts, 6, 4, style)).map_err(err)?
+            } else {
+                c.draw_series(LineSeries::new(pts, style)).map_err(err)?
+            }
+            .label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], ShapeStyle::from(&colour).stroke_width(2)));
+            c.draw_series(marker.into_iter().map(|p| Circle::new(p, 2, colour.filled()))).map_err(err)?;
+        }
+        c.configure_series_labels().position(SeriesLabelPosition::UpperRight).background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(err)?;
+    } else {
+        let lo = ys.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = ys.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let pad = ((hi - lo) * 0.08).max(1e-12);
+        let (lo, hi) = if lo <= hi { (lo - pad, hi + pad) } else { (-1.0, 1.0) };
+        let mut c = chart.build_cartesian_2d(x0..x1, lo..hi).map_err(err)?;
+        c.configure_mesh().x_desc(x_desc).y_desc(y_desc).y_label_formatter(&|v| format!("{v:.1e}")).draw().map_err(err)?;
+        for (label, colour, dashed, points) in draw_lines(series) {
+            let style = ShapeStyle::from(&colour).stroke_width(2);
+            if dashed {
+                c.draw_series(DashedLineSeries::new(points, 6, 4, style)).map_err(err)?
+            } else {
+                c.draw_series(LineSeries::new(points, style)).map_err(err)?
+            }
+            .label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], ShapeStyle::from(&colour).stroke_width(2)));
+        }
+        c.configure_series_labels().position(SeriesLabelPosition::UpperRight).background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(err)?;
+    }
+    Ok(())
+}
+
+type Path3 = (String, RGBColor, Vec<(f64, f64, f64)>);
+
+fn path_chart<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, paths: &[Path3]) -> Result<(), String>
+where
+    DB::ErrorType: 'static,
+{
+    let all = paths.iter().flat_map(|p| p.2.iter());
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for &(x, y, z) in all {
+        for (i, v) in [x, y, z].into_iter().enumerate() {
+            lo[i] = lo[i].min(v);
+            hi[i] = hi[i].max(v);
+        }
+    }
+    for i in 0..3 {
+        if !(lo[i] < hi[i]) {
+            lo[i] = lo[i].min(0.0) - 0.5;
+            hi[i] = hi[i].max(0.0) + 0.5;
+        }
+    }
+    let mut c = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .build_cartesian_3d(lo[0]..hi[0], lo[2]..hi[2], lo[1]..hi[1])
+        .map_err(err)?;
+    c.with_projection(|mut p| {
+        p.pitch = 0.35;
+        p.yaw = 0.7;
+        p.scale = 0.85;
+        p.into_matrix()
+    });
+    c.configure_axes().light_grid_style(BLACK.mix(0.1)).max_light_lines(3).draw().map_err(err)?;
+    for (label, colour, pts) in paths {
+        let colour = *colour;
+        // plotters' 3D axes are (x, vertical, depth): draw (x, z, y) so z is up.
+        c.draw_series(LineSeries::new(pts.iter().map(|&(x, y, z)| (x, z, y)), ShapeStyle::from(&colour).stroke_width(2)))
+            .map_err(err)?
+            .label(label.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], ShapeStyle::from(&colour).stroke_width(2)));
+    }
+    c.configure_series_labels().position(SeriesLabelPosition::UpperLeft).background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(err)?;
+    Ok(())
+}
+
+fn max_error_series(ms: &[TrialMetrics], tag: &str, dashed: bool) -> Vec<Series> {
+    (0..6)
+        .map(|c| Series {
+            label: format!("{tag}max |e_{}| [{}]", CHANNELS[c], if c < 3 { "m" } else { "rad" }),
+            colour: COLOURS[c],
+            dashed,
+            points: ms.iter().map(|m| (f64::from(m.trial), m.max_abs[c])).collect(),
+        })
+        .collect()
+}
+
+fn error_series(rows: &[Vec<f64>], tag: &str, dashed: bool) -> Vec<Series> {
+    ["x", "y", "z"]
+        .iter()
+        .enumerate()
+        .map(|(i, axis)| Series {
+            label: format!("{tag}e_{axis}"),
+            colour: COLOURS[i],
+            dashed,
+            points: rows.iter().map(|r| (r[0], r[7 + i])).collect(),
+        })
+        .collect()
+}
+
+/// Writes the three figures of one run into RUN/plots; returns the files.
+pub fn plot_run(run: &Path) -> Result<Vec<PathBuf>, String> {
+    font()?;
+    let ms = read_iterations(run)?;
+    let traces = traces(run);
+    let (Some(first), Some(last)) = (traces.first(), traces.last()) else {
+        return Err(format!("{} has no traces/iteration-*.csv", run.display()));
+    };
+    let first_rows = read_trace(&first.1)?;
+    let last_rows = read_trace(&last.1)?;
+    let out = run.join("plots");
+    let mut files = Vec::new();
+
+    let paths: Vec<Path3> = vec![
+        ("desired".into(), BLACK, first_rows.iter().map(|r| (r[4], r[5], r[6])).collect()),
+        (format!("actual, iteration {}", first.0), COLOURS[3], first_rows.iter().map(|r| (r[1], r[2], r[3])).collect()),
+        (format!("actual, iteration {}", last.0), COLOURS[0], last_rows.iter().map(|r| (r[1], r[2], r[3])).collect()),
+    ];
+    let title = "Trajectory: x, y, z [m], z up";
+    files.extend(both(&out, "path_3d", (900, 750), &|r| path_chart(r, title, &paths), &|r| path_chart(r, title, &paths))?);
+
+    let series = max_error_series(&ms, "", false);
+    let title = "Max |e| per channel vs iteration";
+    files.extend(both(&out, "max_error", (900, 600), &|r| line_chart(r, title, "iteration", "max |e| (log scale)", true, &series), &|r| {
+        line_chart(r, title, "iteration", "max |e| (log scale)", true, &series)
+    })?);
+
+    let series = error_series(&last_rows, "", false);
+    let title = format!("Tracking errors, iteration {}", last.0);
+    files.extend(both(&out, "errors_last", (900, 600), &|r| line_chart(r, &title, "time [s]", "error [m]", false, &series), &|r| {
+        line_chart(r, &title, "time [s]", "error [m]", false, &series)
+    })?);
+    Ok(files)
+}
+
+/// Run A solid, run B dashed, in the same max-error and last-iteration-error figures.
+pub fn compare(a: &Path, b: &Path, out: &Path) -> Result<Vec<PathBuf>, String> {
+    font()?;
+    let name = |p: &Path| p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned());
+    let (na, nb) = (name(a), name(b));
+    let (ma, mb) = (read_iterations(a)?, read_iterations(b)?);
+    let last = |p: &Path| -> Result<Vec<Vec<f64>>, String> {
+        let t = traces(p);
+        let (_, path) = t.last().ok_or_else(|| format!("{} has no traces", p.display()))?;
+        read_trace(path)
+    };
+    let (la, lb) = (last(a)?, last(b)?);
+    let mut series = max_error_series(&ma, &format!("{na}: "), false);
+    series.truncate(3);
+    let mut sb = max_error_series(&mb, &format!("{nb}: "), true);
+    sb.truncate(3);
+    series.extend(sb);
+    let mut files = Vec::new();
+    let title = format!("Max position error: {na} (solid) vs {nb} (dashed)");
+    files.extend(both(out, "compare_max_error", (1000, 650), &|r| line_chart(r, &title, "iteration", "max |e| [m] (log scale)", true, &series), &|r| {
+        line_chart(r, &title, "iteration", "max |e| [m] (log scale)", true, &series)
+    })?);
+    let mut series = error_series(&la, &format!("{na}: "), false);
+    series.extend(error_series(&lb, &format!("{nb}: "), true));
+    let title = format!("Last-iteration errors: {na} (solid) vs {nb} (dashed)");
+    files.extend(both(out, "compare_errors_last", (1000, 650), &|r| line_chart(r, &title, "time [s]", "error [m]", false, &series), &|r| {
+        line_chart(r, &title, "time [s]", "error [m]", false, &series)
+    })?);
+    Ok(files)
+}
