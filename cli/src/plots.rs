@@ -35,8 +35,12 @@ fn err<E: std::fmt::Debug>(e: E) -> String {
     format!("plotting failed: {e:?}")
 }
 
+type PngArea<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
+type SvgArea<'a> = DrawingArea<SVGBackend<'a>, Shift>;
+type Drawn = Result<(), String>;
+
 /// Draws with `draw` into name.png and name.svg.
-fn both(dir: &Path, name: &str, size: (u32, u32), draw: &dyn Fn(&DrawingArea<BitMapBackend, Shift>) -> Result<(), String>, draw_svg: &dyn Fn(&DrawingArea<SVGBackend, Shift>) -> Result<(), String>) -> Result<Vec<PathBuf>, String> {
+fn both(dir: &Path, name: &str, size: (u32, u32), draw: &dyn Fn(&PngArea) -> Drawn, draw_svg: &dyn Fn(&SvgArea) -> Drawn) -> Result<Vec<PathBuf>, String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     let png = dir.join(format!("{name}.png"));
     let svg = dir.join(format!("{name}.svg"));
@@ -141,7 +145,8 @@ where
         }
     }
     for i in 0..3 {
-        if !(lo[i] < hi[i]) {
+        // Also catches NaN bounds (no finite point at all).
+        if lo[i].partial_cmp(&hi[i]) != Some(std::cmp::Ordering::Less) {
             lo[i] = lo[i].min(0.0) - 0.5;
             hi[i] = hi[i].max(0.0) + 0.5;
         }

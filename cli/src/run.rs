@@ -164,7 +164,10 @@ fn execute(args: &RunArgs, scenario: &Scenario, setup: &Setup, dir: &Path, stop:
     let summary = Summary::new(scenario, transport, &metrics, start.elapsed().as_secs_f64(), digest, interrupted);
     summary.write(dir)?;
     if !metrics.is_empty() {
-        plots::plot_run(dir)?;
+        // A missing font must not cost the results: say so, and `quadhil plot` can redo them.
+        if let Err(e) = plots::plot_run(dir) {
+            eprintln!("quadhil: plots skipped: {e}");
+        }
     }
     Ok(summary)
 }

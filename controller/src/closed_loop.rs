@@ -62,8 +62,8 @@ impl Wind {
             Wind::Gust { mean, modes } => {
                 let mut f = *mean;
                 for m in modes {
-                    for i in 0..3 {
-                        f[i] += m.amplitude[i] * (m.omega * t + m.phase[i]).sin();
+                    for ((f, a), phase) in f.iter_mut().zip(m.amplitude).zip(m.phase) {
+                        *f += a * (m.omega * t + phase).sin();
                     }
                 }
                 f

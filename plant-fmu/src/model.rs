@@ -237,7 +237,7 @@ impl Model for Quadrotor {
             }
             _ => return Err(format!("{} cannot be set", var.name)),
         }
-        next.params.check().map_err(|e| format!("{}: {e}", var.name))?;
+        next.params.check()?;
         *self = next;
         Ok(())
     }

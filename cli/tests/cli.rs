@@ -1,0 +1,236 @@
+//! What a user types and sees: every subcommand, every bad-input case, the files a run leaves.
+// Test helpers: a failed unwrap here is a failed test.
+#![allow(clippy::unwrap_used)]
+
+use assert_cmd::Command;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn quadhil() -> Command {
+    let mut c = Command::cargo_bin("quadhil").unwrap();
+    c.current_dir(root()).timeout(Duration::from_secs(300));
+    c
+}
+
+fn dir(name: &str) -> PathBuf {
+    let d = root().join("target").join("test-runs").join(format!("cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+const PAPER: &str = include_str!("../../scenarios/paper-helix.toml");
+
+/// The paper scenario, short: 2 s trials, `n` iterations.
+fn short(d: &Path, name: &str, n: u32, scheme: &str) -> PathBuf {
+    let text = PAPER
+        .replace("duration = 45.0", "duration = 2.0")
+        .replace("iterations = 10", &format!("iterations = {n}"))
+        .replace("scheme = \"fuzzy-pid-ilc\"", &format!("scheme = \"{scheme}\""))
+        .replace("name = \"paper-helix\"", &format!("name = \"{name}\""));
+    let p = d.join(format!("{name}.toml"));
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn stderr(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn every_shipped_scenario_passes_check() {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(root().join("scenarios")).unwrap().map(|e| e.unwrap().path()).collect();
+    files.sort();
+    let names: Vec<String> = files.iter().map(|p| p.file_stem().unwrap().to_string_lossy().into_owned()).collect();
+    for want in ["paper-helix", "paper-helix-pid", "no-wind", "hover", "figure-8", "gust", "saturation"] {
+        assert!(names.iter().any(|n| n == want), "scenarios/{want}.toml is missing");
+    }
+    let o = quadhil().arg("check").args(&files).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(String::from_utf8_lossy(&o.stdout).matches(": ok (").count(), files.len());
+}
+
+#[test]
+fn bad_scenarios_get_one_clear_error_and_exit_2_and_nothing_is_written() {
+    let d = dir("bad");
+    let cases: [(&str, String, &str); 8] = [
+        ("unknown-key", PAPER.replace("climb_rate = 0.1", "climb_rate = 0.1\nspin = 3"), ":10:1: trajectory.spin: unknown field `spin`"),
+        ("wrong-type", PAPER.replace("step = 0.001", "step = \"fast\""), ":16:8: timing.step: invalid type"),
+        ("missing-section", PAPER.replace("[learning]\niterations = 10\nepsilon = 1e-5\n", ""), "missing field `learning`"),
+        ("non-finite", PAPER.replace("duration = 45.0", "duration = inf"), "timing.duration: inf is not a finite number"),
+        ("out-of-range", PAPER.replace("[controller]", "[plant]\nmax_rotor_speed = -5.0\n\n[controller]"), "plant.max_rotor_speed: max_rotor_speed must be finite and > 0"),
+        ("zero-iterations", PAPER.replace("iterations = 10", "iterations = 0"), ":25: learning.iterations: must be at least 1"),
+        ("step-not-dividing", PAPER.replace("duration = 45.0", "duration = 45.0005"), "timing.step: 0.001 s does not divide timing.duration = 45.0005 s"),
+        ("bad-kind", PAPER.replace("kind = \"paper-wind\"", "kind = \"hurricane\""), ":19:"),
+    ];
+    for (name, text, expected) in cases {
+        let f = d.join(format!("{name}.toml"));
+        std::fs::write(&f, text).unwrap();
+        let o = quadhil().args(["check"]).arg(&f).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "{name}: {}", stderr(&o));
+        let e = stderr(&o);
+        assert!(e.contains(&f.display().to_string()) && e.contains(expected), "{name}: {e}");
+        assert_eq!(e.lines().count(), 1, "{name}: one error line, got {e}");
+        // run refuses the same file before writing anything.
+        let out = d.join(format!("run-{name}"));
+        let o = quadhil().args(["run", "--quiet"]).arg(&f).arg("--out").arg(&out).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "{name}");
+        assert!(!out.exists(), "{name}: run wrote {}", out.display());
+    }
+    let o = quadhil().args(["check", "no/such/file.toml"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("no/such/file.toml"));
+}
+
+fn png(p: &Path) -> bool {
+    std::fs::read(p).is_ok_and(|b| b.starts_with(b"\x89PNG\r\n\x1a\n") && b.len() > 10_000)
+}
+
+#[test]
+fn run_writes_a_complete_run_directory_and_plot_regenerates_it() {
+    let d = dir("run");
+    let f = short(&d, "short", 3, "fuzzy-pid-ilc");
+    let out = d.join("run");
+    let o = quadhil().args(["run", "--quiet"]).arg(&f).arg("--out").arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("3 iterations over in-process"));
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["iterations"].as_array().unwrap().len(), 3);
+    assert_eq!(summary["transport"], "in-process");
+    assert_eq!(summary["trace_digest"].as_str().unwrap().len(), 64);
+    let errs: Vec<f64> = summary["iterations"].as_array().unwrap().iter().map(|i| i["max_position_error"].as_f64().unwrap()).collect();
+    assert!(errs[2] < errs[0] / 10.0, "learning shows in the summary: {errs:?}");
+    assert!(summary["wall_time_s"].as_f64().unwrap() > 0.0);
+    let iterations = std::fs::read_to_string(out.join("iterations.csv")).unwrap();
+    assert_eq!(iterations.lines().count(), 4);
+    for k in 0..3 {
+        let t = std::fs::read_to_string(out.join(format!("traces/iteration-{k:03}.csv"))).unwrap();
+        assert_eq!(t.lines().count(), 201, "2000 steps at decimation 10, plus the header");
+    }
+    assert!(std::fs::read_to_string(out.join("scenario.toml")).unwrap().contains("name = \"short\""));
+    for plot in ["path_3d", "max_error", "errors_last"] {
+        assert!(png(&out.join(format!("plots/{plot}.png"))), "{plot}.png");
+        let svg = std::fs::read_to_string(out.join(format!("plots/{plot}.svg"))).unwrap();
+        assert!(svg.contains("<svg") && svg.contains("</svg>"), "{plot}.svg");
+    }
+    // The axes say what they show.
+    let svg = std::fs::read_to_string(out.join("plots/errors_last.svg")).unwrap();
+    assert!(svg.contains("time [s]") && svg.contains("error [m]") && svg.contains("e_x"));
+
+    std::fs::remove_dir_all(out.join("plots")).unwrap();
+    let o = quadhil().arg("plot").arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(png(&out.join("plots/max_error.png")));
+    let o = quadhil().arg("plot").arg(d.join("nothing-here")).output().unwrap();
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("iterations.csv"));
+}
+
+#[test]
+fn json_mode_prints_one_object_per_line() {
+    let d = dir("json");
+    let f = short(&d, "json", 2, "pid-ilc");
+    let o = quadhil().args(["run", "--json"]).arg(&f).arg("--out").arg(d.join("run")).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 3);
+    assert_eq!(lines[0]["event"], "iteration");
+    assert_eq!(lines[2]["event"], "done");
+}
+
+#[test]
+fn flags_override_the_file_and_the_transports_agree() {
+    let d = dir("override");
+    let f = short(&d, "ov", 5, "fuzzy-pid-ilc");
+    let a = d.join("a");
+    let o = quadhil().args(["run", "--quiet", "--iterations", "2"]).arg(&f).arg("--out").arg(&a).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let sa: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(a.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(sa["iterations"].as_array().unwrap().len(), 2);
+    // The same run with the plant FMU and the controller in two processes over iceoryx2.
+    let b = d.join("b");
+    let o = quadhil()
+        .args(["run", "--quiet", "--iterations", "2", "--transport", "iceoryx2", "--session", &format!("cli-{}", std::process::id())])
+        .arg(&f)
+        .arg("--out")
+        .arg(&b)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let sb: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(b.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(sb["transport"], "iceoryx2");
+    assert_eq!(sa["trace_digest"], sb["trace_digest"], "bit-identical across transports");
+    assert_eq!(sa["iterations"], sb["iterations"]);
+    assert!(png(&b.join("plots/path_3d.png")));
+}
+
+#[test]
+fn compare_overlays_two_runs() {
+    let d = dir("compare");
+    let fuzzy = d.join("fuzzy");
+    let pid = d.join("pid");
+    for (scheme, out) in [("fuzzy-pid-ilc", &fuzzy), ("pid-ilc", &pid)] {
+        let f = short(&d, scheme, 3, scheme);
+        let o = quadhil().args(["run", "--quiet"]).arg(&f).arg("--out").arg(out).output().unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let o = quadhil().arg("compare").arg(&fuzzy).arg(&pid).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(png(&fuzzy.join("compare/compare_max_error.png")));
+    let svg = std::fs::read_to_string(fuzzy.join("compare/compare_errors_last.svg")).unwrap();
+    assert!(svg.contains("fuzzy") && svg.contains("pid"));
+}
+
+#[test]
+fn list_build_fmu_and_help() {
+    let o = quadhil().arg("list").output().unwrap();
+    assert!(o.status.success());
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("paper-helix.toml") && out.contains("Helix"), "{out}");
+    let d = dir("fmu");
+    let fmu = d.join("q.fmu");
+    let o = quadhil().arg("build-fmu").arg("--out").arg(&fmu).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(std::fs::read(&fmu).unwrap().starts_with(b"PK"));
+    for sub in ["run", "check", "list", "plot", "compare", "build-fmu"] {
+        let o = quadhil().args([sub, "--help"]).output().unwrap();
+        assert!(o.status.success(), "{sub} --help");
+        assert!(String::from_utf8_lossy(&o.stdout).contains("Usage"), "{sub}");
+    }
+}
+
+#[test]
+fn ctrl_c_stops_cleanly_and_keeps_what_was_written() {
+    let d = dir("ctrlc");
+    let f = d.join("long.toml");
+    std::fs::write(&f, PAPER.replace("iterations = 10", "iterations = 50").replace("epsilon = 1e-5", "epsilon = 1e-12")).unwrap();
+    let out = d.join("run");
+    let bin = assert_cmd::cargo::cargo_bin("quadhil");
+    let child = std::process::Command::new(bin)
+        .args(["run", "--quiet"])
+        .arg(&f)
+        .arg("--out")
+        .arg(&out)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait for the first iteration to land, then interrupt.
+    let start = std::time::Instant::now();
+    while std::fs::read_to_string(out.join("iterations.csv")).map_or(0, |t| t.lines().count()) < 2 {
+        assert!(start.elapsed() < Duration::from_secs(60), "no iteration finished");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let status = std::process::Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    assert!(status.success());
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
+    assert!(stderr(&o).contains("interrupted; what was done is in"));
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["verdict"], "interrupted");
+    assert!(!summary["iterations"].as_array().unwrap().is_empty());
+}
