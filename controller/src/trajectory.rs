@@ -26,6 +26,23 @@ pub enum Path {
     Figure8 { amplitude_x: f64, amplitude_y: f64, angular_rate: f64, height: f64 },
     /// Jump from `from` to `to` at `time`.
     Step { from: [f64; 3], to: [f64; 3], time: f64 },
+    /// Through `points`, one every `segment_time` seconds, stopping at each: every segment is the
+    /// rest-to-rest minimum-snap polynomial (7th order, velocity, acceleration and jerk zero at
+    /// both ends), so the path is smooth up to jerk. Holds the last point afterwards.
+    Waypoints { points: Vec<[f64; 3]>, segment_time: f64 },
+}
+
+/// The rest-to-rest minimum-snap blend s(tau) on [0, 1] and its first three derivatives.
+fn min_snap(tau: f64) -> [f64; 4] {
+    let t = tau.clamp(0.0, 1.0);
+    let (t2, t3) = (t * t, t * t * t);
+    let (t4, t5, t6, t7) = (t3 * t, t3 * t2, t3 * t3, t3 * t3 * t);
+    [
+        35.0 * t4 - 84.0 * t5 + 70.0 * t6 - 20.0 * t7,
+        140.0 * t3 - 420.0 * t4 + 420.0 * t5 - 140.0 * t6,
+        420.0 * t2 - 1680.0 * t3 + 2100.0 * t4 - 840.0 * t5,
+        840.0 * t - 5040.0 * t2 + 8400.0 * t3 - 4200.0 * t4,
+    ]
 }
 
 impl Path {
@@ -51,7 +68,7 @@ impl Trajectory {
     }
 
     pub fn sample(&self, t: f64) -> Reference {
-        let mut r = match self.path {
+        let mut r = match self.path.clone() {
             Path::Helix { radius_rate: a, angular_rate: w, climb_rate: c } => {
                 let (s, co) = (w * t).sin_cos();
                 Reference {
@@ -89,6 +106,25 @@ impl Trajectory {
                 }
             }
             Path::Step { from, to, time } => Reference { position: if t < time { from } else { to }, ..Reference::default() },
+            Path::Waypoints { points, segment_time } => {
+                let last = points.len().saturating_sub(1);
+                let segment = ((t / segment_time).floor().max(0.0) as usize).min(last.saturating_sub(1));
+                let (a, b) = (points.get(segment).copied().unwrap_or_default(), points.get(segment + 1).copied().unwrap_or_default());
+                if last == 0 || t >= segment_time * last as f64 {
+                    Reference { position: points.last().copied().unwrap_or_default(), ..Reference::default() }
+                } else {
+                    let [s0, s1, s2, s3] = min_snap((t - segment as f64 * segment_time) / segment_time);
+                    let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+                    let k = 1.0 / segment_time;
+                    Reference {
+                        position: std::array::from_fn(|i| a[i] + d[i] * s0),
+                        velocity: std::array::from_fn(|i| d[i] * s1 * k),
+                        acceleration: std::array::from_fn(|i| d[i] * s2 * k * k),
+                        jerk: std::array::from_fn(|i| d[i] * s3 * k * k * k),
+                        yaw: [0.0; 3],
+                    }
+                }
+            }
         };
         r.yaw = [self.yaw + self.yaw_rate * t, self.yaw_rate, 0.0];
         r
@@ -128,6 +164,30 @@ mod tests {
             yaw: 0.3,
             yaw_rate: 0.1,
         });
+    }
+
+    #[test]
+    fn waypoints_pass_through_each_point_at_rest_and_are_smooth() {
+        let traj = Trajectory {
+            path: Path::Waypoints { points: vec![[0.0, 0.0, 1.0], [2.0, 1.0, 1.5], [2.0, -1.0, 2.0]], segment_time: 5.0 },
+            yaw: 0.0,
+            yaw_rate: 0.0,
+        };
+        for (k, p) in [[0.0, 0.0, 1.0], [2.0, 1.0, 1.5], [2.0, -1.0, 2.0]].iter().enumerate() {
+            let r = traj.sample(5.0 * k as f64);
+            assert_eq!(r.position, *p);
+            assert!(r.velocity.iter().chain(&r.acceleration).chain(&r.jerk).all(|v| v.abs() < 1e-12), "{r:?}");
+        }
+        assert_eq!(traj.sample(60.0).position, [2.0, -1.0, 2.0]);
+        let h = 1e-5;
+        for &t in &[0.7, 3.1, 5.0 + 1e-3, 7.7] {
+            let (a, b, c) = (traj.sample(t - h), traj.sample(t), traj.sample(t + h));
+            for i in 0..3 {
+                assert!(((c.position[i] - a.position[i]) / (2.0 * h) - b.velocity[i]).abs() < 1e-6);
+                assert!(((c.velocity[i] - a.velocity[i]) / (2.0 * h) - b.acceleration[i]).abs() < 1e-6);
+                assert!(((c.acceleration[i] - a.acceleration[i]) / (2.0 * h) - b.jerk[i]).abs() < 1e-5);
+            }
+        }
     }
 
     #[test]

@@ -184,6 +184,13 @@ impl Scenario {
                 ("trajectory", vec![*amplitude_x, *amplitude_y, *angular_rate, *height])
             }
             Path::Step { from, to, time } => ("trajectory", [from.as_slice(), to.as_slice(), &[*time]].concat()),
+            Path::Waypoints { points, segment_time } => {
+                if points.len() < 2 {
+                    return fail("trajectory.points", format!("needs at least 2 waypoints, got {}", points.len()));
+                }
+                positive("trajectory.segment_time", *segment_time)?;
+                ("trajectory.points", points.iter().flatten().copied().collect())
+            }
         };
         finite(field, &values)
     }
