@@ -234,3 +234,20 @@ fn ctrl_c_stops_cleanly_and_keeps_what_was_written() {
     assert_eq!(summary["verdict"], "interrupted");
     assert!(!summary["iterations"].as_array().unwrap().is_empty());
 }
+
+#[test]
+fn every_shipped_scenario_runs() {
+    let d = dir("all");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(root().join("scenarios")).unwrap().map(|e| e.unwrap().path()).collect();
+    files.sort();
+    for f in files {
+        let name = f.file_stem().unwrap().to_string_lossy().into_owned();
+        let out = d.join(&name);
+        let o = quadhil().args(["run", "--quiet", "--iterations", "2"]).arg(&f).arg("--out").arg(&out).output().unwrap();
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+        let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+        let first = summary["iterations"][0]["max_position_error"].as_f64().unwrap();
+        assert!(first.is_finite(), "{name}");
+        assert!(png(&out.join("plots/path_3d.png")), "{name}");
+    }
+}

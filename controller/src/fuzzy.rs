@@ -31,6 +31,36 @@ pub enum Defuzzification {
     WeightedAverage,
 }
 
+/// The tunable shape of the sets.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FuzzySets {
+    /// e and de are divided by `input_scale` times their largest magnitude over the trial before
+    /// they enter NB/ZO/PB: above 1, more of the trial counts as ZO.
+    pub input_scale: f64,
+    /// Peaks of PS, PM, PB on [0, 1]; each triangle's feet are its neighbours' peaks.
+    pub output_peaks: [f64; 3],
+}
+
+impl Default for FuzzySets {
+    fn default() -> Self {
+        FuzzySets { input_scale: 1.0, output_peaks: [0.0, 0.5, 1.0] }
+    }
+}
+
+impl FuzzySets {
+    pub fn check(&self) -> Result<(), String> {
+        let [a, b, c] = self.output_peaks;
+        if !(self.input_scale.is_finite() && self.input_scale > 0.0) {
+            return Err(format!("input_scale must be finite and > 0, got {}", self.input_scale));
+        }
+        if !(0.0 <= a && a < b && b < c && c <= 1.0) {
+            return Err(format!("output_peaks must rise strictly within [0, 1], got {:?}", self.output_peaks));
+        }
+        Ok(())
+    }
+}
+
 use Output::{Pb as B, Pm as M, Ps as S};
 
 /// Table 2: RULES[de][e] = (zeta_m, gamma_m, eta_m), index 0 = NB, 1 = ZO, 2 = PB.
@@ -51,6 +81,11 @@ pub fn input_membership(set: Input, x: f64) -> f64 {
 }
 
 pub fn output_membership(set: Output, y: f64) -> f64 {
+    output_membership_with(&FuzzySets::default(), set, y)
+}
+
+fn output_membership_with(sets: &FuzzySets, set: Output, y: f64) -> f64 {
+    let [p0, p1, p2] = sets.output_peaks;
     let tri = |a: f64, b: f64, c: f64| {
         if y <= a || y >= c {
             0.0
@@ -61,30 +96,28 @@ pub fn output_membership(set: Output, y: f64) -> f64 {
         }
     };
     match set {
-        Output::Ps => tri(-0.5, 0.0, 0.5),
-        Output::Pm => tri(0.0, 0.5, 1.0),
-        Output::Pb => tri(0.5, 1.0, 1.5),
-    }
-}
-
-fn peak(set: Output) -> f64 {
-    match set {
-        Output::Ps => 0.0,
-        Output::Pm => 0.5,
-        Output::Pb => 1.0,
+        Output::Ps => tri(2.0 * p0 - p1, p0, p1),
+        Output::Pm => tri(p0, p1, p2),
+        Output::Pb => tri(p1, p2, 2.0 * p2 - p1),
     }
 }
 
 /// Points of the output universe [0, 1] for the centroid.
 const CENTROID_POINTS: usize = 201;
 
-/// (zeta_m, gamma_m, eta_m) in [0, 1] for normalised error `e` and error rate `de`.
+/// (zeta_m, gamma_m, eta_m) in [0, 1] for normalised error `e` and error rate `de`, default sets.
 pub fn infer(e: f64, de: f64, method: Defuzzification) -> [f64; 3] {
-    let sets = [Input::Nb, Input::Zo, Input::Pb];
+    infer_with(&FuzzySets::default(), e, de, method)
+}
+
+/// As `infer`, with the given sets (`e` and `de` already divided by their trial maxima).
+pub fn infer_with(sets: &FuzzySets, e: f64, de: f64, method: Defuzzification) -> [f64; 3] {
+    let (e, de) = (e / sets.input_scale, de / sets.input_scale);
+    let input_sets = [Input::Nb, Input::Zo, Input::Pb];
     // strengths[output index][set] = max over rules firing that set for that output.
     let mut strength = [[0.0f64; 3]; 3];
-    for (i, &de_set) in sets.iter().enumerate() {
-        for (j, &e_set) in sets.iter().enumerate() {
+    for (i, &de_set) in input_sets.iter().enumerate() {
+        for (j, &e_set) in input_sets.iter().enumerate() {
             let w = input_membership(de_set, de).min(input_membership(e_set, e));
             let (z, g, n) = RULES[i][j];
             for (k, out) in [z, g, n].into_iter().enumerate() {
@@ -99,14 +132,14 @@ pub fn infer(e: f64, de: f64, method: Defuzzification) -> [f64; 3] {
         result[k] = match method {
             Defuzzification::WeightedAverage => {
                 let total: f64 = strength[k].iter().sum();
-                let weighted: f64 = outs.iter().map(|&o| strength[k][o as usize] * peak(o)).sum();
+                let weighted: f64 = outs.iter().map(|&o| strength[k][o as usize] * sets.output_peaks[o as usize]).sum();
                 if total > 0.0 { weighted / total } else { 0.0 }
             }
             Defuzzification::Centroid => {
                 let (mut num, mut den) = (0.0, 0.0);
                 for p in 0..CENTROID_POINTS {
                     let y = p as f64 / (CENTROID_POINTS - 1) as f64;
-                    let mu = outs.iter().map(|&o| output_membership(o, y).min(strength[k][o as usize])).fold(0.0, f64::max);
+                    let mu = outs.iter().map(|&o| output_membership_with(sets, o, y).min(strength[k][o as usize])).fold(0.0, f64::max);
                     num += mu * y;
                     den += mu;
                 }
@@ -165,5 +198,12 @@ mod tests {
         assert_eq!(infer(-1.0, -1.0, Defuzzification::WeightedAverage), [1.0, 0.0, 0.5]);
         // Saturation beyond the universe.
         assert_eq!(infer(-7.0, -3.0, Defuzzification::WeightedAverage), [1.0, 0.0, 0.5]);
+        // Other sets: a wider ZO halves the inputs; moved peaks move the weighted average.
+        let sets = FuzzySets { input_scale: 2.0, output_peaks: [0.1, 0.4, 0.9] };
+        let w = infer_with(&sets, 1.0, 0.0, Defuzzification::WeightedAverage);
+        // e = 0.5 after scaling: as above, zeta (PS 0.5, PM 0.5) -> (0.1 + 0.4) / 2.
+        assert!((w[0] - 0.25).abs() < 1e-12 && (w[1] - 0.65).abs() < 1e-12, "{w:?}");
+        assert!(sets.check().is_ok());
+        assert!(FuzzySets { output_peaks: [0.5, 0.4, 0.9], ..sets }.check().is_err());
     }
 }

@@ -2,7 +2,7 @@
 //! u_{k+1}(t) = Q[ u_k(t) + zeta e_k(t + s) + gamma de_k(t + s) + eta dde_k(t + s) ]
 //! with an optional anticipation shift s, fuzzy-tuned gains and an optional zero-phase Q-filter.
 
-use crate::fuzzy::{self, Defuzzification};
+use crate::fuzzy::{self, Defuzzification, FuzzySets};
 
 /// Gains of one channel: base (zeta0, gamma0, eta0) and the largest fuzzy increments.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -48,7 +48,7 @@ pub fn derivatives(e: &[f64], h: f64) -> (Vec<f64>, Vec<f64>) {
 
 /// The learning step for one channel: `u` has one value per control step, `e` one more
 /// (the error after the last step). Returns u_{k+1} before the Q-filter.
-pub fn update(u: &[f64], e: &[f64], h: f64, law: &ChannelLaw, fuzzy: Option<Defuzzification>) -> Vec<f64> {
+pub fn update(u: &[f64], e: &[f64], h: f64, law: &ChannelLaw, fuzzy: Option<(Defuzzification, FuzzySets)>) -> Vec<f64> {
     let (de, dde) = derivatives(e, h);
     let peak = |x: &[f64]| x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     let (e_max, de_max) = (peak(e), peak(&de));
@@ -59,8 +59,8 @@ pub fn update(u: &[f64], e: &[f64], h: f64, law: &ChannelLaw, fuzzy: Option<Defu
         .map(|(j, &uj)| {
             let s = (j + law.shift).min(last);
             let mut gains = law.base;
-            if let Some(method) = fuzzy.filter(|_| law.fuzzy_max.iter().any(|&g| g != 0.0)) {
-                let inc = fuzzy::infer(norm(e[s], e_max), norm(de[s], de_max), method);
+            if let Some((method, sets)) = fuzzy.filter(|_| law.fuzzy_max.iter().any(|&g| g != 0.0)) {
+                let inc = fuzzy::infer_with(&sets, norm(e[s], e_max), norm(de[s], de_max), method);
                 for i in 0..3 {
                     gains[i] += law.fuzzy_max[i] * inc[i];
                 }
@@ -148,7 +148,7 @@ mod tests {
         let e: Vec<f64> = (0..20).map(|j| (j as f64 * 0.3).sin()).collect();
         let u = vec![0.0; 19];
         let fixed = update(&u, &e, 0.1, &ChannelLaw { fuzzy_max: [0.0; 3], ..law }, None);
-        let tuned = update(&u, &e, 0.1, &law, Some(Defuzzification::Centroid));
+        let tuned = update(&u, &e, 0.1, &law, Some((Defuzzification::Centroid, FuzzySets::default())));
         // Where e and de share a sign every term grows, so the step can only get bigger.
         let (de, _) = derivatives(&e, 0.1);
         for j in 0..19 {

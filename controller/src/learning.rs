@@ -1,7 +1,7 @@
 //! The learning controller across trials: the inner loop plus the learned feed-forward of each
 //! channel, the trial's error record, and the update between trials.
 
-use crate::fuzzy::Defuzzification;
+use crate::fuzzy::{Defuzzification, FuzzySets};
 use crate::ilc::{self, ChannelLaw};
 use crate::inner_loop::{self, CommandFilter, InnerLoopConfig, StepOutput};
 use crate::trajectory::Trajectory;
@@ -34,6 +34,7 @@ pub struct LearningConfig {
     /// Zero-phase Q-filter cutoff [Hz]; None = no filter.
     pub q_filter_hz: Option<f64>,
     pub defuzzification: Defuzzification,
+    pub fuzzy_sets: FuzzySets,
     /// Start each trial in the attitude and body rates that the learned input demands at t = 0
     /// (position and velocity always start on the reference).
     pub learned_initial_trim: bool,
@@ -50,6 +51,7 @@ impl Default for LearningConfig {
             shift: [1; 6],
             q_filter_hz: Some(20.0),
             defuzzification: Defuzzification::Centroid,
+            fuzzy_sets: FuzzySets::default(),
             learned_initial_trim: true,
         }
     }
@@ -234,7 +236,7 @@ impl LearningController {
         let fuzzy = match self.learning.scheme {
             Scheme::Backstepping => return,
             Scheme::PidIlc => None,
-            Scheme::FuzzyPidIlc => Some(self.learning.defuzzification),
+            Scheme::FuzzyPidIlc => Some((self.learning.defuzzification, self.learning.fuzzy_sets)),
         };
         if self.errors[0].len() != self.steps + 1 {
             return; // an incomplete trial teaches nothing

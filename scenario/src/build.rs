@@ -244,6 +244,9 @@ impl Scenario {
                 return fail("controller.fuzzy_rate", format!("base + fuzzy rate of channel {i} reaches {} >= 2 (eq 19)", b[i] + f[i]));
             }
         }
+        if let Some(sets) = &c.fuzzy_sets {
+            sets.check().map_err(|e| ("controller.fuzzy_sets".to_string(), e))?;
+        }
         if let Some(q) = c.q_filter_hz {
             finite("controller.q_filter_hz", &[q])?;
             if q < 0.0 {
@@ -305,6 +308,9 @@ impl Setup {
         }
         if let Some(d) = c.defuzzification {
             learning.defuzzification = d;
+        }
+        if let Some(sets) = c.fuzzy_sets {
+            learning.fuzzy_sets = sets;
         }
         if let Some(t) = c.learned_initial_trim {
             learning.learned_initial_trim = t;

@@ -141,6 +141,8 @@ pub struct ControllerSpec {
     pub q_filter_hz: Option<f64>,
     /// "centroid" or "weighted-average".
     pub defuzzification: Option<quadhil_controller::fuzzy::Defuzzification>,
+    /// The fuzzy sets' shape: { input_scale = 1.0, output_peaks = [0.0, 0.5, 1.0] }.
+    pub fuzzy_sets: Option<quadhil_controller::fuzzy::FuzzySets>,
     pub learned_initial_trim: Option<bool>,
     /// Anticipation per channel [steps].
     pub shift: Option<[usize; 6]>,

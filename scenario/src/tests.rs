@@ -67,3 +67,13 @@ fn out_of_range_values_name_the_field_and_line() {
     let e = err(&PAPER.replace("scheme = \"fuzzy-pid-ilc\"", "scheme = \"fuzzy-pid-ilc\"\nbase_rate = [2.5, 1, 1, 1, 0, 0]")).to_string();
     assert!(e.contains("controller.base_rate") && e.contains("eq 19"), "{e}");
 }
+
+#[test]
+fn fuzzy_sets_are_configurable_and_checked() {
+    let with = |sets: &str| PAPER.replace("scheme = \"fuzzy-pid-ilc\"", &format!("scheme = \"fuzzy-pid-ilc\"\nfuzzy_sets = {sets}"));
+    let s = Scenario::parse(&with("{ input_scale = 2.0, output_peaks = [0.1, 0.4, 0.9] }"), "ok").unwrap();
+    let setup = Setup::new(&s).unwrap();
+    assert_eq!(setup.learning.fuzzy_sets.output_peaks, [0.1, 0.4, 0.9]);
+    let e = err(&with("{ input_scale = 1.0, output_peaks = [0.5, 0.4, 0.9] }")).to_string();
+    assert!(e.contains("bad.toml:23: controller.fuzzy_sets: output_peaks must rise"), "{e}");
+}
