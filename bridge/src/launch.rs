@@ -154,7 +154,8 @@ pub fn open(scenario: &Scenario, side: Side, session: &str) -> Result<Box<dyn Tr
                 ZenohMode::Peer => zenoh::ZenohMode::Peer { endpoint: t.zenoh.endpoint.clone() },
                 ZenohMode::Client => zenoh::ZenohMode::Client { router: t.zenoh.router.clone() },
             };
-            Ok(Box::new(zenoh::ZenohTransport::open(side, session, &mode, t.zenoh.config_file.as_deref())?))
+            let patience = Duration::from_millis(t.timeout_ms);
+            Ok(Box::new(zenoh::ZenohTransport::open(side, session, &mode, t.zenoh.config_file.as_deref(), patience)?))
         }
     }
 }

@@ -66,9 +66,17 @@ pub fn config(side: Side, mode: &ZenohMode, base: Option<&str>) -> Result<zenoh:
 }
 
 impl ZenohTransport {
-    pub fn open(side: Side, session_name: &str, mode: &ZenohMode, config_file: Option<&str>) -> Result<Self, String> {
-        let cfg = config(side, mode, config_file)?;
-        let session = zenoh::open(cfg).wait().map_err(|e| format!("zenoh open ({mode:?}): {e}"))?;
+    /// In client mode a router that is not up yet is retried until `patience` runs out.
+    pub fn open(side: Side, session_name: &str, mode: &ZenohMode, config_file: Option<&str>, patience: Duration) -> Result<Self, String> {
+        let deadline = Instant::now() + patience;
+        let session = loop {
+            let cfg = config(side, mode, config_file)?;
+            match zenoh::open(cfg).wait() {
+                Ok(s) => break s,
+                Err(e) if Instant::now() >= deadline => return Err(format!("zenoh open ({mode:?}) for {patience:?}: {e}")),
+                Err(_) => std::thread::sleep(Duration::from_millis(100)),
+            }
+        };
         let (tx, rx) = side.topics(session_name);
         let publisher = session
             .declare_publisher(tx.clone())
