@@ -1,6 +1,8 @@
 //! Plant and controller on two emulated hosts: Linux network namespaces joined by a veth pair,
 //! each with its own addresses, talking over zenoh (peer to peer, then through zenohd on host A).
 //! Needs root and iproute2; CI sets QUADHIL_NETNS=1 to run it.
+// Test helpers: a failed unwrap here is a failed test.
+#![allow(clippy::unwrap_used, clippy::panic)]
 
 mod common;
 use common::*;
