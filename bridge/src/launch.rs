@@ -137,6 +137,15 @@ impl TransportArgs {
     }
 }
 
+/// Loads a scenario file, applies the command-line overrides and builds its runtime pieces; the
+/// error (file, line, field) is the one to print before exiting with 2.
+pub fn load(path: &Path, overrides: &TransportArgs) -> Result<(Scenario, quadhil_scenario::Setup), String> {
+    let mut scenario = Scenario::load(path).map_err(|e| e.to_string())?;
+    overrides.apply(&mut scenario);
+    let setup = quadhil_scenario::Setup::new(&scenario).map_err(|(field, message)| format!("{}: {field}: {message}", path.display()))?;
+    Ok((scenario, setup))
+}
+
 /// Opens this node's end of the scenario's (cross-process) transport.
 pub fn open(scenario: &Scenario, side: Side, session: &str) -> Result<Box<dyn Transport>, String> {
     let t = &scenario.transport;

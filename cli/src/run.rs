@@ -99,18 +99,10 @@ fn timestamp() -> String {
 
 pub fn run(args: &RunArgs) -> ExitCode {
     // Everything is checked before anything is written.
-    let mut scenario = match Scenario::load(&args.file) {
-        Ok(s) => s,
+    let (scenario, setup) = match launch::load(&args.file, &args.transport) {
+        Ok(x) => x,
         Err(e) => {
             eprintln!("quadhil: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    args.transport.apply(&mut scenario);
-    let setup = match Setup::new(&scenario) {
-        Ok(s) => s,
-        Err((field, message)) => {
-            eprintln!("quadhil: {}: {field}: {message}", args.file.display());
             return ExitCode::from(2);
         }
     };

@@ -4,7 +4,6 @@ use clap::Parser;
 use quadhil_bridge::launch::{self, TransportArgs};
 use quadhil_bridge::lockstep::{run_controller, NodeOptions};
 use quadhil_bridge::transport::Side;
-use quadhil_scenario::{Scenario, Setup};
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -33,18 +32,10 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    let mut scenario = match Scenario::load(&args.scenario) {
-        Ok(s) => s,
+    let (scenario, setup) = match launch::load(&args.scenario, &args.transport) {
+        Ok(x) => x,
         Err(e) => {
             eprintln!("controller-node: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    args.transport.apply(&mut scenario);
-    let setup = match Setup::new(&scenario) {
-        Ok(s) => s,
-        Err((field, message)) => {
-            eprintln!("controller-node: {}: {field}: {message}", args.scenario.display());
             return ExitCode::from(2);
         }
     };

@@ -41,20 +41,19 @@ struct Args {
 fn main() -> ExitCode {
     let args = Args::parse();
     quadhil_bridge::log_sink::install("hil");
-    let mut scenario = match Scenario::load(&args.scenario) {
-        Ok(s) => s,
+    let (scenario, setup) = match launch::load(&args.scenario, &args.transport) {
+        Ok(x) => x,
         Err(e) => {
             eprintln!("hil: {e}");
             return ExitCode::from(2);
         }
     };
-    args.transport.apply(&mut scenario);
     if let Err(e) = std::fs::create_dir_all(&args.out) {
         eprintln!("hil: cannot create {}: {e}", args.out.display());
         return ExitCode::FAILURE;
     }
     let start = Instant::now();
-    let code = if scenario.transport.kind == TransportKind::InProcess { in_process(&args, &scenario) } else { processes(&args, &scenario) };
+    let code = if scenario.transport.kind == TransportKind::InProcess { in_process(&args, &scenario, &setup) } else { processes(&args, &scenario) };
     let digest = std::fs::read_to_string(args.out.join("digest.txt")).unwrap_or_default();
     println!(
         "hil: {} over {} in {:.2} s, exit {code}; trace digest {}",
@@ -66,14 +65,7 @@ fn main() -> ExitCode {
     ExitCode::from(code)
 }
 
-fn in_process(args: &Args, scenario: &Scenario) -> u8 {
-    let setup = match Setup::new(scenario) {
-        Ok(s) => s,
-        Err((f, m)) => {
-            eprintln!("hil: {f}: {m}");
-            return 2;
-        }
-    };
+fn in_process(args: &Args, scenario: &Scenario, setup: &Setup) -> u8 {
     let opts = NodeOptions {
         timeout: Duration::from_millis(scenario.transport.timeout_ms),
         chaos: launch::parse_chaos(args.chaos_seed, args.chaos_max_us),
@@ -103,7 +95,7 @@ fn in_process(args: &Args, scenario: &Scenario) -> u8 {
         Ok(report.digest)
     });
     let mut rows = vec![METRICS_HEADER.to_string()];
-    let controller = run_controller(&setup, &mut controller_end, &opts, |m| {
+    let controller = run_controller(setup, &mut controller_end, &opts, |m| {
         println!("trial {:>3}: max position error {:.3e} m", m.trial, m.max_position_error());
         rows.push(metrics_row(m));
     });

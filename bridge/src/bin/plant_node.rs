@@ -6,7 +6,6 @@ use quadhil_bridge::launch::{self, TransportArgs};
 use quadhil_bridge::lockstep::{run_plant, Chaos, NodeOptions};
 use quadhil_bridge::trace::TraceWriter;
 use quadhil_bridge::transport::Side;
-use quadhil_scenario::{Scenario, Setup};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -38,18 +37,10 @@ struct Args {
 fn main() -> ExitCode {
     let args = Args::parse();
     quadhil_bridge::log_sink::install("plant");
-    let mut scenario = match Scenario::load(&args.scenario) {
-        Ok(s) => s,
+    let (scenario, setup) = match launch::load(&args.scenario, &args.transport) {
+        Ok(x) => x,
         Err(e) => {
             eprintln!("plant-node: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    args.transport.apply(&mut scenario);
-    let setup = match Setup::new(&scenario) {
-        Ok(s) => s,
-        Err((field, message)) => {
-            eprintln!("plant-node: {}: {field}: {message}", args.scenario.display());
             return ExitCode::from(2);
         }
     };
