@@ -214,3 +214,26 @@ def test_model_exchange_low_level_protocol(fmu):
     assert "nContinuousStates = 15" in inst.log.text()
     inst.terminate()
     inst.freeInstance()
+
+
+def test_variable_communication_steps(fmu):
+    """Steps that are not multiples of the 1 ms internal step end where regular steps do."""
+    def final_state(steps):
+        inst = fmu.cs()
+        inst.enterInitializationMode()
+        inst.exitInitializationMode()
+        fmu.set_inputs(inst, COMMAND, WIND)
+        t = 0.0
+        for h in steps:
+            inst.doStep(t, h)
+            t += h
+        out = outputs(fmu, inst)
+        inst.freeInstance()
+        return np.array(out), t
+
+    regular, t1 = final_state([0.01] * 50)
+    irregular, t2 = final_state([0.0025, 0.0004, 0.0071, 0.0383, 0.0017] * 10)
+    assert t1 == pytest.approx(0.5) and t2 == pytest.approx(0.5)
+    assert np.abs(regular).max() > 0.01
+    # Same physics, a different RK4 step sequence: agreement to integration accuracy.
+    assert np.allclose(regular, irregular, rtol=0, atol=1e-9)
