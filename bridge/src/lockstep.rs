@@ -98,9 +98,15 @@ fn send(t: &mut dyn Transport, m: &Message) -> Result<(), NodeError> {
     })
 }
 
+/// How long a node that reports an error keeps its endpoint open: shared-memory samples of a
+/// publisher that is gone cannot be read, so leaving at once would lose the reason.
+const ERROR_GRACE: Duration = Duration::from_millis(300);
+
 /// Tells the peer why we stop (best effort: it may be gone) and returns the error.
 fn abort(t: &mut dyn Transport, trial: u32, step: u64, e: NodeError) -> NodeError {
-    let _ = t.send(&Message::Error { trial, step, reason: e.message.clone() }.encode());
+    if t.send(&Message::Error { trial, step, reason: e.message.clone() }.encode()).is_ok() {
+        std::thread::sleep(ERROR_GRACE);
+    }
     e
 }
 
