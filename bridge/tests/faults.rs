@@ -8,6 +8,15 @@ use std::time::{Duration, Instant};
 
 const TIMEOUT_MS: u64 = 1000;
 
+/// Waits until the lockstep is under way: the plant's trace has `rows` samples on disk.
+fn wait_for_rows(trace: &std::path::Path, rows: usize) {
+    let start = Instant::now();
+    while trace_rows(trace) < rows {
+        assert!(start.elapsed() < Duration::from_secs(60), "the run never got going");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 fn node(exe: &str, scenario: &std::path::Path, session: &str, transport: &str, extra: &[&str]) -> Command {
     let mut c = Command::new(exe);
     c.args(["--scenario"]).arg(scenario).args(["--transport", transport, "--session", session]).args(extra);
@@ -23,7 +32,7 @@ fn killing_the_controller_mid_trial_ends_the_plant_with_an_error() {
     let trace_arg = trace.display().to_string();
     let plant = node(PLANT, &s, &sess, "iceoryx2", &["--trace", &trace_arg]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
     let mut controller = node(CONTROLLER, &s, &sess, "iceoryx2", &[]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
-    std::thread::sleep(Duration::from_millis(1500));
+    wait_for_rows(&trace, 20);
     controller.kill().unwrap();
     let killed_at = Instant::now();
     let _ = controller.wait();
@@ -43,9 +52,11 @@ fn killing_the_plant_ends_the_controller_with_an_error() {
     let s = scenario(&d, "kill-plant", 120.0, 2, TIMEOUT_MS);
     let sess = session("killp");
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let mut plant = node(PLANT, &s, &sess, "zenoh", &["--zenoh-endpoint", &endpoint]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let trace = d.join("trace.csv");
+    let trace_arg = trace.display().to_string();
+    let mut plant = node(PLANT, &s, &sess, "zenoh", &["--zenoh-endpoint", &endpoint, "--trace", &trace_arg]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
     let controller = node(CONTROLLER, &s, &sess, "zenoh", &["--zenoh-endpoint", &endpoint]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
-    std::thread::sleep(Duration::from_millis(2000));
+    wait_for_rows(&trace, 20);
     plant.kill().unwrap();
     let _ = plant.wait();
     let out = wait(controller, Duration::from_secs(30));
