@@ -44,8 +44,8 @@ impl Default for LearningConfig {
     fn default() -> Self {
         LearningConfig {
             scheme: Scheme::FuzzyPidIlc,
-            // theta and phi do not learn by default: their learned input fights the x and y
-            // channels' through the same tilt (docs/MODEL.md, "Learning").
+            // theta and phi do not learn by default: their reference comes from the x and y
+            // channels, whose learned input already shapes the tilt (docs/MODEL.md, "Learning").
             base_rate: [0.6, 0.6, 0.6, 0.6, 0.0, 0.0],
             fuzzy_rate: [0.4, 0.4, 0.4, 0.4, 0.0, 0.0],
             shift: [1; 6],
@@ -181,18 +181,20 @@ impl LearningController {
 
     fn evaluate(&self, step: usize, m: &Measurement) -> StepOutput {
         let r = self.trajectory.sample(self.time(step));
-        inner_loop::control(&self.inner, &r, &self.feedforward(step), &self.filters, m)
+        inner_loop::control(&self.inner, &r, &self.feedforward(step), &self.filters, m, self.step_s)
     }
 
-    fn record(&mut self, step: usize, m: &Measurement, out: &StepOutput) {
+    fn record(&mut self, step: usize, m: &Measurement) {
         let r = self.trajectory.sample(self.time(step));
         let e = [
             r.position[0] - m.position[0],
             r.position[1] - m.position[1],
             r.position[2] - m.position[2],
             r.yaw[0] - m.attitude[2],
-            out.attitude_command[1] - m.attitude[1],
-            out.attitude_command[0] - m.attitude[0],
+            // Against the reference the attitude loop tracks (the filtered command): the raw
+            // command from the position loop leads it by the filter's 2 / w = 10 ms by design.
+            self.filters[1].value - m.attitude[1],
+            self.filters[0].value - m.attitude[0],
         ];
         for (c, v) in e.into_iter().enumerate() {
             self.errors[c].push(v);
@@ -202,7 +204,7 @@ impl LearningController {
     /// One control step: measurement at step `step` in, rotor speed commands out.
     pub fn step(&mut self, step: usize, m: &Measurement) -> StepOutput {
         let out = self.evaluate(step, m);
-        self.record(step, m, &out);
+        self.record(step, m);
         let bw = self.inner.command_filter_bandwidth;
         self.filters[0].advance(bw, out.attitude_command[0], self.step_s);
         self.filters[1].advance(bw, out.attitude_command[1], self.step_s);
@@ -211,8 +213,7 @@ impl LearningController {
 
     /// Ends the trial with the measurement after the last step, learns, and returns the metrics.
     pub fn end_trial(&mut self, last: &Measurement) -> TrialMetrics {
-        let out = self.evaluate(self.steps, last);
-        self.record(self.steps, last, &out);
+        self.record(self.steps, last);
         let metrics = self.metrics();
         self.learn();
         self.trial += 1;

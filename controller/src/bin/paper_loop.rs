@@ -85,8 +85,9 @@ fn markdown(runs: &[(Scheme, Vec<TrialMetrics>, f64)], iterations: u32) -> Strin
     let _ = writeln!(md, "45 s helix P_d = [t/2 cos(t/2), t/2 sin(t/2), t/10], psi_d = 0, 1 ms step, the paper's wind");
     let _ = writeln!(md, "d_f = [0.1 sin(0.1 pi t), 0.15 cos(0.1 pi t), 0.12 cos(0.1 pi t)] N, Table 1 vehicle with the");
     let _ = writeln!(md, "coefficients of docs/MODEL.md, default controller settings. Errors in metres (x, y, z) and");
-    let _ = writeln!(md, "radians (psi, theta, phi); theta and phi errors are against the attitude the position loop");
-    let _ = writeln!(md, "commands. Iteration 0 is backstepping alone (nothing learned yet).\n");
+    let _ = writeln!(md, "radians (psi, theta, phi); theta and phi errors are against the attitude loop's reference, the");
+    let _ = writeln!(md, "position loop's command after the command filter. Iteration 0 is backstepping alone (nothing");
+    let _ = writeln!(md, "learned yet).\n");
     let _ = writeln!(
         md,
         "Made by `cargo run --release -p quadhil-controller --bin paper-loop -- --iterations {iterations} --results docs/RESULTS.md`.\n"
