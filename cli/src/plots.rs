@@ -129,13 +129,27 @@ where
     Ok(())
 }
 
-type Path3 = (String, RGBColor, Vec<(f64, f64, f64)>);
+/// A labelled path: colour, stroke width [px], points.
+type Path3 = (String, RGBColor, u32, Vec<(f64, f64, f64)>);
+
+/// At most `max` points of `points`, evenly spaced, the last one kept: plotters draws a polyline
+/// of thousands of sub-pixel segments as a ragged band, a few hundred longer ones cleanly.
+fn thinned<T: Copy>(points: &[T], max: usize) -> Vec<T> {
+    let stride = points.len().div_ceil(max.max(1)).max(1);
+    let mut out: Vec<T> = points.iter().copied().step_by(stride).collect();
+    if let Some(&last) = points.last() {
+        if !(points.len() - 1).is_multiple_of(stride) {
+            out.push(last);
+        }
+    }
+    out
+}
 
 fn path_chart<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, paths: &[Path3]) -> Result<(), String>
 where
     DB::ErrorType: 'static,
 {
-    let all = paths.iter().flat_map(|p| p.2.iter());
+    let all = paths.iter().flat_map(|p| p.3.iter());
     let mut lo = [f64::INFINITY; 3];
     let mut hi = [f64::NEG_INFINITY; 3];
     for &(x, y, z) in all {
@@ -163,13 +177,13 @@ where
         p.into_matrix()
     });
     c.configure_axes().light_grid_style(BLACK.mix(0.1)).max_light_lines(3).draw().map_err(err)?;
-    for (label, colour, pts) in paths {
-        let colour = *colour;
+    for (label, colour, width, pts) in paths {
+        let style = ShapeStyle::from(colour).stroke_width(*width);
         // plotters' 3D axes are (x, vertical, depth): draw (x, z, y) so z is up.
-        c.draw_series(LineSeries::new(pts.iter().map(|&(x, y, z)| (x, z, y)), ShapeStyle::from(&colour).stroke_width(2)))
+        c.draw_series(LineSeries::new(thinned(pts, 400).into_iter().map(|(x, y, z)| (x, z, y)), style))
             .map_err(err)?
             .label(label.clone())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], ShapeStyle::from(&colour).stroke_width(2)));
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
     }
     c.configure_series_labels().position(SeriesLabelPosition::UpperLeft).background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(err)?;
     Ok(())
@@ -212,10 +226,11 @@ pub fn plot_run(run: &Path) -> Result<Vec<PathBuf>, String> {
     let out = run.join("plots");
     let mut files = Vec::new();
 
+    // The desired path last and thin, so it stays visible on top of the actual ones.
     let paths: Vec<Path3> = vec![
-        ("desired".into(), BLACK, first_rows.iter().map(|r| (r[4], r[5], r[6])).collect()),
-        (format!("actual, iteration {}", first.0), COLOURS[3], first_rows.iter().map(|r| (r[1], r[2], r[3])).collect()),
-        (format!("actual, iteration {}", last.0), COLOURS[0], last_rows.iter().map(|r| (r[1], r[2], r[3])).collect()),
+        (format!("actual, iteration {}", first.0), COLOURS[3], 3, first_rows.iter().map(|r| (r[1], r[2], r[3])).collect()),
+        (format!("actual, iteration {}", last.0), COLOURS[0], 2, last_rows.iter().map(|r| (r[1], r[2], r[3])).collect()),
+        ("desired".into(), BLACK, 1, first_rows.iter().map(|r| (r[4], r[5], r[6])).collect()),
     ];
     let title = "Trajectory: x, y, z [m], z up";
     files.extend(both(&out, "path_3d", (900, 750), &|r| path_chart(r, title, &paths), &|r| path_chart(r, title, &paths))?);
@@ -263,4 +278,20 @@ pub fn compare(a: &Path, b: &Path, out: &Path) -> Result<Vec<PathBuf>, String> {
         line_chart(r, &title, "time [s]", "error [m]", false, &series)
     })?);
     Ok(files)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::thinned;
+
+    #[test]
+    fn thinning_keeps_both_ends_and_bounds_the_count() {
+        let points: Vec<usize> = (0..4501).collect();
+        let t = thinned(&points, 1500);
+        assert!(t.len() <= 1501, "{}", t.len());
+        assert_eq!((t[0], t[t.len() - 1]), (0, 4500));
+        assert!(t.windows(2).all(|w| w[1] > w[0]));
+        assert_eq!(thinned(&points[..10], 1500), points[..10].to_vec());
+        assert_eq!(thinned(&points[..0], 1500), Vec::<usize>::new());
+    }
 }
