@@ -161,13 +161,15 @@ pub struct Inputs {
     pub wind_force: [f64; 3],
 }
 
-/// Clips commands to [0, omega_max]; the flag says whether any was outside.
+/// Clips commands to [0, omega_max]; the flag says whether any rotor sits at a limit, the
+/// command beyond it or on it. A controller that saturates its own commands (as ours does, at
+/// omega_max) sends exactly the limit, and the flag must still tell that no authority is left.
 pub fn clip_commands(params: &Params, command: &[f64; 4]) -> ([f64; 4], bool) {
     let mut clipped = [0.0; 4];
     let mut saturated = false;
     for (c, &w) in clipped.iter_mut().zip(command) {
         *c = w.clamp(0.0, params.max_rotor_speed);
-        saturated |= *c != w;
+        saturated |= *c <= 0.0 || *c >= params.max_rotor_speed;
     }
     (clipped, saturated)
 }

@@ -201,7 +201,7 @@ pub const VARIABLES: &[Variable] = &[
         variability: V::Discrete,
         initial: Some(I::Calculated),
         unit: None,
-        description: "True when any rotor speed command is outside [0, max_rotor_speed] and was clipped",
+        description: "True while any rotor is at a limit: its command at or beyond 0 or max_rotor_speed (clipped)",
         element: None,
         derivative_of: None,
     },

@@ -97,6 +97,8 @@ def test_saturation_flag_and_clipped_rotor_speed(fmu):
     fmu.set_inputs(inst, (250.0, -5.0, 100.0, 100.0))
     assert list(inst.getBoolean([fmu.vr("saturated")])) == [True]
     assert fmu.get(inst, "rotor_speed") == [200.0, 0.0, 100.0, 100.0]
+    fmu.set_inputs(inst, (100.0, 100.0, 100.0, 200.0))  # on the limit, as a saturating mixer sends
+    assert list(inst.getBoolean([fmu.vr("saturated")])) == [True]
     fmu.set_inputs(inst, (100.0, 100.0, 100.0, 100.0))
     assert list(inst.getBoolean([fmu.vr("saturated")])) == [False]
     inst.terminate()

@@ -98,7 +98,10 @@ fn commands_saturate_at_zero_and_max() {
     let (c, sat) = clip_commands(&p, &[250.0, -3.0, 100.0, 200.0]);
     assert_eq!(c, [200.0, 0.0, 100.0, 200.0]);
     assert!(sat);
-    assert!(!clip_commands(&p, &[0.0, 50.0, 100.0, 200.0]).1);
+    // A rotor on a limit is saturated too (the controller's mixer sends exactly omega_max).
+    assert!(clip_commands(&p, &[100.0, 100.0, 100.0, 200.0]).1);
+    assert!(clip_commands(&p, &[0.0, 100.0, 100.0, 100.0]).1);
+    assert!(!clip_commands(&p, &[1e-9, 50.0, 100.0, 199.999]).1);
     // A command above the limit acts exactly as the limit.
     let over = Inputs { rotor_speed_command: [1e4; 4], wind_force: [0.0; 3] };
     let at = Inputs { rotor_speed_command: [200.0; 4], wind_force: [0.0; 3] };
