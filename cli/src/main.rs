@@ -83,7 +83,7 @@ fn report(r: Result<String, String>) -> ExitCode {
 fn check(files: &[PathBuf]) -> ExitCode {
     for f in files {
         match quadhil_scenario::Scenario::load(f) {
-            Ok(s) => println!("{}: ok ({}, {} iterations)", f.display(), s.name, s.learning.iterations),
+            Ok(s) => println!("{}: ok ({}, {})", f.display(), s.name, run::count(s.learning.iterations as usize, "iteration")),
             Err(e) => {
                 eprintln!("quadhil: {e}");
                 return ExitCode::from(2);

@@ -116,9 +116,9 @@ pub fn run(args: &RunArgs) -> ExitCode {
                 println!("{}", serde_json::json!({"event": "done", "run": dir, "verdict": summary.verdict, "final_max_position_error": summary.final_max_position_error, "trace_digest": summary.trace_digest}));
             } else {
                 println!(
-                    "{}: {} iterations over {}, final max position error {:.3e} m ({}); run directory {}",
+                    "{}: {} over {}, final max position error {:.3e} m ({}); run directory {}",
                     scenario.name,
-                    summary.iterations.len(),
+                    count(summary.iterations.len(), "iteration"),
                     summary.transport,
                     summary.final_max_position_error,
                     summary.verdict,
@@ -264,4 +264,9 @@ fn split_trace(setup: &Setup, dir: &Path) -> Result<(), String> {
         f.finish()?;
     }
     Ok(())
+}
+
+/// "1 iteration", "7 iterations".
+pub fn count(n: usize, noun: &str) -> String {
+    format!("{n} {noun}{}", if n == 1 { "" } else { "s" })
 }
