@@ -179,6 +179,9 @@ pub fn run_plant(setup: &Setup, fmu: &mut FmuPlant, t: &mut dyn Transport, trace
             if step == steps {
                 break;
             }
+            // While the controller computes.
+            trace.record_state(trial, step, time, &outputs).map_err(NodeError::other)?;
+            let force = wind.force(time);
             let command = loop {
                 match receive(t, "controller", trial, step, opts.timeout)? {
                     Message::Command { trial: k, step: j, rotor_speed } if k == trial && j == step => break rotor_speed,
@@ -191,11 +194,11 @@ pub fn run_plant(setup: &Setup, fmu: &mut FmuPlant, t: &mut dyn Transport, trace
                     other => return Err(abort(t, trial, step, NodeError::protocol(format!("expected Command {step} of trial {trial}, got {}", other.name())))),
                 }
             };
-            trace.record(trial, step, time, &outputs, &command).map_err(NodeError::other)?;
+            trace.record_command(&command).map_err(NodeError::other)?;
             if let Some(c) = opts.chaos {
                 c.sleep(&mut rng);
             }
-            fmu.step(time, h, &command, &wind.force(time)).map_err(|e| abort(t, trial, step, NodeError::other(e)))?;
+            fmu.step(time, h, &command, &force).map_err(|e| abort(t, trial, step, NodeError::other(e)))?;
         }
         trace.flush().map_err(NodeError::other)?;
         match receive(t, "controller", trial, steps, opts.timeout)? {
