@@ -100,11 +100,12 @@ impl CommandFilter {
     /// `u` held. The plant holds its torque over the step, so the feed-forward must be the step's
     /// mean: the instantaneous acceleration at the step's start (the filter jumps with every new
     /// command) left an attitude error proportional to the step, 1.5 mrad at 1 ms on the helix;
-    /// the mean leaves one proportional to its square (docs/MODEL.md).
-    pub fn reference(&self, bandwidth: f64, u: f64, h: f64) -> [f64; 3] {
+    /// the mean leaves one proportional to its square (docs/MODEL.md). Also returns the filter
+    /// advanced over that step, which the caller keeps for the next one.
+    pub fn reference(&self, bandwidth: f64, u: f64, h: f64) -> ([f64; 3], CommandFilter) {
         let mut next = *self;
         next.advance(bandwidth, u, h);
-        [self.value, self.rate, (next.rate - self.rate) / h]
+        ([self.value, self.rate, (next.rate - self.rate) / h], next)
     }
 
     /// Advances by `h` with `u` held.
@@ -147,11 +148,14 @@ pub struct StepOutput {
     /// Desired roll and pitch from the position loop (before the command filter).
     pub attitude_command: [f64; 2],
     pub thrust: f64,
+    /// The roll and pitch command filters advanced over the step with `attitude_command` held.
+    pub filters: [CommandFilter; 2],
 }
 
 /// One inner-loop evaluation. `feedforward` is the learned input per channel (x, y, z, psi, theta,
 /// phi), added to each channel's virtual acceleration; `filters` are the roll and pitch command
-/// filters, which the caller advances; `step` [s] is how long the plant will hold the result.
+/// filters now (the result carries them advanced); `step` [s] is how long the plant will hold
+/// the result.
 pub fn control(
     config: &InnerLoopConfig,
     reference: &crate::trajectory::Reference,
@@ -186,8 +190,8 @@ pub fn control(
     let w = euler_rate_matrix(phi, theta);
     let euler_rate = w * omega;
     let bw = config.command_filter_bandwidth;
-    let phi_ref = filters[0].reference(bw, phi_c, step);
-    let theta_ref = filters[1].reference(bw, theta_c, step);
+    let (phi_ref, phi_next) = filters[0].reference(bw, phi_c, step);
+    let (theta_ref, theta_next) = filters[1].reference(bw, theta_c, step);
     let v = Vector3::new(
         backstepping(g[5], phi, euler_rate.x, phi_ref[0], phi_ref[1], phi_ref[2]) + feedforward[5],
         backstepping(g[4], theta, euler_rate.y, theta_ref[0], theta_ref[1], theta_ref[2]) + feedforward[4],
@@ -210,7 +214,7 @@ pub fn control(
         iy * omega_dot.y - p * r * (iz - ix) + kdm[1] * q + jr * p * rotor_sum,
         iz * omega_dot.z - p * q * (ix - iy) + kdm[2] * r,
     );
-    StepOutput { rotor_speed_command: mix(model, thrust, &torque), attitude_command: [phi_c, theta_c], thrust }
+    StepOutput { rotor_speed_command: mix(model, thrust, &torque), attitude_command: [phi_c, theta_c], thrust, filters: [phi_next, theta_next] }
 }
 
 #[cfg(test)]
@@ -260,24 +264,25 @@ mod tests {
         for _ in 0..1000 {
             a.advance(bw, 1.0, 0.01);
         }
-        assert!((a.value - 1.0).abs() < 1e-9 && a.reference(bw, 1.0, 0.01)[2].abs() < 1e-6);
+        assert!((a.value - 1.0).abs() < 1e-9 && a.reference(bw, 1.0, 0.01).0[2].abs() < 1e-6);
     }
 
     #[test]
     fn command_filter_feeds_forward_the_mean_acceleration_of_the_step() {
         let (bw, h) = (200.0, 1e-3);
         let f = CommandFilter { value: 0.1, rate: 0.3 };
-        let [value, rate, accel] = f.reference(bw, 0.4, h);
+        let ([value, rate, accel], advanced) = f.reference(bw, 0.4, h);
         assert_eq!((value, rate), (f.value, f.rate));
         // A held command: rate(t + h) = rate(t) + h * mean acceleration, exactly.
         let mut next = f;
         next.advance(bw, 0.4, h);
+        assert_eq!(advanced, next);
         assert!((f.rate + h * accel - next.rate).abs() < 1e-12);
         // Far below the instantaneous right-hand side at the step's start, which jumps with u.
         let start = bw * bw * (0.4 - f.value) - 2.0 * bw * f.rate;
         assert!(accel < 0.9 * start, "{accel} vs {start}");
         // Both agree as the step shrinks.
-        let fine = f.reference(bw, 0.4, 1e-7)[2];
+        let fine = f.reference(bw, 0.4, 1e-7).0[2];
         assert!((fine - start).abs() < 1e-3 * start.abs());
     }
 

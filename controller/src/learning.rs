@@ -205,9 +205,7 @@ impl LearningController {
     pub fn step(&mut self, step: usize, m: &Measurement) -> StepOutput {
         let out = self.evaluate(step, m);
         self.record(step, m);
-        let bw = self.inner.command_filter_bandwidth;
-        self.filters[0].advance(bw, out.attitude_command[0], self.step_s);
-        self.filters[1].advance(bw, out.attitude_command[1], self.step_s);
+        self.filters = out.filters;
         out
     }
 
