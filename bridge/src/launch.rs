@@ -260,8 +260,29 @@ pub fn spawn(name: &'static str, exe: &Path, args: &[String]) -> Result<(&'stati
     Command::new(exe).args(args).spawn().map(|c| (name, c)).map_err(|e| format!("cannot start {}: {e}", exe.display()))
 }
 
+/// How to start the two node programs: an executable and the arguments that come first.
+#[derive(Clone, Debug)]
+pub struct NodePrograms {
+    pub plant: (PathBuf, Vec<String>),
+    pub controller: (PathBuf, Vec<String>),
+}
+
+impl NodePrograms {
+    /// The `plant-node` and `controller-node` binaries next to the running one (`hil`, benches).
+    pub fn siblings() -> Result<NodePrograms, String> {
+        Ok(NodePrograms { plant: (sibling("plant-node")?, vec![]), controller: (sibling("controller-node")?, vec![]) })
+    }
+
+    /// The running executable's own `plant-node` and `controller-node` subcommands (`quadhil`).
+    pub fn this_executable() -> Result<NodePrograms, String> {
+        let exe = std::env::current_exe().map_err(|e| format!("cannot locate the running executable: {e}"))?;
+        Ok(NodePrograms { plant: (exe.clone(), vec!["plant-node".into()]), controller: (exe, vec!["controller-node".into()]) })
+    }
+}
+
 /// What `run_processes` starts.
 pub struct Nodes<'a> {
+    pub programs: NodePrograms,
     pub scenario_file: &'a Path,
     pub fmu: Option<&'a Path>,
     /// Gets trace.csv, digest.txt (on success) and metrics.csv.
@@ -273,18 +294,18 @@ pub struct Nodes<'a> {
 /// Runs a plant node and a controller node as child processes for the scenario's transport and
 /// waits for both; returns the worst exit code (0 = both succeeded).
 pub fn run_processes(nodes: &Nodes<'_>, scenario: &Scenario, transport: &TransportArgs) -> Result<u8, String> {
-    let plant_exe = sibling("plant-node")?;
-    let controller_exe = sibling("controller-node")?;
+    let (plant_exe, mut plant_args) = nodes.programs.plant.clone();
+    let (controller_exe, mut controller_args) = nodes.programs.controller.clone();
     let common = transport.to_args(scenario);
     let path = nodes.scenario_file.display().to_string();
     let out = |f: &str| nodes.out.join(f).display().to_string();
-    let mut plant_args = vec!["--scenario".into(), path.clone(), "--trace".into(), out("trace.csv"), "--digest-file".into(), out("digest.txt")];
+    plant_args.extend(["--scenario".into(), path.clone(), "--trace".into(), out("trace.csv"), "--digest-file".into(), out("digest.txt")]);
     if let Some(f) = nodes.fmu {
         plant_args.extend(["--fmu".into(), f.display().to_string()]);
     }
     plant_args.extend(nodes.plant_extra.iter().cloned());
     plant_args.extend(common.iter().cloned());
-    let mut controller_args = vec!["--scenario".into(), path, "--metrics".into(), out("metrics.csv")];
+    controller_args.extend(["--scenario".into(), path, "--metrics".into(), out("metrics.csv")]);
     controller_args.extend(nodes.controller_extra.iter().cloned());
     controller_args.extend(common);
     let _ = std::fs::remove_file(nodes.out.join("digest.txt"));

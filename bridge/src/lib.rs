@@ -5,6 +5,7 @@ pub mod fmu_host;
 pub mod launch;
 pub mod lockstep;
 pub mod log_sink;
+pub mod node;
 pub mod protocol;
 pub mod trace;
 pub mod transport;

@@ -41,6 +41,12 @@ enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// (internal) the plant node that `run --transport iceoryx2|zenoh` starts; also `plant-node`
+    #[command(hide = true)]
+    PlantNode(quadhil_bridge::node::PlantNodeArgs),
+    /// (internal) the controller node that `run --transport iceoryx2|zenoh` starts
+    #[command(hide = true)]
+    ControllerNode(quadhil_bridge::node::ControllerNodeArgs),
     /// Package quadrotor.fmu from the libquadrotor.so of this build
     BuildFmu {
         #[arg(long, default_value = "target/fmu/quadrotor.fmu")]
@@ -59,6 +65,8 @@ fn main() -> ExitCode {
             let out = out.unwrap_or_else(|| run_a.join("compare"));
             report(plots::compare(&run_a, &run_b, &out).map(|files| format!("wrote {} plots in {}", files.len(), out.display())))
         }
+        Cmd::PlantNode(args) => quadhil_bridge::node::plant_main(&args),
+        Cmd::ControllerNode(args) => quadhil_bridge::node::controller_main(&args),
         Cmd::BuildFmu { out } => report(
             quadrotor::package::library_next_to_exe()
                 .and_then(|lib| quadrotor::package::write_fmu(&lib, &out))

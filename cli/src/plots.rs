@@ -9,22 +9,13 @@ use quadhil_controller::learning::{TrialMetrics, CHANNELS};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-const FONT_FILES: &[&str] = &[
-    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
-    "/usr/share/fonts/TTF/DejaVuSans.ttf",
-];
-
-/// plotters draws text with a font we register once (pure Rust, no fontconfig).
+/// plotters draws text with a font we register once (pure Rust, no fontconfig). DejaVu Sans is
+/// compiled in (the `dejavu` crate, with its licence), so plots need no system font package.
 fn font() -> Result<(), String> {
     static DONE: OnceLock<Result<(), String>> = OnceLock::new();
     DONE.get_or_init(|| {
-        let bytes = FONT_FILES
-            .iter()
-            .find_map(|p| std::fs::read(p).ok())
-            .ok_or_else(|| format!("no font for the plots: install fonts-dejavu-core (looked for {})", FONT_FILES.join(", ")))?;
-        let leaked: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-        plotters::style::register_font("sans-serif", FontStyle::Normal, leaked).map_err(|_| "the DejaVu font did not load".to_string())
+        plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
+            .map_err(|_| "the embedded DejaVu Sans font did not load".to_string())
     })
     .clone()
 }

@@ -217,7 +217,9 @@ fn in_process(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool)
 
 /// Plant node and controller node as two processes; their files become the run directory's.
 fn across_processes(args: &RunArgs, scenario: &Scenario, setup: &Setup, resolved: &Path, dir: &Path, progress: &Progress) -> Result<Outcome, String> {
-    let nodes = launch::Nodes { scenario_file: resolved, fmu: None, out: dir, plant_extra: vec![], controller_extra: vec![] };
+    // The nodes are this executable's own hidden subcommands: nothing else needs building.
+    let programs = launch::NodePrograms::this_executable()?;
+    let nodes = launch::Nodes { programs, scenario_file: resolved, fmu: None, out: dir, plant_extra: vec![], controller_extra: vec![] };
     let mut transport = args.transport.clone();
     if transport.session == "default" {
         transport.session = format!("run-{}", std::process::id());

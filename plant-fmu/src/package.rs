@@ -12,12 +12,21 @@ pub const LIBRARY_FILE: &str = "libquadrotor.so";
 pub const FMU_BINARY: &str = "binaries/x86_64-linux/quadrotor.so";
 
 const DOC: &str = include_str!("../../docs/MODEL.md");
+/// FMI 3.0 section 2.5: licence files go in documentation/licenses/.
+const LICENSES: [(&str, &str); 3] = [
+    ("documentation/licenses/license.txt", "quadrotor.fmu (quadhil plant-fmu) is licensed under MIT OR Apache-2.0, at your option:\nsee LICENSE-MIT.txt and LICENSE-APACHE.txt in this folder.\n"),
+    ("documentation/licenses/LICENSE-MIT.txt", include_str!("../../LICENSE-MIT")),
+    ("documentation/licenses/LICENSE-APACHE.txt", include_str!("../../LICENSE-APACHE")),
+];
 
-/// Finds libquadrotor.so next to the running executable (cargo puts both in target/<profile>/).
+/// Finds libquadrotor.so next to the running executable: cargo puts it in target/<profile>/ when
+/// plant-fmu is built itself, and only in target/<profile>/deps/ when it is built as a dependency
+/// (as `cargo run -p quadhil` does); tests and examples run one directory further down.
 pub fn library_next_to_exe() -> Result<PathBuf, String> {
     let exe = std::env::current_exe().map_err(|e| format!("cannot locate the running executable: {e}"))?;
     let dir = exe.parent().ok_or("the executable has no parent directory")?;
-    for candidate in [dir.join(LIBRARY_FILE), dir.join("..").join(LIBRARY_FILE)] {
+    let candidates = [dir.join(LIBRARY_FILE), dir.join("deps").join(LIBRARY_FILE), dir.join("..").join(LIBRARY_FILE)];
+    for candidate in candidates {
         if candidate.is_file() {
             return Ok(candidate);
         }
@@ -45,11 +54,9 @@ pub fn write_fmu(library: &Path, out: &Path) -> Result<(), String> {
         let mut zip = zip::ZipWriter::new(file);
         let options = SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);
         let xml = model_description::xml();
-        let entries: [(&str, &[u8]); 3] = [
-            ("modelDescription.xml", xml.as_bytes()),
-            (FMU_BINARY, &binary),
-            ("documentation/MODEL.md", DOC.as_bytes()),
-        ];
+        let mut entries: Vec<(&str, &[u8])> =
+            vec![("modelDescription.xml", xml.as_bytes()), (FMU_BINARY, &binary), ("documentation/MODEL.md", DOC.as_bytes())];
+        entries.extend(LICENSES.iter().map(|(name, text)| (*name, text.as_bytes())));
         for (name, bytes) in entries {
             zip.start_file(name, options).map_err(|e| format!("zip {name}: {e}"))?;
             zip.write_all(bytes).map_err(|e| format!("zip {name}: {e}"))?;

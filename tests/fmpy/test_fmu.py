@@ -54,6 +54,34 @@ def test_model_description_declares_capabilities(fmu, fmu_path):
     assert {c.name for c in md.logCategories} >= {"logEvents", "logStatusError"}
 
 
+def elf_section_names(data: bytes) -> list:
+    """Section names of a 64-bit little-endian ELF file (what readelf -S lists)."""
+    import struct
+    assert data[:4] == b"\x7fELF" and data[4] == 2 and data[5] == 1, "not a 64-bit little-endian ELF"
+    shoff, = struct.unpack_from("<Q", data, 0x28)
+    shentsize, shnum, shstrndx = struct.unpack_from("<HHH", data, 0x3A)
+    def header(i):
+        name, _type, _flags, _addr, offset, size = struct.unpack_from("<IIQQQQ", data, shoff + i * shentsize)
+        return name, offset, size
+    _, str_off, str_size = header(shstrndx)
+    strings = data[str_off:str_off + str_size]
+    return [strings[n:strings.index(b"\0", n)].decode() for n, _, _ in (header(i) for i in range(shnum))]
+
+
+def test_package_carries_the_licences_and_a_stripped_library(fmu_path):
+    with zipfile.ZipFile(fmu_path) as z:
+        names = set(z.namelist())
+        for f in ("license.txt", "LICENSE-MIT.txt", "LICENSE-APACHE.txt"):
+            assert f"documentation/licenses/{f}" in names, names
+        assert "MIT OR Apache-2.0" in z.read("documentation/licenses/license.txt").decode()
+        assert "Apache License" in z.read("documentation/licenses/LICENSE-APACHE.txt").decode()
+        binary = z.read("binaries/x86_64-linux/quadrotor.so")
+    sections = elf_section_names(binary)
+    assert ".text" in sections and ".dynsym" in sections, sections
+    assert not [s for s in sections if s.startswith(".debug")], sections
+    assert len(binary) < 2_000_000, f"{len(binary)} bytes"
+
+
 def simulate(fmu_path, fmi_type, **kw):
     return fmpy.simulate_fmu(str(fmu_path), fmi_type=fmi_type, stop_time=2.0,
                              input=input_table(COMMAND, WIND, 2.0), output=["position", "attitude", "velocity"],

@@ -130,7 +130,14 @@ fn processes(args: &Args, scenario: &Scenario) -> u8 {
     if let Some(f) = &args.fault {
         controller_extra.extend(["--fault".into(), f.clone()]);
     }
-    let nodes = launch::Nodes { scenario_file: &args.scenario, fmu: args.fmu.as_deref(), out: &args.out, plant_extra, controller_extra };
+    let programs = match launch::NodePrograms::siblings() {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("hil: {e}");
+            return 1;
+        }
+    };
+    let nodes = launch::Nodes { programs, scenario_file: &args.scenario, fmu: args.fmu.as_deref(), out: &args.out, plant_extra, controller_extra };
     launch::run_processes(&nodes, scenario, &args.transport).unwrap_or_else(|e| {
         eprintln!("hil: {e}");
         1
