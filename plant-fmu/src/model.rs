@@ -2,11 +2,13 @@
 //! It implements the generic `fmi::Model` trait; it knows nothing about C pointers or FMI states.
 
 use crate::dynamics::{self, Inputs, Params, State, STATE_LEN};
-use crate::fmi::Model;
-use crate::variables::{Var, Variable, VARIABLES};
+use crate::variables::{whole, Key, Var, Variable, UNITS, VARIABLES};
+use fmi_export::{Capabilities, DefaultExperiment, Model, ModelInfo, Unit};
 
 /// Longest internal step we accept: beyond it RK4 on this vehicle is not meaningful.
 const MAX_INTERNAL_STEP: f64 = 0.1;
+/// The fixed RK4 step unless the internal_step parameter says otherwise [s].
+pub const DEFAULT_INTERNAL_STEP: f64 = 1e-3;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Quadrotor {
@@ -23,7 +25,7 @@ impl Default for Quadrotor {
         let hover = params.hover_rotor_speed();
         let initial = State { rotor_speed: [hover; 4], ..State::default() };
         let inputs = Inputs { rotor_speed_command: [hover; 4], wind_force: [0.0; 3] };
-        Quadrotor { params, internal_step: 1e-3, initial, inputs, state: initial }
+        Quadrotor { params, internal_step: DEFAULT_INTERNAL_STEP, initial, inputs, state: initial }
     }
 }
 
@@ -106,13 +108,28 @@ impl Quadrotor {
     }
 }
 
+impl Quadrotor {
+    /// Sets a parameter by its FMU name with the FMU's own checks (what fmi3SetFloat64 does
+    /// before initialization); unknown names, wrong sizes and out-of-range values are refused.
+    pub fn set_parameter(&mut self, name: &str, values: &[f64]) -> Result<(), String> {
+        let var = crate::variables::by_name(name)
+            .filter(|v| v.causality == fmi_export::Causality::Parameter)
+            .ok_or_else(|| format!("{name:?} is not a parameter of the quadrotor FMU"))?;
+        if values.len() != var.len {
+            return Err(format!("needs {} value(s), got {}", var.len, values.len()));
+        }
+        self.set_float64(var, values)?;
+        self.initialize()
+    }
+}
+
 /// The vector quantity a one-element variable belongs to (e.g. all four rotor commands).
 fn whole_of(element: &Variable) -> Variable {
-    let len = match element.var {
+    let len = match element.key.var {
         Var::RotorSpeedCommand => 4,
         _ => 3,
     };
-    Variable { element: None, len, ..*element }
+    Variable { key: whole(element.key.var), len, ..*element }
 }
 
 const SERIALIZED_VALUES: usize = 17 + 1 + STATE_LEN + 7 + STATE_LEN;
@@ -134,15 +151,39 @@ fn scalar(values: &[f64]) -> Result<f64, String> {
 }
 
 impl Model for Quadrotor {
-    const MODEL_IDENTIFIER: &'static str = "quadrotor";
+    type Key = Key;
+
+    const INFO: ModelInfo = ModelInfo {
+        identifier: "quadrotor",
+        description: "Quadrotor UAV plant: full nonlinear model of Fuzzy PID-Type ILC for Quadrotor UAV, eqs 5-7 (rotor speeds in, rigid-body state out)",
+        generation_tool: concat!("quadhil plant-fmu ", env!("CARGO_PKG_VERSION")),
+        version: env!("CARGO_PKG_VERSION"),
+        // The paper's 45 s trial at the default internal step.
+        default_experiment: DefaultExperiment { start_time: 0.0, stop_time: 45.0, step_size: DEFAULT_INTERNAL_STEP },
+    };
+    const CAPABILITIES: Capabilities = Capabilities {
+        model_exchange: true,
+        co_simulation: true,
+        can_get_and_set_fmu_state: true,
+        can_serialize_fmu_state: true,
+        can_handle_variable_communication_step_size: true,
+    };
     const NUMBER_OF_STATES: usize = STATE_LEN;
 
     fn variables() -> &'static [Variable] {
         VARIABLES
     }
 
+    fn units() -> &'static [Unit] {
+        UNITS
+    }
+
+    fn fixed_internal_step(&self) -> Option<f64> {
+        Some(self.internal_step)
+    }
+
     fn get_float64(&self, var: &Variable, out: &mut [f64]) -> Result<(), String> {
-        if let Some(i) = var.element {
+        if let Some(i) = var.key.element {
             let whole = whole_of(var);
             let mut buf = [0.0; 4];
             self.get_float64(&whole, &mut buf[..whole.len])?;
@@ -150,7 +191,7 @@ impl Model for Quadrotor {
         }
         let p = &self.params;
         let acting = || dynamics::acting_rotor_speeds(p, &self.state, &self.clipped_command().0);
-        match var.var {
+        match var.key.var {
             Var::RotorSpeedCommand => copy_into(out, &self.inputs.rotor_speed_command),
             Var::WindForce => copy_into(out, &self.inputs.wind_force),
             Var::Position => copy_into(out, &self.state.position),
@@ -188,7 +229,7 @@ impl Model for Quadrotor {
         if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(format!("{}[{i}] = {v} is not finite", var.name));
         }
-        if let Some(i) = var.element {
+        if let Some(i) = var.key.element {
             let whole = whole_of(var);
             let mut buf = [0.0; 4];
             self.get_float64(&whole, &mut buf[..whole.len])?;
@@ -197,7 +238,7 @@ impl Model for Quadrotor {
         }
         let mut next = self.clone();
         let p = &mut next.params;
-        match var.var {
+        match var.key.var {
             Var::RotorSpeedCommand => next.inputs.rotor_speed_command = array(values)?,
             Var::WindForce => next.inputs.wind_force = array(values)?,
             Var::Mass => p.mass = scalar(values)?,
@@ -243,7 +284,7 @@ impl Model for Quadrotor {
     }
 
     fn get_boolean(&self, var: &Variable, out: &mut [bool]) -> Result<(), String> {
-        match (var.var, out) {
+        match (var.key.var, out) {
             (Var::Saturated, [flag]) => {
                 *flag = self.clipped_command().1;
                 Ok(())
@@ -342,6 +383,17 @@ mod tests {
         let back = Quadrotor::deserialize(&bytes).unwrap();
         assert_eq!(back, m);
         assert!(Quadrotor::deserialize(&bytes[1..]).is_err());
+    }
+
+    #[test]
+    fn the_xml_names_every_variable_and_embeds_the_token() {
+        let xml = fmi_export::description::xml::<Quadrotor>();
+        for v in VARIABLES {
+            assert!(xml.contains(&format!(r#"name="{}" valueReference="{}""#, v.name, v.vr)), "{}", v.name);
+        }
+        assert!(xml.contains(fmi_export::description::instantiation_token::<Quadrotor>()));
+        assert!(!xml.contains("@TOKEN@"));
+        assert!(xml.contains(r#"fixedInternalStepSize="0.001""#));
     }
 
     #[test]

@@ -1,6 +1,8 @@
 //! The one table of model variables. Value references, names, units and FMI attributes live here
 //! only: the model code, the FMI layer and the generated modelDescription.xml all read it.
 
+use fmi_export::{Causality, Initial, Unit, ValueType, Variability};
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Var {
     Time,
@@ -36,90 +38,39 @@ pub enum Var {
     InitialRotorSpeed,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ValueType {
-    Float64,
-    Boolean,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Causality {
-    Independent,
-    Input,
-    Output,
-    Parameter,
-    CalculatedParameter,
-    Local,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Variability {
-    Fixed,
-    Discrete,
-    Continuous,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Initial {
-    Exact,
-    Calculated,
-}
-
-#[derive(Clone, Copy, Debug)]
-pub struct Variable {
+/// How the model names a variable: the quantity, and for a scalar that is one element of a
+/// vector quantity (e.g. one rotor's command), which element. fmpy feeds inputs as one table, so
+/// inputs are scalars while outputs may be arrays.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Key {
     pub var: Var,
-    pub vr: u32,
-    pub name: &'static str,
-    pub value_type: ValueType,
-    /// Number of elements: 1 for a scalar, otherwise a 1-D array of this length.
-    pub len: usize,
-    /// For a scalar that is one element of a vector quantity (e.g. one rotor's command): which.
-    /// fmpy feeds inputs as one table, so inputs are scalars while outputs may be arrays.
     pub element: Option<usize>,
-    pub causality: Causality,
-    pub variability: Variability,
-    /// None where FMI forbids the attribute (the independent variable).
-    pub initial: Option<Initial>,
-    pub unit: Option<&'static str>,
-    pub description: &'static str,
-    /// For a continuous state's derivative: the state it is the derivative of.
-    pub derivative_of: Option<Var>,
 }
 
-impl Variable {
-    pub fn is_array(&self) -> bool {
-        self.len > 1
-    }
-
-    /// Whether the model carries a start value for it (FMI: exact or approx initial, or an input).
-    pub fn has_start(&self) -> bool {
-        self.initial == Some(Initial::Exact)
-    }
+/// The whole of a quantity.
+pub const fn whole(var: Var) -> Key {
+    Key { var, element: None }
 }
 
-/// Units used by the variables: unit name, the Float64Type that carries it (FMI 3 importers such
-/// as the `fmi` crate read units from declared types), and SI base-unit exponents (kg, m, s, rad).
-pub const UNITS: &[(&str, &str, [i32; 4])] = &[
-    ("s", "Time", [0, 0, 1, 0]),
-    ("m", "Length", [0, 1, 0, 0]),
-    ("m/s", "Velocity", [0, 1, -1, 0]),
-    ("m/s2", "Acceleration", [0, 1, -2, 0]),
-    ("rad", "Angle", [0, 0, 0, 1]),
-    ("rad/s", "AngularVelocity", [0, 0, -1, 1]),
-    ("rad/s2", "AngularAcceleration", [0, 0, -2, 1]),
-    ("kg", "Mass", [1, 0, 0, 0]),
-    ("kg.m2", "Inertia", [1, 2, 0, 0]),
-    ("N", "Force", [1, 1, -2, 0]),
-    ("N.s2/rad2", "ThrustCoefficient", [1, 1, 0, -2]),
-    ("N.m.s2/rad2", "TorqueCoefficient", [1, 2, 0, -2]),
-    ("N.s/m", "TranslationalDamping", [1, 0, -1, 0]),
-    ("N.m.s/rad", "RotationalDamping", [1, 2, -1, -1]),
+pub type Variable = fmi_export::Variable<Key>;
+
+/// Units used by the variables, with their SI base-unit exponents.
+pub const UNITS: &[Unit] = &[
+    Unit::new("s", "Time").s(1),
+    Unit::new("m", "Length").m(1),
+    Unit::new("m/s", "Velocity").m(1).s(-1),
+    Unit::new("m/s2", "Acceleration").m(1).s(-2),
+    Unit::new("rad", "Angle").rad(1),
+    Unit::new("rad/s", "AngularVelocity").s(-1).rad(1),
+    Unit::new("rad/s2", "AngularAcceleration").s(-2).rad(1),
+    Unit::new("kg", "Mass").kg(1),
+    Unit::new("kg.m2", "Inertia").kg(1).m(2),
+    Unit::new("N", "Force").kg(1).m(1).s(-2),
+    Unit::new("N.s2/rad2", "ThrustCoefficient").kg(1).m(1).rad(-2),
+    Unit::new("N.m.s2/rad2", "TorqueCoefficient").kg(1).m(2).rad(-2),
+    Unit::new("N.s/m", "TranslationalDamping").kg(1).s(-1),
+    Unit::new("N.m.s/rad", "RotationalDamping").kg(1).m(2).s(-1).rad(-1),
 ];
-
-/// The declared type that carries `unit`.
-pub fn type_of_unit(unit: &str) -> Option<&'static str> {
-    UNITS.iter().find(|(u, _, _)| *u == unit).map(|(_, t, _)| *t)
-}
 
 #[allow(clippy::too_many_arguments)] // one row of the table, read positionally
 const fn v(
@@ -133,25 +84,12 @@ const fn v(
     unit: Option<&'static str>,
     description: &'static str,
 ) -> Variable {
-    Variable {
-        var,
-        vr,
-        name,
-        value_type: ValueType::Float64,
-        len,
-        causality,
-        variability,
-        initial,
-        unit,
-        description,
-        element: None,
-        derivative_of: None,
-    }
+    Variable { key: whole(var), vr, name, value_type: ValueType::Float64, len, causality, variability, initial, unit, description, derivative_of: None }
 }
 
 const fn input(var: Var, element: usize, vr: u32, name: &'static str, unit: &'static str, description: &'static str) -> Variable {
     let mut x = v(var, vr, name, 1, Causality::Input, Variability::Continuous, Some(Initial::Exact), Some(unit), description);
-    x.element = Some(element);
+    x.key.element = Some(element);
     x
 }
 
@@ -161,7 +99,7 @@ const fn output(var: Var, vr: u32, name: &'static str, len: usize, unit: &'stati
 
 const fn derivative(var: Var, vr: u32, name: &'static str, len: usize, unit: &'static str, of: Var, description: &'static str) -> Variable {
     let mut x = v(var, vr, name, len, Causality::Local, Variability::Continuous, Some(Initial::Calculated), Some(unit), description);
-    x.derivative_of = Some(of);
+    x.derivative_of = Some(whole(of));
     x
 }
 
@@ -185,14 +123,14 @@ pub const VARIABLES: &[Variable] = &[
     output(Var::Position, 10, "position", 3, "m", "World-frame position x, y, z (z up)"),
     {
         let mut x = output(Var::Velocity, 11, "velocity", 3, "m/s", "World-frame velocity");
-        x.derivative_of = Some(Var::Position);
+        x.derivative_of = Some(whole(Var::Position));
         x
     },
     output(Var::Attitude, 12, "attitude", 3, "rad", "ZYX Euler angles phi (roll), theta (pitch), psi (yaw)"),
     output(Var::BodyRates, 13, "body_rates", 3, "rad/s", "Body angular rates p, q, r"),
     output(Var::RotorSpeed, 14, "rotor_speed", 4, "rad/s", "Actual rotor speeds w1..w4 acting on the airframe"),
     Variable {
-        var: Var::Saturated,
+        key: whole(Var::Saturated),
         vr: 15,
         name: "saturated",
         value_type: ValueType::Boolean,
@@ -202,7 +140,6 @@ pub const VARIABLES: &[Variable] = &[
         initial: Some(I::Calculated),
         unit: None,
         description: "True while any rotor is at a limit: its command at or beyond 0 or max_rotor_speed (clipped)",
-        element: None,
         derivative_of: None,
     },
     derivative(Var::Acceleration, 16, "acceleration", 3, "m/s2", Var::Velocity, "World-frame acceleration (eq 5)"),
@@ -237,48 +174,27 @@ pub fn by_vr(vr: u32) -> Option<&'static Variable> {
 }
 
 pub fn by_var(var: Var) -> Option<&'static Variable> {
-    VARIABLES.iter().find(|v| v.var == var)
+    VARIABLES.iter().find(|v| v.key == whole(var))
 }
 
 pub fn by_name(name: &str) -> Option<&'static Variable> {
     VARIABLES.iter().find(|v| v.name == name)
 }
 
-/// The continuous states in the order of fmi3GetContinuousStates, with their derivatives.
-pub const STATES: [(Var, Var); 5] = [
-    (Var::Position, Var::Velocity),
-    (Var::Velocity, Var::Acceleration),
-    (Var::Attitude, Var::AttitudeRate),
-    (Var::BodyRates, Var::BodyAcceleration),
-    (Var::RotorSpeed, Var::RotorAcceleration),
-];
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
-    fn value_references_and_names_are_unique() {
-        for (i, a) in VARIABLES.iter().enumerate() {
-            for b in &VARIABLES[i + 1..] {
-                assert_ne!(a.vr, b.vr, "{} and {}", a.name, b.name);
-                assert_ne!(a.name, b.name);
-                assert!(a.var != b.var || a.element != b.element, "{} and {}", a.name, b.name);
-            }
-        }
+    fn the_table_passes_the_layers_checks() {
+        fmi_export::description::check_table::<crate::model::Quadrotor>().unwrap();
     }
 
     #[test]
-    fn every_unit_is_defined_and_states_add_up() {
-        for v in VARIABLES {
-            if let Some(u) = v.unit {
-                assert!(type_of_unit(u).is_some(), "unit {u} of {}", v.name);
-            }
-        }
-        let n: usize = STATES.iter().map(|(s, _)| by_var(*s).map_or(0, |v| v.len)).sum();
-        assert_eq!(n, crate::dynamics::STATE_LEN);
-        for (state, der) in STATES {
-            assert_eq!(by_var(der).and_then(|v| v.derivative_of), Some(state));
-        }
+    fn derivatives_follow_the_state_order() {
+        // The continuous state vector is the order of the derivatives in the table; the model's
+        // state arrays (dynamics::State::to_array) use the same order.
+        let order: Vec<Var> = VARIABLES.iter().filter_map(|v| v.derivative_of).map(|k| k.var).collect();
+        assert_eq!(order, [Var::Position, Var::Velocity, Var::Attitude, Var::BodyRates, Var::RotorSpeed]);
     }
 }

@@ -5,9 +5,7 @@ use quadhil_controller::closed_loop::{Plant, Session};
 use quadhil_controller::inner_loop::InnerLoopConfig;
 use quadhil_controller::learning::{LearningConfig, LearningController, Scheme};
 use quadhil_controller::trajectory::{Path, Trajectory};
-use quadrotor::fmi::Model;
 use quadrotor::model::Quadrotor;
-use quadrotor::variables::{self, Causality};
 use std::fmt;
 
 #[derive(Debug, Clone, PartialEq)]
@@ -200,15 +198,7 @@ impl Scenario {
     pub(crate) fn plant_model(&self) -> Result<Quadrotor, (String, String)> {
         let mut model = Quadrotor::default();
         for (name, value) in &self.plant.0 {
-            let field = format!("plant.{name}");
-            let var = variables::by_name(name)
-                .filter(|v| v.causality == Causality::Parameter)
-                .ok_or_else(|| (field.clone(), format!("{name:?} is not a parameter of the quadrotor FMU")))?;
-            let values = value.values();
-            if values.len() != var.len {
-                return Err((field, format!("needs {} value(s), got {}", var.len, values.len())));
-            }
-            model.set_float64(var, &values).map_err(|e| (field.clone(), e))?;
+            model.set_parameter(name, &value.values()).map_err(|e| (format!("plant.{name}"), e))?;
         }
         Ok(model)
     }

@@ -1,15 +1,26 @@
-//! One FMU instance: the FMI 3.0 state machine, logging, and every argument check that does not
-//! need a raw pointer. Each operation returns `Err(message)` and leaves the instance unchanged.
+//! One FMU instance: the FMI 3.0 state machine, logging, value access and FMU states, with every
+//! argument check that does not need a raw pointer. Each operation returns `Err(message)` and
+//! leaves the instance unchanged.
 
-use super::types::{Fmi3InstanceEnvironment, Fmi3LogMessageCallback, Fmi3Status};
-use super::Model;
-use crate::variables::{Causality, ValueType, Variable};
+use crate::description;
+use crate::model::Model;
+use crate::types::{Fmi3InstanceEnvironment, Fmi3LogMessageCallback, Fmi3Status};
+use crate::variable::{Causality, ValueType, Variable};
 use std::ffi::CString;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Interface {
     ModelExchange,
     CoSimulation,
+}
+
+impl Interface {
+    fn code(self) -> u8 {
+        match self {
+            Interface::ModelExchange => 0,
+            Interface::CoSimulation => 1,
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -25,14 +36,25 @@ pub enum Mode {
 }
 
 impl Mode {
+    const ALL: [Mode; 7] = [Mode::Instantiated, Mode::Initialization, Mode::Event, Mode::ContinuousTime, Mode::Step, Mode::Terminated, Mode::Failed];
+
     fn code(self) -> u8 {
         self as u8
     }
 
     fn from_code(c: u8) -> Option<Mode> {
-        [Mode::Instantiated, Mode::Initialization, Mode::Event, Mode::ContinuousTime, Mode::Step, Mode::Terminated, Mode::Failed]
-            .into_iter()
-            .find(|m| m.code() == c)
+        Mode::ALL.into_iter().find(|m| m.code() == c)
+    }
+
+    /// The modes a saved state of an `interface` instance can hold (a failed instance cannot
+    /// be saved, so no state holds Failed).
+    fn belongs_to(self, interface: Interface) -> bool {
+        match self {
+            Mode::Event | Mode::ContinuousTime => interface == Interface::ModelExchange,
+            Mode::Step => interface == Interface::CoSimulation,
+            Mode::Failed => false,
+            Mode::Instantiated | Mode::Initialization | Mode::Terminated => true,
+        }
     }
 }
 
@@ -62,7 +84,8 @@ impl Logger {
         let clean = |s: &str| CString::new(s.replace('\0', " ")).unwrap_or_default();
         let cat = clean(LOG_CATEGORIES[category].0);
         let msg = clean(&format!("{instance_name}: {message}"));
-        // SAFETY: the host gave us this callback and environment for exactly this use.
+        // SAFETY: the host gave us this callback and environment for exactly this use; both
+        // strings are NUL-terminated and outlive the call.
         unsafe { cb(self.env, status, cat.as_ptr(), msg.as_ptr()) };
     }
 }
@@ -75,6 +98,64 @@ pub struct Snapshot<M> {
     pub stop_time: Option<f64>,
     pub model: M,
 }
+
+/// A Rust type an fmi3Get/Set function moves: which FMI type it is and how the model reads and
+/// writes it. The model implements Float64 and Boolean access; other types are refused (a model
+/// that declares none of them never gets here: value references of other types fail to resolve).
+pub trait FmiValue: Copy + 'static {
+    const VALUE_TYPE: ValueType;
+
+    fn get<M: Model>(_model: &M, var: &Variable<M::Key>, _out: &mut [Self]) -> Result<(), String> {
+        Err(format!("{}: {} access is not implemented by this model", var.name, Self::VALUE_TYPE.xml_name()))
+    }
+
+    fn set<M: Model>(_model: &mut M, var: &Variable<M::Key>, _values: &[Self]) -> Result<(), String> {
+        Err(format!("{}: {} access is not implemented by this model", var.name, Self::VALUE_TYPE.xml_name()))
+    }
+
+    /// The independent variable's value as this type, if it is this type.
+    fn from_time(_t: f64) -> Option<Self> {
+        None
+    }
+}
+
+impl FmiValue for f64 {
+    const VALUE_TYPE: ValueType = ValueType::Float64;
+
+    fn get<M: Model>(model: &M, var: &Variable<M::Key>, out: &mut [f64]) -> Result<(), String> {
+        model.get_float64(var, out)
+    }
+
+    fn set<M: Model>(model: &mut M, var: &Variable<M::Key>, values: &[f64]) -> Result<(), String> {
+        model.set_float64(var, values)
+    }
+
+    fn from_time(t: f64) -> Option<f64> {
+        Some(t)
+    }
+}
+
+impl FmiValue for bool {
+    const VALUE_TYPE: ValueType = ValueType::Boolean;
+
+    fn get<M: Model>(model: &M, var: &Variable<M::Key>, out: &mut [bool]) -> Result<(), String> {
+        model.get_boolean(var, out)
+    }
+
+    fn set<M: Model>(model: &mut M, var: &Variable<M::Key>, values: &[bool]) -> Result<(), String> {
+        model.set_boolean(var, values)
+    }
+}
+
+macro_rules! unsupported_values {
+    ($($t:ty => $v:ident),*) => {$(
+        impl FmiValue for $t {
+            const VALUE_TYPE: ValueType = ValueType::$v;
+        }
+    )*};
+}
+
+unsupported_values!(f32 => Float32, i8 => Int8, u8 => UInt8, i16 => Int16, u16 => UInt16, i32 => Int32, u32 => UInt32, i64 => Int64, u64 => UInt64);
 
 pub struct Instance<M: Model> {
     pub name: String,
@@ -90,13 +171,7 @@ pub struct Instance<M: Model> {
 const TIME_TOLERANCE: f64 = 1e-9;
 
 impl<M: Model> Instance<M> {
-    pub fn new(
-        name: String,
-        interface: Interface,
-        logging_on: bool,
-        callback: Fmi3LogMessageCallback,
-        env: Fmi3InstanceEnvironment,
-    ) -> Self {
+    pub fn new(name: String, interface: Interface, logging_on: bool, callback: Fmi3LogMessageCallback, env: Fmi3InstanceEnvironment) -> Self {
         Instance {
             name,
             interface,
@@ -205,16 +280,13 @@ impl<M: Model> Instance<M> {
     // ----- values -----
 
     /// Looks up value references of one type, checks the total element count against `n_values`.
-    fn resolve(vrs: &[u32], value_type: ValueType, n_values: usize) -> Result<Vec<&'static Variable>, String> {
+    fn resolve(vrs: &[u32], value_type: ValueType, n_values: usize) -> Result<Vec<&'static Variable<M::Key>>, String> {
         let mut vars = Vec::with_capacity(vrs.len());
-        let mut total = 0;
+        let mut total = 0usize;
         for &vr in vrs {
-            let var = M::variables()
-                .iter()
-                .find(|v| v.vr == vr)
-                .ok_or_else(|| format!("unknown value reference {vr}"))?;
+            let var = M::variables().iter().find(|v| v.vr == vr).ok_or_else(|| format!("unknown value reference {vr}"))?;
             if var.value_type != value_type {
-                return Err(format!("value reference {vr} ({}) is {:?}, not {value_type:?}", var.name, var.value_type));
+                return Err(format!("value reference {vr} ({}) is {}, not {}", var.name, var.value_type.xml_name(), value_type.xml_name()));
             }
             total += var.len;
             vars.push(var);
@@ -229,7 +301,7 @@ impl<M: Model> Instance<M> {
         self.require(&[Mode::Initialization, Mode::Event, Mode::ContinuousTime, Mode::Step, Mode::Terminated])
     }
 
-    fn require_settable(&self, var: &Variable) -> Result<(), String> {
+    fn require_settable(&self, var: &Variable<M::Key>) -> Result<(), String> {
         let before_init = matches!(self.mode, Mode::Instantiated | Mode::Initialization);
         let running = matches!(self.mode, Mode::Event | Mode::ContinuousTime | Mode::Step);
         match var.causality {
@@ -244,49 +316,28 @@ impl<M: Model> Instance<M> {
         }
     }
 
-    pub fn get_float64(&self, vrs: &[u32], values: &mut [f64]) -> Result<(), String> {
+    pub fn get<T: FmiValue>(&self, vrs: &[u32], values: &mut [T]) -> Result<(), String> {
         self.require_get()?;
         let mut offset = 0;
-        for var in Self::resolve(vrs, ValueType::Float64, values.len())? {
+        for var in Self::resolve(vrs, T::VALUE_TYPE, values.len())? {
             let out = &mut values[offset..offset + var.len];
             if var.causality == Causality::Independent {
-                out[0] = self.time;
+                out[0] = T::from_time(self.time).ok_or_else(|| format!("{} is the independent variable", var.name))?;
             } else {
-                self.model.get_float64(var, out)?;
+                T::get(&self.model, var, out)?;
             }
             offset += var.len;
         }
         Ok(())
     }
 
-    pub fn get_boolean(&self, vrs: &[u32], values: &mut [bool]) -> Result<(), String> {
-        self.require_get()?;
-        let mut offset = 0;
-        for var in Self::resolve(vrs, ValueType::Boolean, values.len())? {
-            self.model.get_boolean(var, &mut values[offset..offset + var.len])?;
-            offset += var.len;
-        }
-        Ok(())
-    }
-
     /// Sets all or nothing: a bad value anywhere in the call leaves every value as it was.
-    pub fn set_float64(&mut self, vrs: &[u32], values: &[f64]) -> Result<(), String> {
+    pub fn set<T: FmiValue>(&mut self, vrs: &[u32], values: &[T]) -> Result<(), String> {
         let mut model = self.model.clone();
         let mut offset = 0;
-        for var in Self::resolve(vrs, ValueType::Float64, values.len())? {
+        for var in Self::resolve(vrs, T::VALUE_TYPE, values.len())? {
             self.require_settable(var)?;
-            model.set_float64(var, &values[offset..offset + var.len])?;
-            offset += var.len;
-        }
-        self.commit(model)
-    }
-
-    pub fn set_boolean(&mut self, vrs: &[u32], values: &[bool]) -> Result<(), String> {
-        let mut model = self.model.clone();
-        let mut offset = 0;
-        for var in Self::resolve(vrs, ValueType::Boolean, values.len())? {
-            self.require_settable(var)?;
-            model.set_boolean(var, &values[offset..offset + var.len])?;
+            T::set(&mut model, var, &values[offset..offset + var.len])?;
             offset += var.len;
         }
         self.commit(model)
@@ -301,19 +352,19 @@ impl<M: Model> Instance<M> {
         Ok(())
     }
 
-    /// For the types this model has no variables of: fine with no value references, else an error
-    /// that names what the value reference really is.
-    pub fn access_other_type(&self, type_name: &str, vrs: &[u32], setting: bool) -> Result<(), String> {
-        if !setting {
-            self.require_get()?;
-        } else {
+    /// String, Binary and Clock access, which no model of this layer has: fine with no value
+    /// references, else an error that names what the value reference really is.
+    pub fn access_other_type(&self, value_type: ValueType, vrs: &[u32], setting: bool) -> Result<(), String> {
+        if setting {
             self.require(&[Mode::Instantiated, Mode::Initialization, Mode::Event, Mode::ContinuousTime, Mode::Step])?;
+        } else {
+            self.require_get()?;
         }
         match vrs.first() {
             None => Ok(()),
             Some(&vr) => match M::variables().iter().find(|v| v.vr == vr) {
-                Some(v) => Err(format!("value reference {vr} ({}) is {:?}, not {type_name}", v.name, v.value_type)),
-                None => Err(format!("unknown value reference {vr} (this model has no {type_name} variables)")),
+                Some(v) => Err(format!("value reference {vr} ({}) is {}, not {}", v.name, v.value_type.xml_name(), value_type.xml_name())),
+                None => Err(format!("unknown value reference {vr} (this model has no {} variables)", value_type.xml_name())),
             },
         }
     }
@@ -328,6 +379,13 @@ impl<M: Model> Instance<M> {
         }
         if (current - self.time).abs() > TIME_TOLERANCE * self.time.abs().max(1.0) {
             return Err(format!("currentCommunicationPoint = {current} but the FMU is at t = {}", self.time));
+        }
+        if !M::CAPABILITIES.can_handle_variable_communication_step_size {
+            if let Some(h) = self.model.fixed_internal_step() {
+                if (step - h).abs() > TIME_TOLERANCE * h {
+                    return Err(format!("communicationStepSize = {step}: this FMU only steps by {h} (canHandleVariableCommunicationStepSize = false)"));
+                }
+            }
         }
         let end = current + step;
         if let Some(stop) = self.stop_time {
@@ -423,12 +481,17 @@ impl<M: Model> Instance<M> {
         self.model = s.model.clone();
     }
 
-    /// Layout: magic, format version, interface, mode, time, stop time, then the model's bytes.
+    /// Layout: the layer's magic, its format version, the instantiation token (so a state of
+    /// another model or another build of this one is refused), interface, mode, time, stop time,
+    /// then the model's bytes.
     pub fn serialize(&self, s: &Snapshot<M>) -> Vec<u8> {
-        let mut out = Vec::with_capacity(64);
+        let token = description::instantiation_token::<M>();
+        let mut out = Vec::with_capacity(128);
         out.extend_from_slice(SERIAL_MAGIC);
         out.extend_from_slice(&SERIAL_VERSION.to_le_bytes());
-        out.push(self.interface as u8);
+        out.extend_from_slice(&(token.len() as u32).to_le_bytes());
+        out.extend_from_slice(token.as_bytes());
+        out.push(self.interface.code());
         out.push(s.mode.code());
         out.extend_from_slice(&s.time.to_le_bytes());
         out.push(u8::from(s.stop_time.is_some()));
@@ -438,39 +501,74 @@ impl<M: Model> Instance<M> {
     }
 
     pub fn deserialize(&self, bytes: &[u8]) -> Result<Snapshot<M>, String> {
-        let header = SERIAL_MAGIC.len() + 4 + 2 + 8 + 1 + 8;
-        if bytes.len() < header || &bytes[..SERIAL_MAGIC.len()] != SERIAL_MAGIC {
-            return Err("not a serialized state of this FMU (bad magic or too short)".into());
+        let mut r = Reader { bytes, at: 0 };
+        if r.take(SERIAL_MAGIC.len()).ok() != Some(SERIAL_MAGIC) {
+            return Err("not a serialized FMU state of this layer (bad magic or too short)".into());
         }
-        let mut at = SERIAL_MAGIC.len();
-        let version = u32::from_le_bytes([bytes[at], bytes[at + 1], bytes[at + 2], bytes[at + 3]]);
-        at += 4;
+        let version = r.u32()?;
         if version != SERIAL_VERSION {
             return Err(format!("serialized state format {version}, this FMU reads {SERIAL_VERSION}"));
         }
-        if bytes[at] != self.interface as u8 {
+        let token_len = r.u32()? as usize;
+        let token = r.take(token_len)?;
+        if token != description::instantiation_token::<M>().as_bytes() {
+            return Err("the state was serialized by another FMU (or another build of this one): instantiation tokens differ".into());
+        }
+        if r.u8()? != self.interface.code() {
             return Err("the state was serialized by an instance of the other interface (ME vs CS)".into());
         }
-        let mode = Mode::from_code(bytes[at + 1]).ok_or("serialized state has an unknown mode")?;
-        at += 2;
-        let f64_at = |i: usize| {
-            let mut b = [0u8; 8];
-            b.copy_from_slice(&bytes[i..i + 8]);
-            f64::from_le_bytes(b)
-        };
-        let time = f64_at(at);
-        let has_stop = bytes[at + 8] == 1;
-        let stop = f64_at(at + 9);
-        at += 17;
-        if !time.is_finite() || (has_stop && !stop.is_finite()) {
-            return Err("serialized state holds a non-finite time".into());
+        let mode = Mode::from_code(r.u8()?).ok_or("serialized state has an unknown mode")?;
+        if !mode.belongs_to(self.interface) {
+            return Err(format!("serialized state is in {mode:?} mode, which a {:?} instance cannot be in", self.interface));
         }
-        let model = M::deserialize(&bytes[at..])?;
-        Ok(Snapshot { mode, time, stop_time: has_stop.then_some(stop), model })
+        let time = r.f64()?;
+        let stop_flag = r.u8()?;
+        let stop = r.f64()?;
+        if stop_flag > 1 {
+            return Err(format!("serialized state has a stop-time flag of {stop_flag}"));
+        }
+        let stop_time = (stop_flag == 1).then_some(stop);
+        if !time.is_finite() || stop_time.is_some_and(|s| !(s.is_finite() && s >= time)) {
+            return Err(format!("serialized state holds an impossible time (t = {time}, stop = {stop_time:?})"));
+        }
+        let model = M::deserialize(&bytes[r.at..])?;
+        Ok(Snapshot { mode, time, stop_time, model })
     }
 }
 
-const SERIAL_MAGIC: &[u8] = b"QUADHIL-FMU-STATE";
+/// Bounds-checked little-endian reading of a serialized state.
+struct Reader<'a> {
+    bytes: &'a [u8],
+    at: usize,
+}
+
+impl<'a> Reader<'a> {
+    fn take(&mut self, n: usize) -> Result<&'a [u8], String> {
+        let end = self.at.checked_add(n).filter(|&e| e <= self.bytes.len()).ok_or("serialized state is too short")?;
+        let s = &self.bytes[self.at..end];
+        self.at = end;
+        Ok(s)
+    }
+
+    fn u8(&mut self) -> Result<u8, String> {
+        Ok(self.take(1)?[0])
+    }
+
+    fn u32(&mut self) -> Result<u32, String> {
+        let b = self.take(4)?;
+        Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+
+    fn f64(&mut self) -> Result<f64, String> {
+        let b = self.take(8)?;
+        let mut a = [0u8; 8];
+        a.copy_from_slice(b);
+        Ok(f64::from_le_bytes(a))
+    }
+}
+
+/// The layer's own magic: states of models exported by it start with this, then the token.
+const SERIAL_MAGIC: &[u8] = b"FMI-EXPORT-STATE";
 const SERIAL_VERSION: u32 = 1;
 
 fn category_names() -> String {

@@ -29,6 +29,6 @@ pub type Fmi3IntervalQualifier = i32;
 pub type Fmi3LogMessageCallback =
     Option<unsafe extern "C" fn(env: Fmi3InstanceEnvironment, status: Fmi3Status, category: Fmi3String, message: Fmi3String)>;
 
-/// The callbacks we accept but never call (we declare no intermediate update and no Scheduled
-/// Execution), so an opaque pointer is all we need of them.
+/// The callbacks we accept but never call (the layer declares no intermediate update and no
+/// Scheduled Execution), so an opaque pointer is all we need of them.
 pub type OpaqueCallback = *const c_void;

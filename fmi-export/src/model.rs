@@ -1,0 +1,78 @@
+//! What the layer needs from a model: its table, its values, its equations, and which FMI
+//! capabilities it offers. A model never sees a pointer, a mode or a status code.
+
+use crate::variable::{Unit, Variable};
+
+/// Static facts of a model for modelDescription.xml.
+#[derive(Clone, Copy, Debug)]
+pub struct ModelInfo {
+    /// modelIdentifier: the name of the shared library inside the FMU and of the model.
+    pub identifier: &'static str,
+    pub description: &'static str,
+    /// The generating tool and version, e.g. "quadhil plant-fmu 0.1.0".
+    pub generation_tool: &'static str,
+    pub version: &'static str,
+    pub default_experiment: DefaultExperiment,
+}
+
+#[derive(Clone, Copy, Debug)]
+pub struct DefaultExperiment {
+    pub start_time: f64,
+    pub stop_time: f64,
+    pub step_size: f64,
+}
+
+/// The FMI capabilities a model offers. One value drives both what modelDescription.xml declares
+/// and which functions the layer refuses: an FMU never claims what it cannot do. What the layer
+/// never offers (directional derivatives, clocks, Scheduled Execution, ...) is in
+/// [`crate::description::NEVER_OFFERED`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Capabilities {
+    pub model_exchange: bool,
+    pub co_simulation: bool,
+    /// fmi3GetFMUState / fmi3SetFMUState / fmi3FreeFMUState.
+    pub can_get_and_set_fmu_state: bool,
+    /// fmi3SerializedFMUStateSize / fmi3SerializeFMUState / fmi3DeserializeFMUState.
+    pub can_serialize_fmu_state: bool,
+    /// Co-Simulation: doStep accepts any communication step size (else only the fixed one).
+    pub can_handle_variable_communication_step_size: bool,
+}
+
+/// A model the layer can export. Values are exchanged per variable of `variables()`, arrays
+/// flattened. Every method that returns an error must leave the model unchanged.
+pub trait Model: Clone + Default + 'static {
+    /// The model's own name for its variables (see [`Variable::key`]).
+    type Key: Copy + PartialEq + std::fmt::Debug + 'static;
+
+    const INFO: ModelInfo;
+    const CAPABILITIES: Capabilities;
+    const NUMBER_OF_STATES: usize;
+
+    fn variables() -> &'static [Variable<Self::Key>];
+    fn units() -> &'static [Unit];
+
+    fn get_float64(&self, var: &Variable<Self::Key>, out: &mut [f64]) -> Result<(), String>;
+    fn set_float64(&mut self, var: &Variable<Self::Key>, values: &[f64]) -> Result<(), String>;
+    fn get_boolean(&self, var: &Variable<Self::Key>, out: &mut [bool]) -> Result<(), String>;
+    fn set_boolean(&mut self, var: &Variable<Self::Key>, values: &[bool]) -> Result<(), String>;
+
+    /// The fixed internal step of Co-Simulation, if the model has one (fixedInternalStepSize).
+    fn fixed_internal_step(&self) -> Option<f64> {
+        None
+    }
+
+    /// Applies parameters and initial values to the state (called while initializing).
+    fn initialize(&mut self) -> Result<(), String>;
+    /// Co-Simulation: advance by `duration` seconds with the inputs held.
+    fn do_step(&mut self, duration: f64) -> Result<(), String>;
+
+    fn continuous_states(&self, out: &mut [f64]) -> Result<(), String>;
+    fn set_continuous_states(&mut self, x: &[f64]) -> Result<(), String>;
+    fn state_derivatives(&self, out: &mut [f64]) -> Result<(), String>;
+    fn state_nominals(&self, out: &mut [f64]) -> Result<(), String>;
+
+    /// The model's part of an FMU state, in bytes; `deserialize` must accept exactly what
+    /// `serialize` wrote and refuse anything `set_float64` would refuse.
+    fn serialize(&self, out: &mut Vec<u8>);
+    fn deserialize(bytes: &[u8]) -> Result<Self, String>;
+}
