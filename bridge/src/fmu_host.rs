@@ -1,13 +1,16 @@
 //! Hosts an FMI 3 Co-Simulation FMU with the `fmi` crate: load from the .fmu, instantiate, set
 //! parameters, reset between trials, step, read outputs. Works with any FMU whose variables it is
-//! told (`FmuVariables`); the defaults are quadrotor.fmu's.
+//! told (`FmuVariables`); the defaults are quadrotor.fmu's, named by the plant's output record.
 
+use quadhil_sim::{Plant, RunError};
+use quadrotor::disturbance::Wind;
+use quadrotor::outputs::PlantOutputs;
 use fmi::fmi3::import::Fmi3Import;
 use fmi::fmi3::instance::InstanceCS;
 use fmi::fmi3::{CoSimulation, Common, Fmi3Model, GetSet};
 use fmi::schema::fmi3::{AbstractVariableTrait, ArrayableVariableTrait, Variable};
 use fmi::traits::FmiImport;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Names of the FMU variables the lockstep exchanges.
 #[derive(Clone, Debug, PartialEq)]
@@ -16,9 +19,9 @@ pub struct FmuVariables {
     pub commands: Vec<String>,
     /// Inputs that take the 3 world-frame disturbance force components.
     pub disturbance: Vec<String>,
-    /// Outputs that make up the 16-element state message, in order.
+    /// Outputs that make up the plant's output record, in order.
     pub outputs: Vec<String>,
-    /// Parameters that take the 16-element trial start state, in order.
+    /// Parameters that take the trial's start state (the same record), in order.
     pub initial_state: Vec<String>,
 }
 
@@ -28,8 +31,8 @@ impl Default for FmuVariables {
         FmuVariables {
             commands: s(&["rotor_speed_command_1", "rotor_speed_command_2", "rotor_speed_command_3", "rotor_speed_command_4"]),
             disturbance: s(&["wind_force_x", "wind_force_y", "wind_force_z"]),
-            outputs: s(&["position", "velocity", "attitude", "body_rates", "rotor_speed"]),
-            initial_state: s(&["initial_position", "initial_velocity", "initial_attitude", "initial_body_rates", "initial_rotor_speed"]),
+            outputs: PlantOutputs::GROUPS.iter().map(|g| g.fmu_output.to_string()).collect(),
+            initial_state: PlantOutputs::GROUPS.iter().map(|g| g.fmu_initial.to_string()).collect(),
         }
     }
 }
@@ -52,6 +55,8 @@ pub struct FmuPlant {
     parameters: Vec<(Resolved, Vec<f64>)>,
     inputs: Vec<f64>,
     vrs_inputs: Vec<u32>,
+    /// The disturbance the plant feeds its wind inputs with.
+    wind: Wind,
 }
 
 fn element_count(v: &Variable) -> usize {
@@ -116,12 +121,12 @@ fn call<T>(what: &str, r: Result<T, fmi::fmi3::Fmi3Error>) -> Result<T, String> 
 }
 
 impl FmuPlant {
-    pub fn load(path: &Path, variables: &FmuVariables, parameters: &[(String, Vec<f64>)]) -> Result<Self, String> {
+    pub fn load(path: &Path, variables: &FmuVariables, parameters: &[(String, Vec<f64>)], wind: Wind) -> Result<Self, String> {
         let import: Fmi3Import = fmi::import::from_path(path).map_err(|e| format!("cannot load FMU {}: {e}", path.display()))?;
         let commands = resolve(&import, &variables.commands, Some(4), "rotor speed commands")?;
         let disturbance = resolve(&import, &variables.disturbance, Some(3), "disturbance force")?;
-        let outputs = resolve(&import, &variables.outputs, Some(16), "state outputs")?;
-        let initial_state = resolve(&import, &variables.initial_state, Some(16), "trial start state")?;
+        let outputs = resolve(&import, &variables.outputs, Some(PlantOutputs::LEN), "state outputs")?;
+        let initial_state = resolve(&import, &variables.initial_state, Some(PlantOutputs::LEN), "trial start state")?;
         let mut params = Vec::new();
         for (name, values) in parameters {
             let r = resolve(&import, std::slice::from_ref(name), Some(values.len()), &format!("parameter {name}"))?;
@@ -131,18 +136,18 @@ impl FmuPlant {
             .instantiate_cs("plant", false, false, false, false, &[])
             .map_err(|e| format!("cannot instantiate {} for Co-Simulation: {e}", path.display()))?;
         let vrs_inputs = [commands.vrs.clone(), disturbance.vrs.clone()].concat();
-        Ok(FmuPlant { instance, _import: import, commands, disturbance, outputs, initial_state, parameters: params, inputs: vec![0.0; 7], vrs_inputs })
+        Ok(FmuPlant { instance, _import: import, commands, disturbance, outputs, initial_state, parameters: params, inputs: vec![0.0; 7], vrs_inputs, wind })
     }
 
     /// Reset, parameters, the trial's start state, initialization: ready to step from t = 0.
-    pub fn start_trial(&mut self, initial: &[f64; 16]) -> Result<(), String> {
+    pub fn start(&mut self, initial: &PlantOutputs) -> Result<(), String> {
         call("fmi3Reset", self.instance.reset())?;
         for (r, values) in &self.parameters {
             call("fmi3SetFloat64 (parameters)", self.instance.set_float64(&r.vrs, values))?;
         }
-        call("fmi3SetFloat64 (start state)", self.instance.set_float64(&self.initial_state.vrs, initial))?;
-        // The first measurement reports the rotors at the start speeds, as the in-process loop does.
-        self.inputs[..4].copy_from_slice(&initial[12..16]);
+        call("fmi3SetFloat64 (start state)", self.instance.set_float64(&self.initial_state.vrs, &initial.to_array()))?;
+        // The first measurement reports the rotors at the start speeds, as the direct plant does.
+        self.inputs[..4].copy_from_slice(&initial.rotor_speed);
         self.inputs[4..].fill(0.0);
         call("fmi3SetFloat64 (inputs)", self.instance.set_float64(&self.vrs_inputs, &self.inputs))?;
         call("fmi3EnterInitializationMode", self.instance.enter_initialization_mode(None, 0.0, None))?;
@@ -150,16 +155,16 @@ impl FmuPlant {
         Ok(())
     }
 
-    pub fn outputs(&mut self) -> Result<[f64; 16], String> {
-        let mut out = [0.0; 16];
+    pub fn read_outputs(&mut self) -> Result<PlantOutputs, String> {
+        let mut out = [0.0; PlantOutputs::LEN];
         call("fmi3GetFloat64 (outputs)", self.instance.get_float64(&self.outputs.vrs, &mut out))?;
-        Ok(out)
+        Ok(PlantOutputs::from_array(&out))
     }
 
-    /// Applies the command and the disturbance and steps from `time` by `step`.
-    pub fn step(&mut self, time: f64, step: f64, command: &[f64; 4], force: &[f64; 3]) -> Result<(), String> {
+    /// Applies the command and the disturbance at `time` and steps by `step`.
+    pub fn advance(&mut self, time: f64, step: f64, command: &[f64; 4]) -> Result<(), String> {
         self.inputs[..4].copy_from_slice(command);
-        self.inputs[4..].copy_from_slice(force);
+        self.inputs[4..].copy_from_slice(&self.wind.force(time));
         call("fmi3SetFloat64 (inputs)", self.instance.set_float64(&self.vrs_inputs, &self.inputs))?;
         let (mut event, mut terminate, mut early, mut last) = (false, false, false, 0.0);
         call("fmi3DoStep", self.instance.do_step(time, step, true, &mut event, &mut terminate, &mut early, &mut last))?;
@@ -172,4 +177,30 @@ impl FmuPlant {
     pub fn sizes(&self) -> (usize, usize) {
         (self.commands.len, self.disturbance.len)
     }
+}
+
+impl Plant for FmuPlant {
+    fn start_trial(&mut self, _trial: u32, initial: &PlantOutputs) -> Result<(), RunError> {
+        self.start(initial).map_err(RunError::other)
+    }
+
+    fn outputs(&mut self, _step: u64) -> Result<PlantOutputs, RunError> {
+        self.read_outputs().map_err(RunError::other)
+    }
+
+    fn step(&mut self, _step: u64, time: f64, h: f64, command: &[f64; 4]) -> Result<(), RunError> {
+        self.advance(time, h, command).map_err(RunError::other)
+    }
+}
+
+/// The FMU to host: the given path, or quadrotor.fmu packaged on the spot (next to the library)
+/// from the libquadrotor.so built with this executable.
+pub fn fmu_path(given: Option<&Path>) -> Result<PathBuf, String> {
+    if let Some(p) = given {
+        return if p.is_file() { Ok(p.to_path_buf()) } else { Err(format!("FMU {} does not exist", p.display())) };
+    }
+    let lib = quadrotor::package::library_next_to_exe()?;
+    let out = lib.parent().map_or_else(|| PathBuf::from("quadrotor.fmu"), |d| d.join("quadrotor.fmu"));
+    quadrotor::package::write_fmu(&lib, &out)?;
+    Ok(out)
 }

@@ -2,11 +2,13 @@
 //! and `quadhil`'s hidden subcommands of the same names run exactly this code, so `quadhil run
 //! --transport iceoryx2|zenoh` needs nothing built beyond `quadhil` itself.
 
-use crate::fmu_host::{FmuPlant, FmuVariables};
-use crate::launch::{self, TransportArgs};
-use crate::lockstep::{run_controller, run_plant, Chaos, NodeError, NodeOptions};
-use crate::trace::TraceWriter;
-use crate::transport::Side;
+use crate::args::TransportArgs;
+use crate::fmu_host::{fmu_path, FmuPlant, FmuVariables};
+use crate::lockstep::{drive_plant, serve_plant, Chaos, Fault, NodeOptions};
+use crate::transport::{self, Side};
+use quadhil_controller::learning::TrialMetrics;
+use quadhil_sim::trace::{metrics_header, metrics_row, TraceWriter};
+use quadhil_sim::{Observer, RunError};
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -42,7 +44,7 @@ pub struct ControllerNodeArgs {
     /// Scenario file (TOML)
     #[arg(long)]
     pub scenario: PathBuf,
-    /// Append one CSV line of metrics per trial here
+    /// Write one CSV line of metrics per trial here
     #[arg(long)]
     pub metrics: Option<PathBuf>,
     /// Chaos: sleep a seeded random 0..N us before each reply
@@ -51,45 +53,42 @@ pub struct ControllerNodeArgs {
     #[arg(long)]
     pub chaos_seed: Option<u64>,
     /// Inject a fault: silent-at:STEP or wrong-step-at:STEP (first trial)
-    #[arg(long, value_parser = launch::parse_fault)]
-    pub fault: Option<crate::lockstep::Fault>,
+    #[arg(long)]
+    pub fault: Option<Fault>,
     #[command(flatten)]
     pub transport: TransportArgs,
 }
 
 pub fn plant_main(args: &PlantNodeArgs) -> ExitCode {
     crate::log_sink::install("plant");
-    let (scenario, setup) = match launch::load(&args.scenario, &args.transport) {
-        Ok(x) => x,
+    let setup = match args.transport.load(&args.scenario) {
+        Ok(s) => s,
         Err(e) => {
             eprintln!("plant-node: {e}");
             return ExitCode::from(2);
         }
     };
-    let result = (|| -> Result<_, NodeError> {
-        let other = NodeError::other;
-        let fmu_path = launch::fmu_path(args.fmu.as_deref()).map_err(other)?;
-        let mut fmu = FmuPlant::load(&fmu_path, &FmuVariables::default(), &setup.fmu_parameters()).map_err(other)?;
-        let mut trace = TraceWriter::new(args.trace.as_deref(), scenario.output.decimation).map_err(other)?;
-        let mut transport = launch::open(&scenario, Side::Plant, &args.transport.session).map_err(other)?;
+    let scenario = &setup.scenario;
+    let result = (|| -> Result<_, RunError> {
+        let fmu_path = fmu_path(args.fmu.as_deref()).map_err(RunError::other)?;
+        let mut fmu = FmuPlant::load(&fmu_path, &FmuVariables::default(), &setup.fmu_parameters(), scenario.disturbance.wind()).map_err(RunError::other)?;
+        let mut trace = TraceWriter::new(args.trace.as_deref(), scenario.output.decimation).map_err(RunError::other)?;
+        let mut transport = transport::open(scenario, Side::Plant, &args.transport.session).map_err(RunError::other)?;
         let opts = NodeOptions {
             timeout: Duration::from_millis(scenario.transport.timeout_ms),
-            chaos: args.slow_us.map(|max_us| Chaos { seed: args.chaos_seed.unwrap_or(7), max_us }),
+            chaos: Chaos::new(Some(args.chaos_seed.unwrap_or(7)), args.slow_us),
             fault: None,
         };
-        let report = run_plant(&setup, &mut fmu, transport.as_mut(), &mut trace, &opts);
+        let report = serve_plant(&setup, &mut fmu, transport.as_mut(), &mut trace, &opts);
         // Whatever happened, what was recorded stays on disk.
         let flushed = trace.flush();
         let report = report?;
-        flushed.map_err(other)?;
+        flushed.map_err(RunError::other)?;
         Ok(report)
     })();
     match result {
         Ok(report) => {
-            println!(
-                "plant: {} trials, {} samples, {} stale messages dropped, trace digest {}",
-                report.trials, report.samples, report.dropped, report.digest
-            );
+            println!("plant: {} trials, {} samples, {} stale messages dropped, trace digest {}", report.trials, report.samples, report.dropped, report.digest);
             if let Some(p) = &args.digest_file {
                 if let Err(e) = std::fs::write(p, format!("{}\n", report.digest)) {
                     eprintln!("plant-node: cannot write {}: {e}", p.display());
@@ -108,49 +107,58 @@ pub fn plant_main(args: &PlantNodeArgs) -> ExitCode {
     }
 }
 
+/// The controller node's observer: a line per trial on stdout, and in the metrics file.
+pub struct MetricsLog {
+    file: Option<std::fs::File>,
+}
+
+impl MetricsLog {
+    pub fn create(path: Option<&std::path::Path>) -> Result<MetricsLog, String> {
+        let file = match path {
+            Some(p) => {
+                let mut f = std::fs::File::create(p).map_err(|e| format!("cannot create {}: {e}", p.display()))?;
+                writeln!(f, "{}", metrics_header()).map_err(|e| format!("{}: {e}", p.display()))?;
+                Some(f)
+            }
+            None => None,
+        };
+        Ok(MetricsLog { file })
+    }
+}
+
+impl Observer for MetricsLog {
+    fn trial_ended(&mut self, _trial: u32, metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
+        if let Some(m) = metrics {
+            println!("trial {:>3}: max position error {:.3e} m", m.trial, m.max_position_error());
+            if let Some(f) = self.file.as_mut() {
+                writeln!(f, "{}", metrics_row(m)).and_then(|()| f.flush()).map_err(|e| RunError::other(format!("metrics file: {e}")))?;
+            }
+        }
+        Ok(())
+    }
+}
+
 pub fn controller_main(args: &ControllerNodeArgs) -> ExitCode {
-    let (scenario, setup) = match launch::load(&args.scenario, &args.transport) {
-        Ok(x) => x,
+    let setup = match args.transport.load(&args.scenario) {
+        Ok(s) => s,
         Err(e) => {
             eprintln!("controller-node: {e}");
             return ExitCode::from(2);
         }
     };
-    let mut metrics_file = match &args.metrics {
-        Some(p) => match std::fs::File::create(p) {
-            Ok(mut f) => {
-                let _ = writeln!(f, "{}", crate::trace::METRICS_HEADER);
-                Some(f)
-            }
-            Err(e) => {
-                eprintln!("controller-node: cannot create {}: {e}", p.display());
-                return ExitCode::FAILURE;
-            }
-        },
-        None => None,
-    };
-    let mut transport = match launch::open(&scenario, Side::Controller, &args.transport.session) {
-        Ok(t) => t,
-        Err(e) => {
-            eprintln!("controller-node: error: {e}");
-            return ExitCode::FAILURE;
-        }
-    };
-    let opts = NodeOptions {
-        timeout: Duration::from_millis(scenario.transport.timeout_ms),
-        chaos: launch::parse_chaos(args.chaos_seed, args.chaos_max_us),
-        fault: args.fault,
-    };
-    let result = run_controller(&setup, transport.as_mut(), &opts, |m| {
-        println!("trial {:>3}: max position error {:.3e} m", m.trial, m.max_position_error());
-        if let Some(f) = metrics_file.as_mut() {
-            let _ = writeln!(f, "{}", crate::trace::metrics_row(m));
-            let _ = f.flush();
-        }
-    });
+    let result = (|| -> Result<_, RunError> {
+        let mut log = MetricsLog::create(args.metrics.as_deref()).map_err(RunError::other)?;
+        let mut transport = transport::open(&setup.scenario, Side::Controller, &args.transport.session).map_err(RunError::other)?;
+        let opts = NodeOptions {
+            timeout: Duration::from_millis(setup.scenario.transport.timeout_ms),
+            chaos: Chaos::new(args.chaos_seed, args.chaos_max_us),
+            fault: args.fault,
+        };
+        drive_plant(&setup, transport.as_mut(), &opts, &mut log)
+    })();
     match result {
-        Ok(all) => {
-            println!("controller: {} trials", all.len());
+        Ok(outcome) => {
+            println!("controller: {} trials", outcome.trials);
             ExitCode::SUCCESS
         }
         Err(e) => {

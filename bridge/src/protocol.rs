@@ -3,13 +3,16 @@
 //! Header (24 bytes): magic "QH", version u8, kind u8, trial u32, step u64, time_ns u64.
 //! Payload by kind: Hello = role u8 + scenario digest [32]; TrialStart = 16 f64 (start state);
 //! State = 16 f64 (outputs); Command = 4 f64 (rotor speed commands); TrialEnd, Shutdown = none;
-//! Error = u16 length + UTF-8 reason. Decoding checks every byte count, the magic, the version,
+//! Error = u16 length + UTF-8 reason. The 16 f64 are the plant's output record
+//! (`PlantOutputs::to_array` order). Decoding checks every byte count, the magic, the version,
 //! the kind and that every number is finite.
+
+use quadrotor::outputs::PlantOutputs;
 
 pub const VERSION: u8 = 1;
 const MAGIC: [u8; 2] = *b"QH";
 const HEADER: usize = 24;
-pub const STATE_LEN: usize = 16;
+const STATE_LEN: usize = PlantOutputs::LEN;
 pub const COMMAND_LEN: usize = 4;
 const MAX_REASON: usize = 400;
 
@@ -22,8 +25,8 @@ pub enum Role {
 #[derive(Clone, Debug, PartialEq)]
 pub enum Message {
     Hello { role: Role, digest: [u8; 32] },
-    TrialStart { trial: u32, initial: [f64; STATE_LEN] },
-    State { trial: u32, step: u64, time_ns: u64, outputs: [f64; STATE_LEN] },
+    TrialStart { trial: u32, initial: PlantOutputs },
+    State { trial: u32, step: u64, time_ns: u64, outputs: PlantOutputs },
     Command { trial: u32, step: u64, rotor_speed: [f64; COMMAND_LEN] },
     TrialEnd { trial: u32 },
     Shutdown,
@@ -75,8 +78,8 @@ impl Message {
                 out.push(*role as u8);
                 out.extend_from_slice(digest);
             }
-            Message::TrialStart { initial, .. } => floats(&mut out, initial),
-            Message::State { outputs, .. } => floats(&mut out, outputs),
+            Message::TrialStart { initial, .. } => floats(&mut out, &initial.to_array()),
+            Message::State { outputs, .. } => floats(&mut out, &outputs.to_array()),
             Message::Command { rotor_speed, .. } => floats(&mut out, rotor_speed),
             Message::Error { reason, .. } => {
                 let mut r = reason.as_bytes();
@@ -145,11 +148,11 @@ impl Message {
             }
             2 => {
                 want(STATE_LEN * 8, "TrialStart")?;
-                Ok(Message::TrialStart { trial, initial: floats(body, "TrialStart")? })
+                Ok(Message::TrialStart { trial, initial: PlantOutputs::from_array(&floats(body, "TrialStart")?) })
             }
             3 => {
                 want(STATE_LEN * 8, "State")?;
-                Ok(Message::State { trial, step, time_ns, outputs: floats(body, "State")? })
+                Ok(Message::State { trial, step, time_ns, outputs: PlantOutputs::from_array(&floats(body, "State")?) })
             }
             4 => {
                 want(COMMAND_LEN * 8, "Command")?;
@@ -178,8 +181,8 @@ mod tests {
     fn all() -> Vec<Message> {
         vec![
             Message::Hello { role: Role::Controller, digest: [7; 32] },
-            Message::TrialStart { trial: 3, initial: std::array::from_fn(|i| i as f64 * 0.5) },
-            Message::State { trial: 2, step: 44_999, time_ns: 44_999_000_000, outputs: std::array::from_fn(|i| -(i as f64)) },
+            Message::TrialStart { trial: 3, initial: PlantOutputs::from_array(&std::array::from_fn(|i| i as f64 * 0.5)) },
+            Message::State { trial: 2, step: 44_999, time_ns: 44_999_000_000, outputs: PlantOutputs::from_array(&std::array::from_fn(|i| -(i as f64))) },
             Message::Command { trial: 9, step: 12, rotor_speed: [100.0, 101.5, 99.0, 1e-300] },
             Message::TrialEnd { trial: 4 },
             Message::Shutdown,

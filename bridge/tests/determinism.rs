@@ -1,6 +1,6 @@
 //! One scenario, the same bits: over in-process, iceoryx2 and zenoh (peer and through a router),
 //! run after run, with the controller or the plant randomly delayed, and equal to the controller
-//! crate's in-process closed loop.
+//! direct run (the dynamics without FMU or transport).
 
 mod common;
 use common::*;
@@ -17,7 +17,7 @@ fn every_transport_gives_the_reference_digest() {
 
     let (o, in_process) = hil(&s, "in-process", &d.join("in-process"), &[]);
     assert!(o.status.success(), "{}", text(&o));
-    assert_eq!(in_process, reference, "in-process bridge (FMU via fmi crate) vs closed loop");
+    assert_eq!(in_process, reference, "in-process bridge (FMU via fmi crate) vs direct");
 
     for wait in ["event", "spin-then-block"] {
         let (o, digest) = hil(&s, "iceoryx2", &d.join(format!("iceoryx2-{wait}")), &["--iceoryx-wait", wait]);

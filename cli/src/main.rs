@@ -90,8 +90,8 @@ fn report(r: Result<String, String>) -> ExitCode {
 
 fn check(files: &[PathBuf]) -> ExitCode {
     for f in files {
-        match quadhil_scenario::Scenario::load(f) {
-            Ok(s) => println!("{}: ok ({}, {})", f.display(), s.name, run::count(s.learning.iterations as usize, "iteration")),
+        match quadhil_scenario::Setup::load(f, &Default::default()) {
+            Ok(s) => println!("{}: ok ({}, {})", f.display(), s.scenario.name, run::count(s.scenario.learning.iterations as usize, "iteration")),
             Err(e) => {
                 eprintln!("quadhil: {e}");
                 return ExitCode::from(2);
@@ -111,8 +111,8 @@ fn list(dir: &std::path::Path) -> ExitCode {
     };
     entries.sort();
     for p in entries {
-        match quadhil_scenario::Scenario::load(&p) {
-            Ok(s) => println!("{:<40} {}", p.display(), s.description),
+        match quadhil_scenario::Setup::load(&p, &Default::default()) {
+            Ok(s) => println!("{:<40} {}", p.display(), s.scenario.description),
             Err(e) => println!("{:<40} INVALID: {e}", p.display()),
         }
     }

@@ -2,7 +2,7 @@
 //! max |e| per channel against iteration on a log scale, and the last iteration's error curves.
 //! These mirror the paper's Figures 6, 7 and 8.
 
-use crate::rundir::{read_iterations, read_trace, traces};
+use crate::rundir::{read_iterations, read_trace, traces, Trace};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use quadhil_controller::learning::{TrialMetrics, CHANNELS};
@@ -191,7 +191,7 @@ fn max_error_series(ms: &[TrialMetrics], tag: &str, dashed: bool) -> Vec<Series>
         .collect()
 }
 
-fn error_series(rows: &[Vec<f64>], tag: &str, dashed: bool) -> Vec<Series> {
+fn error_series(trace: &Trace, tag: &str, dashed: bool) -> Vec<Series> {
     ["x", "y", "z"]
         .iter()
         .enumerate()
@@ -199,9 +199,13 @@ fn error_series(rows: &[Vec<f64>], tag: &str, dashed: bool) -> Vec<Series> {
             label: format!("{tag}e_{axis}"),
             colour: COLOURS[i],
             dashed,
-            points: rows.iter().map(|r| (r[0], r[7 + i])).collect(),
+            points: trace.time.iter().zip(&trace.error).map(|(t, e)| (*t, e[i])).collect(),
         })
         .collect()
+}
+
+fn points(p: &[[f64; 3]]) -> Vec<(f64, f64, f64)> {
+    p.iter().map(|v| (v[0], v[1], v[2])).collect()
 }
 
 /// Writes the three figures of one run into RUN/plots; returns the files.
@@ -219,9 +223,9 @@ pub fn plot_run(run: &Path) -> Result<Vec<PathBuf>, String> {
 
     // The desired path last and thin, so it stays visible on top of the actual ones.
     let paths: Vec<Path3> = vec![
-        (format!("actual, iteration {}", first.0), COLOURS[3], 3, first_rows.iter().map(|r| (r[1], r[2], r[3])).collect()),
-        (format!("actual, iteration {}", last.0), COLOURS[0], 2, last_rows.iter().map(|r| (r[1], r[2], r[3])).collect()),
-        ("desired".into(), BLACK, 1, first_rows.iter().map(|r| (r[4], r[5], r[6])).collect()),
+        (format!("actual, iteration {}", first.0), COLOURS[3], 3, points(&first_rows.position)),
+        (format!("actual, iteration {}", last.0), COLOURS[0], 2, points(&last_rows.position)),
+        ("desired".into(), BLACK, 1, points(&first_rows.reference)),
     ];
     let title = "Trajectory: x, y, z [m], z up";
     files.extend(both(&out, "path_3d", (900, 750), &|r| path_chart(r, title, &paths), &|r| path_chart(r, title, &paths))?);
@@ -246,7 +250,7 @@ pub fn compare(a: &Path, b: &Path, out: &Path) -> Result<Vec<PathBuf>, String> {
     let name = |p: &Path| p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned());
     let (na, nb) = (name(a), name(b));
     let (ma, mb) = (read_iterations(a)?, read_iterations(b)?);
-    let last = |p: &Path| -> Result<Vec<Vec<f64>>, String> {
+    let last = |p: &Path| -> Result<Trace, String> {
         let t = traces(p);
         let (_, path) = t.last().ok_or_else(|| format!("{} has no traces", p.display()))?;
         read_trace(path)

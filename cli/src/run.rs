@@ -2,16 +2,20 @@
 
 use crate::plots;
 use crate::rundir::{IterationsFile, Summary, TraceFile};
-use quadhil_bridge::launch::{self, TransportArgs};
-use quadhil_bridge::trace::TraceDigest;
-use quadhil_controller::closed_loop::run_trial_until;
+use quadhil_bridge::args::TransportArgs;
+use quadhil_bridge::fmu_host::fmu_path;
+use quadhil_bridge::lockstep::NodeOptions;
+use quadhil_bridge::supervise::{run_processes, NodePrograms, Nodes};
 use quadhil_controller::learning::TrialMetrics;
-use quadhil_scenario::{Scenario, Setup, TransportKind};
+use quadhil_scenario::{Setup, TransportKind};
+use quadhil_sim::trace::{read_metrics, Table, TraceDigest};
+use quadhil_sim::{Learner, Observer, RunError};
+use quadrotor::outputs::{PlantOutputs, COMMAND_COLUMNS};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 #[derive(clap::Args)]
 pub struct RunArgs {
@@ -81,39 +85,33 @@ impl Progress {
     }
 }
 
+/// UTC time of day to name a run directory: 20261216-101146.
 fn timestamp() -> String {
-    // Civil UTC date from the Unix time, only to name the run directory.
-    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
-    let (days, rem) = (secs / 86_400, secs % 86_400);
-    let z = days as i64 + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let day = doy - (153 * mp + 2) / 5 + 1;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 };
-    let year = yoe + era * 400 + i64::from(month <= 2);
-    format!("{year:04}{month:02}{day:02}-{:02}{:02}{:02}", rem / 3600, rem % 3600 / 60, rem % 60)
+    let format = time::macros::format_description!("[year][month][day]-[hour][minute][second]");
+    time::OffsetDateTime::now_utc().format(format).unwrap_or_else(|_| "now".into())
 }
 
 pub fn run(args: &RunArgs) -> ExitCode {
     // Everything is checked before anything is written.
-    let (scenario, setup) = match launch::load(&args.file, &args.transport) {
-        Ok(x) => x,
+    let setup = match args.transport.load(&args.file) {
+        Ok(s) => s,
         Err(e) => {
             eprintln!("quadhil: {e}");
             return ExitCode::from(2);
         }
     };
+    let scenario = &setup.scenario;
     let dir = args.out.clone().unwrap_or_else(|| Path::new(&scenario.output.dir).join(format!("{}-{}", scenario.name, timestamp())));
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
     let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
-    match execute(args, &scenario, &setup, &dir, &stop) {
+    match execute(args, &setup, &dir, &stop) {
         Ok(summary) => {
             if args.json {
-                println!("{}", serde_json::json!({"event": "done", "run": dir, "verdict": summary.verdict, "final_max_position_error": summary.final_max_position_error, "trace_digest": summary.trace_digest}));
+                println!(
+                    "{}",
+                    serde_json::json!({"event": "done", "run": dir, "verdict": summary.verdict, "final_max_position_error": summary.final_max_position_error, "trace_digest": summary.trace_digest})
+                );
             } else {
                 println!(
                     "{}: {} over {}, final max position error {:.3e} m ({}); run directory {}",
@@ -125,7 +123,7 @@ pub fn run(args: &RunArgs) -> ExitCode {
                     dir.display()
                 );
             }
-            if summary.verdict == "interrupted" {
+            if summary.verdict == crate::rundir::Verdict::Interrupted {
                 eprintln!("quadhil: interrupted; what was done is in {}", dir.display());
                 return ExitCode::from(130);
             }
@@ -141,22 +139,23 @@ pub fn run(args: &RunArgs) -> ExitCode {
     }
 }
 
-fn execute(args: &RunArgs, scenario: &Scenario, setup: &Setup, dir: &Path, stop: &AtomicBool) -> Result<Summary, String> {
+fn execute(args: &RunArgs, setup: &Setup, dir: &Path, stop: &AtomicBool) -> Result<Summary, String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    let scenario = &setup.scenario;
     let resolved = dir.join("scenario.toml");
     std::fs::write(&resolved, scenario.to_toml()).map_err(|e| format!("{}: {e}", resolved.display()))?;
     let start = Instant::now();
     let progress = Progress::new(args, scenario.learning.iterations);
-    let (metrics, digest, interrupted) = match scenario.transport.kind {
+    let outcome = match scenario.transport.kind {
+        TransportKind::Direct => direct(setup, dir, &progress, stop)?,
         TransportKind::InProcess => in_process(setup, dir, &progress, stop)?,
-        _ => across_processes(args, scenario, setup, &resolved, dir, &progress)?,
+        TransportKind::Iceoryx2 | TransportKind::Zenoh => across_processes(args, setup, &resolved, dir, &progress)?,
     };
     progress.finish();
-    let transport = launch::kind_name(scenario.transport.kind);
-    let summary = Summary::new(scenario, transport, &metrics, start.elapsed().as_secs_f64(), digest, interrupted);
+    let summary = Summary::new(scenario, &outcome.metrics, start.elapsed().as_secs_f64(), outcome.digest, outcome.interrupted);
     summary.write(dir)?;
-    if !metrics.is_empty() {
-        // A missing font must not cost the results: say so, and `quadhil plot` can redo them.
+    if !outcome.metrics.is_empty() {
+        // A plotting failure must not cost the results: say so, and `quadhil plot` can redo them.
         if let Err(e) = plots::plot_run(dir) {
             eprintln!("quadhil: plots skipped: {e}");
         }
@@ -164,71 +163,166 @@ fn execute(args: &RunArgs, scenario: &Scenario, setup: &Setup, dir: &Path, stop:
     Ok(summary)
 }
 
-type Outcome = (Vec<TrialMetrics>, String, bool);
+struct Outcome {
+    metrics: Vec<TrialMetrics>,
+    digest: String,
+    interrupted: bool,
+}
 
-fn in_process(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool) -> Result<Outcome, String> {
-    let mut session = setup.session();
-    let mut digest = TraceDigest::default();
-    let mut iterations = IterationsFile::create(dir)?;
-    let decimation = setup.scenario.output.decimation as usize;
-    let step_ns = setup.step_ns;
-    let mut all = Vec::new();
-    let mut last = None;
-    for trial in 0..setup.scenario.learning.iterations {
-        let mut trace = TraceFile::create(dir, trial, &setup.trajectory)?;
-        let mut write_error = None;
-        let result = run_trial_until(
-            &mut session.controller,
-            &mut session.plant,
-            &session.wind,
-            step_ns,
-            setup.steps,
-            |step, m, cmd| {
-                let t = (step as u64 * step_ns) as f64 * 1e-9;
-                let state = m.to_array();
-                digest.add(t, &state, cmd);
-                if step % decimation == 0 {
-                    if let Err(e) = trace.row(t, &state, cmd) {
-                        write_error.get_or_insert(e);
-                    }
-                }
-                if step % 2000 == 0 {
-                    progress.tick(t, last);
-                }
-            },
-            || stop.load(Ordering::SeqCst),
-        );
-        trace.finish()?;
-        if let Some(e) = write_error {
-            return Err(e);
+/// The controller's side of a run in this process: iterations.csv, progress, Ctrl-C.
+struct Iterations<'a> {
+    file: IterationsFile,
+    progress: &'a Progress,
+    stop: &'a AtomicBool,
+    last: Option<f64>,
+}
+
+impl Observer for Iterations<'_> {
+    fn state(&mut self, _trial: u32, step: u64, time: f64, _outputs: &PlantOutputs) -> Result<(), RunError> {
+        if step.is_multiple_of(2000) {
+            self.progress.tick(time, self.last);
         }
-        let Some(m) = result else { return Ok((all, digest.hex(), true)) };
-        iterations.add(&m)?;
-        progress.iteration(&m);
-        last = Some(m.max_position_error());
-        let done = setup.scenario.learning.epsilon.is_some_and(|eps| m.max_position_error() <= eps);
-        all.push(m);
-        if done {
-            break;
+        Ok(())
+    }
+
+    fn trial_ended(&mut self, _trial: u32, metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
+        if let Some(m) = metrics {
+            self.file.add(m).map_err(RunError::other)?;
+            self.progress.iteration(m);
+            self.last = Some(m.max_position_error());
+        }
+        Ok(())
+    }
+
+    fn should_stop(&mut self) -> bool {
+        self.stop.load(Ordering::SeqCst)
+    }
+}
+
+/// The plant's side of a direct run: the digest of every sample and the per-iteration traces.
+struct Traces<'a> {
+    setup: &'a Setup,
+    dir: &'a Path,
+    digest: TraceDigest,
+    file: Option<TraceFile>,
+    decimation: u64,
+    pending: Option<(f64, PlantOutputs)>,
+}
+
+impl Observer for Traces<'_> {
+    fn trial_started(&mut self, trial: u32) -> Result<(), RunError> {
+        self.file = Some(TraceFile::create(self.dir, trial, &self.setup.trajectory).map_err(RunError::other)?);
+        Ok(())
+    }
+
+    fn state(&mut self, _trial: u32, step: u64, time: f64, outputs: &PlantOutputs) -> Result<(), RunError> {
+        self.digest.add_state(time, outputs);
+        self.pending = step.is_multiple_of(self.decimation).then_some((time, *outputs));
+        Ok(())
+    }
+
+    fn command(&mut self, _trial: u32, _step: u64, command: &[f64; 4]) -> Result<(), RunError> {
+        self.digest.add_command(command);
+        if let (Some((time, outputs)), Some(file)) = (self.pending.take(), self.file.as_mut()) {
+            file.row(time, &outputs, command).map_err(RunError::other)?;
+        }
+        Ok(())
+    }
+
+    fn trial_ended(&mut self, _trial: u32, _metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
+        self.finish()
+    }
+}
+
+impl Traces<'_> {
+    fn finish(&mut self) -> Result<(), RunError> {
+        match self.file.take() {
+            Some(f) => f.finish().map_err(RunError::other),
+            None => Ok(()),
         }
     }
-    Ok((all, digest.hex(), false))
+}
+
+/// Both observers of a run whose plant and controller share this thread.
+struct Both<'a, 'b>(&'a mut Traces<'b>, &'a mut Iterations<'b>);
+
+impl Observer for Both<'_, '_> {
+    fn trial_started(&mut self, trial: u32) -> Result<(), RunError> {
+        self.0.trial_started(trial)?;
+        self.1.trial_started(trial)
+    }
+    fn state(&mut self, trial: u32, step: u64, time: f64, outputs: &PlantOutputs) -> Result<(), RunError> {
+        self.0.state(trial, step, time, outputs)?;
+        self.1.state(trial, step, time, outputs)
+    }
+    fn command(&mut self, trial: u32, step: u64, command: &[f64; 4]) -> Result<(), RunError> {
+        self.0.command(trial, step, command)?;
+        self.1.command(trial, step, command)
+    }
+    fn trial_ended(&mut self, trial: u32, metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
+        self.0.trial_ended(trial, metrics)?;
+        self.1.trial_ended(trial, metrics)
+    }
+    fn should_stop(&mut self) -> bool {
+        self.1.should_stop()
+    }
+}
+
+fn iterations<'a>(dir: &Path, progress: &'a Progress, stop: &'a AtomicBool) -> Result<Iterations<'a>, String> {
+    Ok(Iterations { file: IterationsFile::create(dir)?, progress, stop, last: None })
+}
+
+/// Mode direct: the dynamics in this thread, no FMI.
+fn direct(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool) -> Result<Outcome, String> {
+    let mut traces = Traces { setup, dir, digest: TraceDigest::default(), file: None, decimation: u64::from(setup.scenario.output.decimation), pending: None };
+    let mut iters = iterations(dir, progress, stop)?;
+    let mut controller = setup.controller();
+    let l = &setup.scenario.learning;
+    let mut learner = Learner::new(&mut controller, l.iterations, l.epsilon);
+    let result = quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), &mut Both(&mut traces, &mut iters));
+    // An interrupted trial's trace stays on disk as far as it went.
+    traces.finish().map_err(|e| e.message)?;
+    let outcome = result.map_err(|e| e.message)?;
+    Ok(Outcome { metrics: outcome.metrics, digest: traces.digest.hex(), interrupted: outcome.interrupted })
+}
+
+/// Mode in-process: the FMU in a plant thread, the controller here, the lockstep over channels.
+fn in_process(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool) -> Result<Outcome, String> {
+    let fmu = fmu_path(None)?;
+    let opts = NodeOptions { timeout: Duration::from_millis(setup.scenario.transport.timeout_ms), chaos: None, fault: None };
+    let mut iters = iterations(dir, progress, stop)?;
+    let outcome = quadhil_bridge::in_process::run(setup, &fmu, Some(&dir.join("trace.csv")), &opts, &opts, &mut iters);
+    split_trace(setup, dir)?;
+    let controller = outcome.controller.map_err(|e| format!("controller: {e}"))?;
+    let digest = match (controller.interrupted, outcome.plant) {
+        (false, Ok(report)) => report.digest,
+        (false, Err(e)) => return Err(format!("plant: {e}")),
+        // Interrupted: the controller stopped answering, so the plant gave up; no digest.
+        (true, _) => String::new(),
+    };
+    Ok(Outcome { metrics: controller.metrics, digest, interrupted: controller.interrupted })
 }
 
 /// Plant node and controller node as two processes; their files become the run directory's.
-fn across_processes(args: &RunArgs, scenario: &Scenario, setup: &Setup, resolved: &Path, dir: &Path, progress: &Progress) -> Result<Outcome, String> {
+fn across_processes(args: &RunArgs, setup: &Setup, resolved: &Path, dir: &Path, progress: &Progress) -> Result<Outcome, String> {
+    let session = if args.transport.session == "default" { format!("run-{}", std::process::id()) } else { args.transport.session.clone() };
     // The nodes are this executable's own hidden subcommands: nothing else needs building.
-    let programs = launch::NodePrograms::this_executable()?;
-    let nodes = launch::Nodes { programs, scenario_file: resolved, fmu: None, out: dir, plant_extra: vec![], controller_extra: vec![] };
-    let mut transport = args.transport.clone();
-    if transport.session == "default" {
-        transport.session = format!("run-{}", std::process::id());
-    }
-    let code = launch::run_processes(&nodes, scenario, &transport)?;
-    let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap_or_default();
-    std::fs::write(dir.join("iterations.csv"), &metrics).map_err(|e| format!("iterations.csv: {e}"))?;
-    let all = crate::rundir::read_iterations(dir)?;
-    for m in &all {
+    let nodes = Nodes {
+        programs: NodePrograms::this_executable()?,
+        scenario_file: resolved,
+        session: &session,
+        timeout: Duration::from_millis(setup.scenario.transport.timeout_ms),
+        fmu: None,
+        out: dir,
+        plant_extra: vec![],
+        controller_extra: vec![],
+    };
+    let code = run_processes(&nodes)?;
+    let metrics_file = dir.join("metrics.csv");
+    let metrics = if metrics_file.is_file() { read_metrics(&metrics_file)? } else { Vec::new() };
+    let mut file = IterationsFile::create(dir)?;
+    for m in &metrics {
+        file.add(m)?;
         progress.iteration(m);
     }
     split_trace(setup, dir)?;
@@ -236,30 +330,33 @@ fn across_processes(args: &RunArgs, scenario: &Scenario, setup: &Setup, resolved
     if code != 0 {
         return Err(format!("the nodes failed (exit {code})"));
     }
-    Ok((all, digest, false))
+    Ok(Outcome { metrics, digest, interrupted: false })
 }
 
-/// The plant's combined trace.csv into traces/iteration-NNN.csv with the reference added.
+/// The plant's combined trace.csv into traces/iteration-NNN.csv with the reference added, read
+/// by column name.
 fn split_trace(setup: &Setup, dir: &Path) -> Result<(), String> {
     let path = dir.join("trace.csv");
-    let Ok(text) = std::fs::read_to_string(&path) else { return Ok(()) };
+    if !path.is_file() {
+        return Ok(());
+    }
+    let table = Table::read(&path)?;
+    let (trial_col, time_col) = (table.column("trial")?, table.column("time")?);
+    let outputs = table.columns_of(PlantOutputs::columns())?;
+    let commands = table.columns_of(COMMAND_COLUMNS)?;
     let mut current: Option<(u32, TraceFile)> = None;
-    for (i, line) in text.lines().enumerate().skip(1) {
-        let v: Vec<f64> = line.split(',').map(|x| x.parse::<f64>()).collect::<Result<_, _>>().map_err(|e| format!("{}:{}: {e}", path.display(), i + 1))?;
-        if v.len() != 23 {
-            return Err(format!("{}:{}: expected 23 columns", path.display(), i + 1));
-        }
-        let trial = v[0] as u32;
+    for row in &table.rows {
+        let trial = row[trial_col] as u32;
         if current.as_ref().is_none_or(|(t, _)| *t != trial) {
             if let Some((_, f)) = current.take() {
                 f.finish()?;
             }
             current = Some((trial, TraceFile::create(dir, trial, &setup.trajectory)?));
         }
-        let state: [f64; 16] = std::array::from_fn(|k| v[3 + k]);
-        let cmd = [v[19], v[20], v[21], v[22]];
+        let state = PlantOutputs::from_array(&std::array::from_fn(|k| row[outputs[k]]));
+        let cmd = std::array::from_fn(|k| row[commands[k]]);
         if let Some((_, f)) = current.as_mut() {
-            f.row(v[2], &state, &cmd)?;
+            f.row(row[time_col], &state, &cmd)?;
         }
     }
     if let Some((_, f)) = current {

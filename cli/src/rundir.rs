@@ -1,15 +1,20 @@
 //! A run directory: resolved scenario, summary.json, iterations.csv, traces/iteration-NNN.csv,
-//! plots/. Every file is written as the run goes, so an interrupted run keeps what it did.
+//! plots/. Every file is written as the run goes, so an interrupted run keeps what it did, and
+//! every file is read back by column name.
 
-use quadhil_bridge::trace::{metrics_row, METRICS_HEADER};
-use quadhil_controller::learning::{TrialMetrics, CHANNELS};
+use quadhil_controller::learning::{Scheme, TrialMetrics, CHANNELS};
 use quadhil_controller::trajectory::Trajectory;
+use quadhil_scenario::TransportKind;
+use quadhil_sim::trace::{metrics_header, metrics_row, read_metrics, Table};
+use quadrotor::outputs::{PlantOutputs, COMMAND_COLUMNS};
 use serde::Serialize;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-pub const TRACE_HEADER: &str = "time,x,y,z,x_d,y_d,z_d,e_x,e_y,e_z,phi,theta,psi,cmd1,cmd2,cmd3,cmd4";
+/// The columns of traces/iteration-NNN.csv: time, position, reference, error, attitude, command.
+pub const TRACE_COLUMNS: [&str; 17] =
+    ["time", "x", "y", "z", "x_d", "y_d", "z_d", "e_x", "e_y", "e_z", "phi", "theta", "psi", COMMAND_COLUMNS[0], COMMAND_COLUMNS[1], COMMAND_COLUMNS[2], COMMAND_COLUMNS[3]];
 
 pub fn trace_path(dir: &Path, trial: u32) -> PathBuf {
     dir.join("traces").join(format!("iteration-{trial:03}.csv"))
@@ -29,18 +34,18 @@ impl TraceFile {
         }
         let f = File::create(&p).map_err(|e| format!("cannot create {}: {e}", p.display()))?;
         let mut w = BufWriter::new(f);
-        writeln!(w, "{TRACE_HEADER}").map_err(|e| e.to_string())?;
+        writeln!(w, "{}", TRACE_COLUMNS.join(",")).map_err(|e| e.to_string())?;
         Ok(TraceFile { w, trajectory: trajectory.clone() })
     }
 
-    /// `state` in the plant's output layout (position, velocity, attitude, rates, rotor speeds).
-    pub fn row(&mut self, time: f64, state: &[f64; 16], command: &[f64; 4]) -> Result<(), String> {
+    pub fn row(&mut self, time: f64, outputs: &PlantOutputs, command: &[f64; 4]) -> Result<(), String> {
         let r = self.trajectory.sample(time);
-        let p = &state[0..3];
+        let p = outputs.position;
+        let a = outputs.attitude;
         let v = [
             time, p[0], p[1], p[2], r.position[0], r.position[1], r.position[2],
             r.position[0] - p[0], r.position[1] - p[1], r.position[2] - p[2],
-            state[6], state[7], state[8], command[0], command[1], command[2], command[3],
+            a[0], a[1], a[2], command[0], command[1], command[2], command[3],
         ];
         let text: Vec<String> = v.iter().map(|x| format!("{x:?}")).collect();
         writeln!(self.w, "{}", text.join(",")).map_err(|e| format!("trace write: {e}"))
@@ -58,7 +63,7 @@ impl IterationsFile {
         let p = dir.join("iterations.csv");
         let f = File::create(&p).map_err(|e| format!("cannot create {}: {e}", p.display()))?;
         let mut w = BufWriter::new(f);
-        writeln!(w, "{METRICS_HEADER}").map_err(|e| e.to_string())?;
+        writeln!(w, "{}", metrics_header()).map_err(|e| e.to_string())?;
         Ok(IterationsFile(w))
     }
 
@@ -88,20 +93,42 @@ pub struct IterationSummary {
     pub trial: u32,
     pub max_position_error: f64,
     pub max_abs: ChannelErrors,
+    /// When each channel's max |e| occurred [s].
+    pub max_at: ChannelErrors,
     pub rms: ChannelErrors,
+}
+
+/// How a run ended, in summary.json.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Verdict {
+    /// A trial reached eq 21's epsilon.
+    Converged,
+    /// All iterations ran without reaching epsilon (or none was set).
+    NotConverged,
+    /// The last trial's error is more than twice the best one's.
+    Diverging,
+    /// Stopped by Ctrl-C.
+    Interrupted,
+}
+
+impl std::fmt::Display for Verdict {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let text = serde_json::to_value(self).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default();
+        f.write_str(&text.replace('-', " "))
+    }
 }
 
 #[derive(Serialize)]
 pub struct Summary {
     pub scenario: String,
-    pub transport: String,
-    pub scheme: String,
+    pub transport: TransportKind,
+    pub scheme: Scheme,
     pub iterations: Vec<IterationSummary>,
     pub epsilon: Option<f64>,
     /// First iteration whose max position error is within epsilon.
     pub iterations_to_epsilon: Option<u32>,
-    /// "converged" (reached epsilon), "not converged", "diverging" (last > 2 x best) or "interrupted".
-    pub verdict: String,
+    pub verdict: Verdict,
     pub best_max_position_error: f64,
     pub final_max_position_error: f64,
     pub wall_time_s: f64,
@@ -110,37 +137,38 @@ pub struct Summary {
 }
 
 impl Summary {
-    pub fn new(scenario: &quadhil_scenario::Scenario, transport: &str, metrics: &[TrialMetrics], wall: f64, digest: String, interrupted: bool) -> Summary {
+    pub fn new(scenario: &quadhil_scenario::Scenario, metrics: &[TrialMetrics], wall: f64, digest: String, interrupted: bool) -> Summary {
         let errs: Vec<f64> = metrics.iter().map(TrialMetrics::max_position_error).collect();
         let best = errs.iter().copied().fold(f64::INFINITY, f64::min);
         let last = errs.last().copied().unwrap_or(f64::NAN);
         let epsilon = scenario.learning.epsilon;
         let to_eps = epsilon.and_then(|eps| metrics.iter().find(|m| m.max_position_error() <= eps).map(|m| m.trial));
         let verdict = if interrupted {
-            "interrupted"
+            Verdict::Interrupted
         } else if to_eps.is_some() {
-            "converged"
+            Verdict::Converged
         } else if last > 2.0 * best {
-            "diverging"
+            Verdict::Diverging
         } else {
-            "not converged"
+            Verdict::NotConverged
         };
         Summary {
             scenario: scenario.name.clone(),
-            transport: transport.into(),
-            scheme: format!("{:?}", scenario.controller.scheme),
+            transport: scenario.transport.kind,
+            scheme: scenario.controller.scheme,
             iterations: metrics
                 .iter()
                 .map(|m| IterationSummary {
                     trial: m.trial,
                     max_position_error: m.max_position_error(),
                     max_abs: ChannelErrors::of(&m.max_abs),
+                    max_at: ChannelErrors::of(&m.max_at),
                     rms: ChannelErrors::of(&m.rms),
                 })
                 .collect(),
             epsilon,
             iterations_to_epsilon: to_eps,
-            verdict: verdict.into(),
+            verdict,
             best_max_position_error: best,
             final_max_position_error: last,
             wall_time_s: wall,
@@ -155,30 +183,34 @@ impl Summary {
     }
 }
 
-/// Reads iterations.csv back: (trial, max per channel, rms per channel).
+/// Reads iterations.csv back.
 pub fn read_iterations(dir: &Path) -> Result<Vec<TrialMetrics>, String> {
-    let p = dir.join("iterations.csv");
-    let text = std::fs::read_to_string(&p).map_err(|e| format!("cannot read {}: {e}", p.display()))?;
-    let mut out = Vec::new();
-    for (i, line) in text.lines().enumerate().skip(1) {
-        let v: Vec<f64> = line.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|e| format!("{}:{}: {e}", p.display(), i + 1))?;
-        if v.len() != 13 {
-            return Err(format!("{}:{}: expected 13 columns, got {}", p.display(), i + 1, v.len()));
-        }
-        let a = |o: usize| std::array::from_fn(|c| v[o + c]);
-        out.push(TrialMetrics { trial: v[0] as u32, max_abs: a(1), max_at: [0.0; 6], rms: a(7) });
-    }
-    Ok(out)
+    read_metrics(&dir.join("iterations.csv"))
 }
 
-/// Reads a trace back as rows of the TRACE_HEADER columns.
-pub fn read_trace(path: &Path) -> Result<Vec<Vec<f64>>, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-    text.lines()
-        .skip(1)
-        .enumerate()
-        .map(|(i, l)| l.split(',').map(|x| x.parse::<f64>()).collect::<Result<Vec<_>, _>>().map_err(|e| format!("{}:{}: {e}", path.display(), i + 2)))
-        .collect()
+/// One iteration's trace, by column.
+pub struct Trace {
+    pub time: Vec<f64>,
+    pub position: Vec<[f64; 3]>,
+    pub reference: Vec<[f64; 3]>,
+    pub error: Vec<[f64; 3]>,
+}
+
+/// Reads a traces/iteration-NNN.csv back by column name.
+pub fn read_trace(path: &Path) -> Result<Trace, String> {
+    let t = Table::read(path)?;
+    let col = |n: &str| t.column(n).map_err(|e| format!("{}: {e}", path.display()));
+    let three = |names: [&str; 3]| -> Result<Vec<[f64; 3]>, String> {
+        let idx = [col(names[0])?, col(names[1])?, col(names[2])?];
+        Ok(t.rows.iter().map(|r| [r[idx[0]], r[idx[1]], r[idx[2]]]).collect())
+    };
+    let time = col("time")?;
+    Ok(Trace {
+        time: t.rows.iter().map(|r| r[time]).collect(),
+        position: three(["x", "y", "z"])?,
+        reference: three(["x_d", "y_d", "z_d"])?,
+        error: three(["e_x", "e_y", "e_z"])?,
+    })
 }
 
 /// The traces of a run, by trial.

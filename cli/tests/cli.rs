@@ -97,10 +97,12 @@ fn run_writes_a_complete_run_directory_and_plot_regenerates_it() {
     let out = d.join("run");
     let o = quadhil().args(["run", "--quiet"]).arg(&f).arg("--out").arg(&out).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(String::from_utf8_lossy(&o.stdout).contains("3 iterations over in-process"));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("3 iterations over direct"));
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["iterations"].as_array().unwrap().len(), 3);
-    assert_eq!(summary["transport"], "in-process");
+    assert_eq!(summary["transport"], "direct");
+    assert_eq!(summary["scheme"], "fuzzy-pid-ilc");
+    assert!(summary["iterations"][0]["max_at"]["x"].as_f64().unwrap() > 0.0, "max_at is kept");
     assert_eq!(summary["trace_digest"].as_str().unwrap().len(), 64);
     let errs: Vec<f64> = summary["iterations"].as_array().unwrap().iter().map(|i| i["max_position_error"].as_f64().unwrap()).collect();
     assert!(errs[2] < errs[0] / 10.0, "learning shows in the summary: {errs:?}");
@@ -166,6 +168,15 @@ fn flags_override_the_file_and_the_transports_agree() {
     assert_eq!(sa["trace_digest"], sb["trace_digest"], "bit-identical across transports");
     assert_eq!(sa["iterations"], sb["iterations"]);
     assert!(png(&b.join("plots/path_3d.png")));
+    // And with the FMU in a second thread of this process.
+    let c = d.join("c");
+    let o = quadhil().args(["run", "--quiet", "--iterations", "2", "--transport", "in-process"]).arg(&f).arg("--out").arg(&c).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let sc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(c.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(sc["transport"], "in-process");
+    assert_eq!(sa["trace_digest"], sc["trace_digest"], "bit-identical with the FMU in process");
+    assert_eq!(sa["iterations"], sc["iterations"]);
+    assert_eq!(std::fs::read_to_string(c.join("traces/iteration-001.csv")).unwrap(), std::fs::read_to_string(a.join("traces/iteration-001.csv")).unwrap());
 }
 
 #[test]

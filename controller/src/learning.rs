@@ -7,18 +7,20 @@ use crate::inner_loop::{self, CommandFilter, InnerLoopConfig, StepOutput};
 use crate::trajectory::Trajectory;
 use crate::Measurement;
 use nalgebra::Vector3;
-use quadrotor::dynamics::State;
 
 /// Channel order of eq 18's vectors.
 pub const CHANNELS: [&str; 6] = ["x", "y", "z", "psi", "theta", "phi"];
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// The learning law. Named in files and on the command line in kebab-case (`fuzzy-pid-ilc`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
 pub enum Scheme {
     /// Backstepping alone: nothing is learned.
     Backstepping,
     /// Eq 18 with fixed gains.
     PidIlc,
     /// Eq 18 with the gains tuned by Table 2.
+    #[default]
     FuzzyPidIlc,
 }
 
@@ -142,10 +144,10 @@ impl LearningController {
 
     /// The plant state the coming trial starts from (eq 20: the same position and velocity every
     /// trial; with `learned_initial_trim`, the attitude and rates the learned input demands).
-    pub fn initial_state(&self) -> State {
+    pub fn initial_state(&self) -> Measurement {
         let r = self.trajectory.sample(0.0);
         let model = &self.inner.nominal;
-        let mut s = State {
+        let mut s = Measurement {
             position: r.position,
             velocity: r.velocity,
             attitude: [0.0, 0.0, r.yaw[0]],
@@ -168,7 +170,7 @@ impl LearningController {
     }
 
     /// Resets the per-trial state; call before the first step of every trial.
-    pub fn begin_trial(&mut self, initial: &State) {
+    pub fn begin_trial(&mut self, initial: &Measurement) {
         for e in &mut self.errors {
             e.clear();
         }

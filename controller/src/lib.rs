@@ -1,8 +1,8 @@
 //! The paper's control law as a library: reference trajectories, the backstepping inner loop
-//! (eq 15), PID-type ILC (eq 18) with the fuzzy gain tuner (Table 2), and an in-process closed
-//! loop with the plant dynamics. No transport code: the bridge crate runs this in its own process.
+//! (eq 15), PID-type ILC (eq 18) with the fuzzy gain tuner (Table 2). It sees a measurement and
+//! its own nominal model of the vehicle, never the plant's state or parameters; no loop and no
+//! transport (the `quadhil-sim` runner drives it, in this process or another).
 
-pub mod closed_loop;
 pub mod fuzzy;
 pub mod ilc;
 pub mod inner_loop;
@@ -10,5 +10,5 @@ pub mod learning;
 pub mod trajectory;
 
 /// What the controller sees of the vehicle: the outputs a real one reports (position, velocity,
-/// attitude, body rates, rotor speeds), in the plant's state layout.
-pub type Measurement = quadrotor::dynamics::State;
+/// attitude, body rates, rotor speeds), the plant's output record.
+pub type Measurement = quadrotor::outputs::PlantOutputs;

@@ -11,6 +11,7 @@
 pub mod disturbance;
 pub mod dynamics;
 pub mod model;
+pub mod outputs;
 pub mod package;
 pub mod variables;
 

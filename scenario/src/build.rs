@@ -1,12 +1,14 @@
 //! Validation with locations, and the runtime pieces a scenario configures.
 
 use crate::spec::*;
-use quadhil_controller::closed_loop::{Plant, Session};
+use crate::Overrides;
 use quadhil_controller::inner_loop::InnerLoopConfig;
-use quadhil_controller::learning::{LearningConfig, LearningController, Scheme};
+use quadhil_controller::learning::{LearningConfig, LearningController};
 use quadhil_controller::trajectory::{Path, Trajectory};
+use quadhil_sim::{DirectPlant, Timing};
 use quadrotor::model::Quadrotor;
 use std::fmt;
+use std::path::Path as FilePath;
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum ScenarioError {
@@ -156,7 +158,6 @@ impl Scenario {
             }
             Disturbance::None | Disturbance::PaperWind => {}
         }
-        self.plant_model()?;
         self.validate_controller()?;
         if self.learning.iterations == 0 {
             return fail("learning.iterations", "must be at least 1");
@@ -193,9 +194,9 @@ impl Scenario {
         finite(field, &values)
     }
 
-    /// The FMU model with the overrides applied, which checks names, sizes and ranges with the
-    /// FMU's own rules.
-    pub(crate) fn plant_model(&self) -> Result<Quadrotor, (String, String)> {
+    /// The FMU model with the `[plant]` overrides applied, which checks names, sizes and ranges
+    /// with the FMU's own rules.
+    fn plant_model(&self) -> Result<Quadrotor, (String, String)> {
         let mut model = Quadrotor::default();
         for (name, value) in &self.plant.0 {
             model.set_parameter(name, &value.values()).map_err(|e| (format!("plant.{name}"), e))?;
@@ -247,9 +248,11 @@ impl Scenario {
     }
 }
 
-/// The runtime pieces of a scenario.
+/// A checked scenario and the runtime pieces it configures, built once.
 #[derive(Clone, Debug)]
 pub struct Setup {
+    /// The scenario as resolved (overrides applied): what a run directory keeps and what the
+    /// launcher hands to its nodes.
     pub scenario: Scenario,
     pub steps: usize,
     pub step_ns: u64,
@@ -260,8 +263,22 @@ pub struct Setup {
 }
 
 impl Setup {
-    /// For a scenario that passed `Scenario::parse` (which runs the same checks).
-    pub fn new(scenario: &Scenario) -> Result<Setup, (String, String)> {
+    /// Reads, parses and checks a scenario file with `overrides` applied.
+    pub fn load(path: &FilePath, overrides: &Overrides) -> Result<Setup, ScenarioError> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError::Io { file: origin.clone(), message: e.to_string() })?;
+        Setup::parse(&text, &origin, overrides)
+    }
+
+    /// Parses and checks `text`; `origin` names the file in errors.
+    pub fn parse(text: &str, origin: &str, overrides: &Overrides) -> Result<Setup, ScenarioError> {
+        let mut scenario: Scenario = toml::from_str(text).map_err(|e| ScenarioError::parse(origin, text, &e))?;
+        overrides.apply(&mut scenario);
+        Setup::from_scenario(scenario).map_err(|(field, message)| ScenarioError::invalid(origin, text, &field, message))
+    }
+
+    /// Checks a scenario made or changed in code (every value once) and builds its pieces.
+    pub fn from_scenario(scenario: Scenario) -> Result<Setup, (String, String)> {
         scenario.validate()?;
         let plant = scenario.plant_model()?;
         let c = &scenario.controller;
@@ -281,12 +298,7 @@ impl Setup {
         if let Some(w) = c.command_filter {
             inner.command_filter_bandwidth = w;
         }
-        let scheme = match c.scheme {
-            SchemeSpec::Backstepping => Scheme::Backstepping,
-            SchemeSpec::PidIlc => Scheme::PidIlc,
-            SchemeSpec::FuzzyPidIlc => Scheme::FuzzyPidIlc,
-        };
-        let mut learning = LearningConfig { scheme, ..LearningConfig::default() };
+        let mut learning = LearningConfig { scheme: c.scheme, ..LearningConfig::default() };
         if let Some(r) = c.base_rate {
             learning.base_rate = r;
         }
@@ -312,22 +324,20 @@ impl Setup {
         let step_ns = (t.step * 1e9).round() as u64;
         let steps = (t.duration / t.step).round() as usize;
         let trajectory = Trajectory { path: scenario.trajectory.clone(), yaw: scenario.heading.psi, yaw_rate: scenario.heading.psi_rate };
-        Ok(Setup { scenario: scenario.clone(), steps, step_ns, plant, inner, learning, trajectory })
+        Ok(Setup { scenario, steps, step_ns, plant, inner, learning, trajectory })
+    }
+
+    pub fn timing(&self) -> Timing {
+        Timing { step_ns: self.step_ns, steps: self.steps as u64 }
+    }
+
+    /// The plant without FMI (mode `direct`).
+    pub fn direct_plant(&self) -> DirectPlant {
+        DirectPlant::new(self.plant.params, self.plant.internal_step, self.scenario.disturbance.wind())
     }
 
     pub fn controller(&self) -> LearningController {
         LearningController::new(self.inner.clone(), self.learning.clone(), self.trajectory.clone(), self.step_ns, self.steps)
-    }
-
-    /// The in-process closed loop of this scenario.
-    pub fn session(&self) -> Session {
-        Session {
-            controller: self.controller(),
-            plant: Plant { params: self.plant.params, internal_step: self.plant.internal_step, state: self.plant.initial },
-            wind: self.scenario.disturbance.wind(),
-            step_ns: self.step_ns,
-            steps: self.steps,
-        }
     }
 
     /// FMU parameters to set before each trial, by name (the scenario's plant overrides).

@@ -1,6 +1,8 @@
 //! A scenario file says everything about one run: trajectory, timing, disturbance, plant
-//! parameters, controller, learning, transport and outputs. Parsing rejects unknown keys, wrong
-//! types, missing sections and out-of-range numbers with an error naming file, line and field.
+//! parameters, controller, learning, transport and outputs. Loading parses the TOML, applies the
+//! command line's overrides, checks every value once and builds the runtime pieces ([`Setup`]);
+//! unknown keys, wrong types, missing sections and out-of-range numbers get an error naming
+//! file, line and field.
 
 mod build;
 mod spec;
@@ -9,20 +11,72 @@ pub use build::{ScenarioError, Setup};
 pub use spec::*;
 
 use sha2::{Digest, Sha256};
-use std::path::Path;
+
+/// What the command line may change in a scenario (each flag overrides the file). Both nodes of
+/// a run must see the same values: the launcher hands them the resolved scenario file.
+#[derive(Clone, Debug, Default, PartialEq, clap::Args)]
+pub struct Overrides {
+    /// direct, in-process, iceoryx2 or zenoh (default: the scenario's [transport] kind)
+    #[arg(long, value_enum)]
+    pub transport: Option<TransportKind>,
+    /// zenoh: peer or client (default: the scenario's)
+    #[arg(long, value_enum)]
+    pub zenoh_mode: Option<ZenohMode>,
+    /// zenoh peer mode: where the plant listens and the controller connects (e.g. tcp/127.0.0.1:7461)
+    #[arg(long)]
+    pub zenoh_endpoint: Option<String>,
+    /// zenoh client mode: the router's endpoint (e.g. tcp/10.0.0.1:7447)
+    #[arg(long)]
+    pub zenoh_router: Option<String>,
+    /// zenoh: a JSON5 config file to start from
+    #[arg(long)]
+    pub zenoh_config: Option<String>,
+    /// iceoryx2: event or spin-then-block
+    #[arg(long, value_enum)]
+    pub iceoryx_wait: Option<WaitMode>,
+    /// A silent peer ends the run after this many ms (default: the scenario's)
+    #[arg(long)]
+    pub timeout_ms: Option<u64>,
+    /// Override the scenario's learning.iterations
+    #[arg(long)]
+    pub iterations: Option<u32>,
+}
+
+impl Overrides {
+    pub fn apply(&self, scenario: &mut Scenario) {
+        let t = &mut scenario.transport;
+        if let Some(k) = self.transport {
+            t.kind = k;
+        }
+        if let Some(m) = self.zenoh_mode {
+            t.zenoh.mode = m;
+        }
+        if let Some(e) = &self.zenoh_endpoint {
+            t.zenoh.endpoint = e.clone();
+        }
+        if let Some(r) = &self.zenoh_router {
+            t.zenoh.router = r.clone();
+        }
+        if let Some(c) = &self.zenoh_config {
+            t.zenoh.config_file = Some(c.clone());
+        }
+        if let Some(w) = self.iceoryx_wait {
+            t.iceoryx2.wait = w;
+        }
+        if let Some(ms) = self.timeout_ms {
+            t.timeout_ms = ms;
+        }
+        if let Some(n) = self.iterations {
+            scenario.learning.iterations = n;
+        }
+    }
+}
 
 impl Scenario {
-    /// Parses and validates `text`; `origin` names the file in errors.
+    /// Parses and checks `text` (`origin` names the file in errors): the scenario of
+    /// `Setup::parse` with no overrides.
     pub fn parse(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
-        let scenario: Scenario = toml::from_str(text).map_err(|e| ScenarioError::parse(origin, text, &e))?;
-        scenario.validate().map_err(|(field, message)| ScenarioError::invalid(origin, text, &field, message))?;
-        Ok(scenario)
-    }
-
-    pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
-        let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError::Io { file: origin.clone(), message: e.to_string() })?;
-        Scenario::parse(&text, &origin)
+        Setup::parse(text, origin, &Overrides::default()).map(|s| s.scenario)
     }
 
     /// The resolved scenario as TOML (what a run directory keeps).

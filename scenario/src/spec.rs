@@ -1,6 +1,8 @@
 //! The scenario file's sections, as serde reads them.
 
+pub use quadhil_controller::learning::Scheme;
 use quadhil_controller::trajectory::Path;
+use quadrotor::disturbance::Wind;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -74,16 +76,13 @@ fn default_gust_bandwidth() -> f64 {
 }
 
 impl Disturbance {
-    /// The runtime form the loops use.
-    pub fn wind(&self) -> quadhil_controller::closed_loop::Wind {
-        use quadhil_controller::closed_loop::Wind;
+    /// The runtime form the plant uses.
+    pub fn wind(&self) -> Wind {
         match self {
             Disturbance::None => Wind::None,
             Disturbance::PaperWind => Wind::Paper,
             Disturbance::Constant { force } => Wind::Constant(*force),
-            Disturbance::Gust { seed, mean, intensity, bandwidth } => {
-                quadhil_controller::closed_loop::gust(*seed, *mean, *intensity, *bandwidth, 24)
-            }
+            Disturbance::Gust { seed, mean, intensity, bandwidth } => quadrotor::disturbance::gust(*seed, *mean, *intensity, *bandwidth, 24),
         }
     }
 }
@@ -109,21 +108,12 @@ impl ParamValue {
 #[serde(transparent)]
 pub struct PlantSpec(pub BTreeMap<String, ParamValue>);
 
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum SchemeSpec {
-    Backstepping,
-    PidIlc,
-    #[default]
-    FuzzyPidIlc,
-}
-
 /// Controller settings; anything left out keeps the defaults of docs/MODEL.md.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerSpec {
     #[serde(default)]
-    pub scheme: SchemeSpec,
+    pub scheme: Scheme,
     /// Backstepping (k1, k2) for x, y, z.
     pub position_gains: Option<[f64; 2]>,
     /// Backstepping (k1, k2) for roll and pitch.
@@ -156,16 +146,47 @@ pub struct LearningSpec {
     pub epsilon: Option<f64>,
 }
 
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+/// Where the plant runs and how the controller reaches it. serde and clap derive the same
+/// kebab-case names (`direct`, `in-process`, `iceoryx2`, `zenoh`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum TransportKind {
+    /// The dynamics called directly, no FMI, one thread: the fastest, and the reference.
     #[default]
+    Direct,
+    /// quadrotor.fmu hosted through the `fmi` crate, the controller in a second thread of the
+    /// same process, the lockstep over channels.
     InProcess,
+    /// Plant and controller nodes as two processes over iceoryx2 shared memory (same host).
     Iceoryx2,
+    /// Plant and controller nodes over zenoh, peer to peer or through a router (any hosts).
     Zenoh,
 }
 
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+/// Displays a value by the name clap derives for it (the same kebab-case serde writes).
+macro_rules! display_by_value_name {
+    ($($t:ty),*) => {$(
+        impl std::fmt::Display for $t {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                match clap::ValueEnum::to_possible_value(self) {
+                    Some(v) => f.write_str(v.get_name()),
+                    None => write!(f, "{self:?}"),
+                }
+            }
+        }
+    )*};
+}
+
+display_by_value_name!(TransportKind, ZenohMode, WaitMode);
+
+impl TransportKind {
+    /// Whether the plant and the controller are separate processes.
+    pub fn is_cross_process(self) -> bool {
+        matches!(self, TransportKind::Iceoryx2 | TransportKind::Zenoh)
+    }
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum ZenohMode {
     /// Plant and controller talk directly; the plant listens, the controller connects.
@@ -204,13 +225,14 @@ impl Default for ZenohSpec {
     }
 }
 
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum WaitMode {
     /// Block on an iceoryx2 event (lowest CPU use).
     #[default]
     Event,
     /// Spin a while, then block (lowest latency).
+    #[value(alias = "spin")]
     SpinThenBlock,
 }
 
@@ -241,7 +263,7 @@ fn default_timeout_ms() -> u64 {
 
 impl Default for TransportSpec {
     fn default() -> Self {
-        TransportSpec { kind: TransportKind::InProcess, timeout_ms: default_timeout_ms(), zenoh: ZenohSpec::default(), iceoryx2: Iceoryx2Spec::default() }
+        TransportSpec { kind: TransportKind::Direct, timeout_ms: default_timeout_ms(), zenoh: ZenohSpec::default(), iceoryx2: Iceoryx2Spec::default() }
     }
 }
 

@@ -12,7 +12,7 @@ fn err(text: &str) -> ScenarioError {
 #[test]
 fn the_paper_scenario_parses_and_builds() {
     let s = Scenario::parse(PAPER, "paper-helix.toml").unwrap();
-    let setup = Setup::new(&s).unwrap();
+    let setup = Setup::from_scenario(s.clone()).unwrap();
     assert_eq!(setup.steps, 45_000);
     assert_eq!(setup.step_ns, 1_000_000);
     assert_eq!(setup.trajectory, quadhil_controller::trajectory::Trajectory::paper());
@@ -72,7 +72,7 @@ fn out_of_range_values_name_the_field_and_line() {
 fn fuzzy_sets_are_configurable_and_checked() {
     let with = |sets: &str| PAPER.replace("scheme = \"fuzzy-pid-ilc\"", &format!("scheme = \"fuzzy-pid-ilc\"\nfuzzy_sets = {sets}"));
     let s = Scenario::parse(&with("{ input_scale = 2.0, output_peaks = [0.1, 0.4, 0.9] }"), "ok").unwrap();
-    let setup = Setup::new(&s).unwrap();
+    let setup = Setup::from_scenario(s.clone()).unwrap();
     assert_eq!(setup.learning.fuzzy_sets.output_peaks, [0.1, 0.4, 0.9]);
     let e = err(&with("{ input_scale = 1.0, output_peaks = [0.5, 0.4, 0.9] }")).to_string();
     assert!(e.contains("bad.toml:23: controller.fuzzy_sets: output_peaks must rise"), "{e}");

@@ -1,13 +1,16 @@
 //! `hil`: runs a scenario across a plant node and a controller node for one transport and collects
 //! the result. For iceoryx2 and zenoh the nodes are two child processes; for in-process they are
-//! two threads of this process (the reference).
+//! two threads of this process; direct runs the dynamics in this thread (no FMU).
 
 use clap::Parser;
-use quadhil_bridge::fmu_host::{FmuPlant, FmuVariables};
-use quadhil_bridge::launch::{self, TransportArgs};
-use quadhil_bridge::lockstep::{run_controller, run_plant, NodeError, NodeOptions};
-use quadhil_bridge::trace::{metrics_row, TraceWriter, METRICS_HEADER};
-use quadhil_scenario::{Scenario, Setup, TransportKind};
+use quadhil_bridge::args::TransportArgs;
+use quadhil_bridge::fmu_host::fmu_path;
+use quadhil_bridge::lockstep::{Chaos, Fault, NodeOptions};
+use quadhil_bridge::node::MetricsLog;
+use quadhil_bridge::supervise::{run_processes, NodePrograms, Nodes};
+use quadhil_scenario::{Setup, TransportKind};
+use quadhil_sim::trace::TraceWriter;
+use quadhil_sim::{Learner, Observer, RunError};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -17,7 +20,7 @@ use std::time::{Duration, Instant};
 struct Args {
     /// Scenario file (TOML)
     scenario: PathBuf,
-    /// Output directory for trace.csv, metrics.csv and digest.txt
+    /// Output directory for scenario.toml (resolved), trace.csv, metrics.csv and digest.txt
     #[arg(long, default_value = "runs/hil")]
     out: PathBuf,
     /// The FMU to host (default: quadrotor.fmu packaged from this build)
@@ -33,7 +36,7 @@ struct Args {
     chaos_seed: Option<u64>,
     /// Controller fault: silent-at:STEP or wrong-step-at:STEP
     #[arg(long)]
-    fault: Option<String>,
+    fault: Option<Fault>,
     #[command(flatten)]
     transport: TransportArgs,
 }
@@ -41,80 +44,99 @@ struct Args {
 fn main() -> ExitCode {
     let args = Args::parse();
     quadhil_bridge::log_sink::install("hil");
-    let (scenario, setup) = match launch::load(&args.scenario, &args.transport) {
-        Ok(x) => x,
+    let setup = match args.transport.load(&args.scenario) {
+        Ok(s) => s,
         Err(e) => {
             eprintln!("hil: {e}");
             return ExitCode::from(2);
         }
     };
-    if let Err(e) = std::fs::create_dir_all(&args.out) {
-        eprintln!("hil: cannot create {}: {e}", args.out.display());
+    let resolved = args.out.join("scenario.toml");
+    if let Err(e) = std::fs::create_dir_all(&args.out).and_then(|()| std::fs::write(&resolved, setup.scenario.to_toml())) {
+        eprintln!("hil: cannot write {}: {e}", resolved.display());
         return ExitCode::FAILURE;
     }
     let start = Instant::now();
-    let code = if scenario.transport.kind == TransportKind::InProcess { in_process(&args, &scenario, &setup) } else { processes(&args, &scenario) };
+    let kind = setup.scenario.transport.kind;
+    let code = match kind {
+        TransportKind::Direct => direct(&args, &setup),
+        TransportKind::InProcess => in_process(&args, &setup),
+        TransportKind::Iceoryx2 | TransportKind::Zenoh => processes(&args, &setup, &resolved),
+    };
     let digest = std::fs::read_to_string(args.out.join("digest.txt")).unwrap_or_default();
     println!(
-        "hil: {} over {} in {:.2} s, exit {code}; trace digest {}",
-        scenario.name,
-        launch::kind_name(scenario.transport.kind),
+        "hil: {} over {kind} in {:.2} s, exit {code}; trace digest {}",
+        setup.scenario.name,
         start.elapsed().as_secs_f64(),
         if digest.trim().is_empty() { "(none: the run did not complete)" } else { digest.trim() }
     );
     ExitCode::from(code)
 }
 
-fn in_process(args: &Args, scenario: &Scenario, setup: &Setup) -> u8 {
-    let opts = NodeOptions {
-        timeout: Duration::from_millis(scenario.transport.timeout_ms),
-        chaos: launch::parse_chaos(args.chaos_seed, args.chaos_max_us),
-        fault: match args.fault.as_deref().map(launch::parse_fault).transpose() {
-            Ok(f) => f,
-            Err(e) => {
-                eprintln!("hil: {e}");
-                return 2;
-            }
-        },
-    };
-    let (mut plant_end, mut controller_end) = launch::in_process_pair();
-    let out = args.out.clone();
-    let fmu = args.fmu.clone();
-    let plant_setup = setup.clone();
-    let plant_opts = NodeOptions { chaos: launch::parse_chaos(args.chaos_seed, args.slow_us), fault: None, ..opts.clone() };
-    let decimation = scenario.output.decimation;
-    let plant = std::thread::spawn(move || -> Result<String, NodeError> {
-        let other = NodeError::other;
-        let fmu_path = launch::fmu_path(fmu.as_deref()).map_err(other)?;
-        let mut fmu = FmuPlant::load(&fmu_path, &FmuVariables::default(), &plant_setup.fmu_parameters()).map_err(other)?;
-        let mut trace = TraceWriter::new(Some(&out.join("trace.csv")), decimation).map_err(other)?;
-        let r = run_plant(&plant_setup, &mut fmu, &mut plant_end, &mut trace, &plant_opts);
-        trace.flush().map_err(other)?;
-        let report = r?;
-        std::fs::write(out.join("digest.txt"), format!("{}\n", report.digest)).map_err(|e| other(e.to_string()))?;
-        Ok(report.digest)
-    });
-    let mut rows = vec![METRICS_HEADER.to_string()];
-    let controller = run_controller(setup, &mut controller_end, &opts, |m| {
-        println!("trial {:>3}: max position error {:.3e} m", m.trial, m.max_position_error());
-        rows.push(metrics_row(m));
-    });
-    drop(controller_end);
-    let _ = std::fs::write(args.out.join("metrics.csv"), rows.join("\n") + "\n");
-    let plant = plant.join().unwrap_or_else(|_| Err(NodeError::other("the plant thread panicked".into())));
-    let mut code = 0;
-    if let Err(e) = &controller {
-        eprintln!("hil: controller: {e}");
-        code = e.code;
+fn report(side: &str, r: Result<(), RunError>) -> u8 {
+    match r {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("hil: {side}: {e}");
+            e.code
+        }
     }
-    if let Err(e) = &plant {
-        eprintln!("hil: plant: {e}");
-        code = code.max(e.code);
-    }
-    code
 }
 
-fn processes(args: &Args, scenario: &Scenario) -> u8 {
+/// Both observers of a direct run: the plant's trace and the controller's metrics.
+struct Both<'a>(&'a mut TraceWriter, &'a mut MetricsLog);
+
+impl Observer for Both<'_> {
+    fn state(&mut self, trial: u32, step: u64, time: f64, outputs: &quadrotor::outputs::PlantOutputs) -> Result<(), RunError> {
+        self.0.record_state(trial, step, time, outputs).map_err(RunError::other)
+    }
+    fn command(&mut self, _trial: u32, _step: u64, command: &[f64; 4]) -> Result<(), RunError> {
+        self.0.record_command(command).map_err(RunError::other)
+    }
+    fn trial_ended(&mut self, trial: u32, metrics: Option<&quadhil_controller::learning::TrialMetrics>) -> Result<(), RunError> {
+        self.0.flush().map_err(RunError::other)?;
+        self.1.trial_ended(trial, metrics)
+    }
+}
+
+fn direct(args: &Args, setup: &Setup) -> u8 {
+    report(
+        "direct",
+        (|| {
+            let mut trace = TraceWriter::new(Some(&args.out.join("trace.csv")), setup.scenario.output.decimation).map_err(RunError::other)?;
+            let mut log = MetricsLog::create(Some(&args.out.join("metrics.csv"))).map_err(RunError::other)?;
+            let mut controller = setup.controller();
+            let l = &setup.scenario.learning;
+            let mut learner = Learner::new(&mut controller, l.iterations, l.epsilon);
+            quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), &mut Both(&mut trace, &mut log))?;
+            std::fs::write(args.out.join("digest.txt"), format!("{}\n", trace.digest.hex())).map_err(|e| RunError::other(e.to_string()))
+        })(),
+    )
+}
+
+fn in_process(args: &Args, setup: &Setup) -> u8 {
+    let timeout = Duration::from_millis(setup.scenario.transport.timeout_ms);
+    let controller_opts = NodeOptions { timeout, chaos: Chaos::new(args.chaos_seed, args.chaos_max_us), fault: args.fault };
+    let plant_opts = NodeOptions { timeout, chaos: Chaos::new(args.chaos_seed, args.slow_us), fault: None };
+    let fmu = match fmu_path(args.fmu.as_deref()) {
+        Ok(f) => f,
+        Err(e) => return report("plant", Err(RunError::other(e))),
+    };
+    let mut log = match MetricsLog::create(Some(&args.out.join("metrics.csv"))) {
+        Ok(l) => l,
+        Err(e) => return report("controller", Err(RunError::other(e))),
+    };
+    let _ = std::fs::remove_file(args.out.join("digest.txt"));
+    let outcome = quadhil_bridge::in_process::run(setup, &fmu, Some(&args.out.join("trace.csv")), &plant_opts, &controller_opts, &mut log);
+    let controller = report("controller", outcome.controller.map(|_| ()));
+    let plant = report(
+        "plant",
+        outcome.plant.and_then(|r| std::fs::write(args.out.join("digest.txt"), format!("{}\n", r.digest)).map_err(|e| RunError::other(e.to_string()))),
+    );
+    controller.max(plant)
+}
+
+fn processes(args: &Args, setup: &Setup, resolved: &std::path::Path) -> u8 {
     let mut plant_extra = Vec::new();
     let mut controller_extra = Vec::new();
     if let Some(us) = args.slow_us {
@@ -127,18 +149,27 @@ fn processes(args: &Args, scenario: &Scenario) -> u8 {
         controller_extra.extend(["--chaos-seed".into(), s.to_string()]);
         plant_extra.extend(["--chaos-seed".into(), s.to_string()]);
     }
-    if let Some(f) = &args.fault {
-        controller_extra.extend(["--fault".into(), f.clone()]);
+    if let Some(f) = args.fault {
+        controller_extra.extend(["--fault".into(), f.to_string()]);
     }
-    let programs = match launch::NodePrograms::siblings() {
+    let programs = match NodePrograms::siblings() {
         Ok(p) => p,
         Err(e) => {
             eprintln!("hil: {e}");
             return 1;
         }
     };
-    let nodes = launch::Nodes { programs, scenario_file: &args.scenario, fmu: args.fmu.as_deref(), out: &args.out, plant_extra, controller_extra };
-    launch::run_processes(&nodes, scenario, &args.transport).unwrap_or_else(|e| {
+    let nodes = Nodes {
+        programs,
+        scenario_file: resolved,
+        session: &args.transport.session,
+        timeout: Duration::from_millis(setup.scenario.transport.timeout_ms),
+        fmu: args.fmu.as_deref(),
+        out: &args.out,
+        plant_extra,
+        controller_extra,
+    };
+    run_processes(&nodes).unwrap_or_else(|e| {
         eprintln!("hil: {e}");
         1
     })

@@ -4,12 +4,16 @@
 //! `hil-bench [--round-trips N] [--paper-iterations K] [--write docs/BENCHMARKS.md]`
 
 use clap::{Parser, Subcommand};
-use quadhil_bridge::fmu_host::{FmuPlant, FmuVariables};
-use quadhil_bridge::launch;
-use quadhil_bridge::lockstep::{run_controller, run_plant, NodeOptions};
-use quadhil_bridge::trace::TraceWriter;
-use quadhil_bridge::transport::{Side, Transport};
+use quadhil_bridge::fmu_host::{fmu_path, FmuPlant, FmuVariables};
+use quadhil_bridge::lockstep::{drive_plant, NodeOptions};
+use quadhil_bridge::protocol::Message;
+use quadhil_bridge::supervise::sibling;
+use quadhil_bridge::transport::{self, channel, Side, Transport};
+use quadhil_controller::learning::TrialMetrics;
 use quadhil_scenario::{Scenario, Setup, TransportKind, WaitMode};
+use quadhil_sim::trace::TraceWriter;
+use quadhil_sim::{Learner, Observer, Plant, RunError};
+use quadrotor::outputs::PlantOutputs;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::process::{Command, ExitCode, Stdio};
@@ -40,14 +44,14 @@ struct Args {
 enum Pong {
     /// (internal) the echo side of the raw ping-pong
     Pong {
-        #[arg(long)]
-        transport: String,
+        #[arg(long, value_enum)]
+        transport: TransportKind,
         #[arg(long)]
         session: String,
         #[arg(long)]
         endpoint: String,
-        #[arg(long)]
-        wait: String,
+        #[arg(long, value_enum)]
+        wait: WaitMode,
         #[arg(long)]
         n: usize,
     },
@@ -100,7 +104,7 @@ fn ping(t: &mut dyn Transport, n: usize) -> Result<Vec<f64>, String> {
 fn raw_ping_pong(base: &Scenario, case: &Case, n: usize) -> Result<Vec<f64>, String> {
     let session = format!("bench-raw-{}", std::process::id());
     if case.kind == TransportKind::InProcess {
-        let (mut a, mut b) = launch::in_process_pair();
+        let (mut a, mut b) = channel::pair();
         let pong = std::thread::spawn(move || echo(&mut b, n));
         let times = ping(&mut a, n)?;
         pong.join().map_err(|_| "pong thread panicked".to_string())??;
@@ -109,98 +113,104 @@ fn raw_ping_pong(base: &Scenario, case: &Case, n: usize) -> Result<Vec<f64>, Str
     let endpoint = free_endpoint();
     let s = configure(base, case, &endpoint);
     let exe = std::env::current_exe().map_err(|e| e.to_string())?;
-    let wait = if case.wait == WaitMode::Event { "event" } else { "spin-then-block" };
-    let kind = launch::kind_name(case.kind);
+    let (kind, wait) = (case.kind.to_string(), case.wait.to_string());
     let mut child = Command::new(exe)
-        .args(["pong", "--transport", kind, "--session", &session, "--endpoint", &endpoint, "--wait", wait, "--n", &n.to_string()])
+        .args(["pong", "--transport", &kind, "--session", &session, "--endpoint", &endpoint, "--wait", &wait, "--n", &n.to_string()])
         .stdout(Stdio::null())
         .spawn()
         .map_err(|e| e.to_string())?;
-    let mut t = launch::open(&s, Side::Plant, &session)?;
+    let mut t = transport::open(&s, Side::Plant, &session)?;
     let times = ping(t.as_mut(), n);
     let _ = child.wait();
     times
 }
 
+/// Marks the wall time at the end of each trial.
+struct Marks(Vec<Instant>);
+
+impl Observer for Marks {
+    fn trial_ended(&mut self, _trial: u32, _metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
+        self.0.push(Instant::now());
+        Ok(())
+    }
+}
+
 /// Runs `setup` with the controller here and the plant in a thread or a plant-node process;
 /// returns the wall time of each trial.
-fn lockstep(setup: &Setup, case: &Case, scenario_path: &std::path::Path) -> Result<Vec<f64>, String> {
+fn lockstep(setup: &Setup, case: &Case) -> Result<Vec<f64>, String> {
     let session = format!("bench-lockstep-{}-{}", std::process::id(), setup.scenario.learning.iterations);
     let endpoint = free_endpoint();
-    let scenario = configure(&setup.scenario, case, &endpoint);
-    let setup = Setup::new(&scenario).map_err(|(f, m)| format!("{f}: {m}"))?;
+    let setup = Setup::from_scenario(configure(&setup.scenario, case, &endpoint)).map_err(|(f, m)| format!("{f}: {m}"))?;
     let opts = NodeOptions { timeout: Duration::from_secs(10), chaos: None, fault: None };
-    let mut marks = vec![Instant::now()];
-    let mut record = |_: &quadhil_controller::learning::TrialMetrics| marks.push(Instant::now());
+    let mut marks = Marks(vec![Instant::now()]);
     if case.kind == TransportKind::InProcess {
-        let (mut plant_end, mut controller_end) = launch::in_process_pair();
-        let plant_setup = setup.clone();
-        let plant_opts = opts.clone();
-        let plant = std::thread::spawn(move || -> Result<(), String> {
-            let fmu_path = launch::fmu_path(None)?;
-            let mut fmu = FmuPlant::load(&fmu_path, &FmuVariables::default(), &plant_setup.fmu_parameters())?;
-            let mut trace = TraceWriter::new(None, 1)?;
-            run_plant(&plant_setup, &mut fmu, &mut plant_end, &mut trace, &plant_opts).map(|_| ()).map_err(|e| e.message)
-        });
-        run_controller(&setup, &mut controller_end, &opts, &mut record).map_err(|e| e.message)?;
-        plant.join().map_err(|_| "plant thread panicked".to_string())??;
+        let fmu = fmu_path(None)?;
+        let outcome = quadhil_bridge::in_process::run(&setup, &fmu, None, &opts, &opts, &mut marks);
+        outcome.controller.map_err(|e| e.message)?;
+        outcome.plant.map_err(|e| e.message)?;
     } else {
-        let exe = launch::sibling("plant-node")?;
-        let mut args = vec!["--scenario".to_string(), scenario_path.display().to_string()];
-        let targs = launch::TransportArgs {
-            transport: Some(case.kind),
-            session: session.clone(),
-            zenoh_mode: None,
-            zenoh_endpoint: Some(endpoint.clone()),
-            zenoh_router: None,
-            zenoh_config: None,
-            iceoryx_wait: Some(case.wait),
-            timeout_ms: Some(10_000),
-            iterations: Some(setup.scenario.learning.iterations),
-        };
-        args.extend(targs.to_args(&scenario));
+        let resolved = std::env::temp_dir().join(format!("hil-bench-{}-{}.toml", std::process::id(), setup.scenario.learning.iterations));
+        std::fs::write(&resolved, setup.scenario.to_toml()).map_err(|e| e.to_string())?;
+        let exe = sibling("plant-node")?;
+        let args = ["--scenario".to_string(), resolved.display().to_string(), "--session".into(), session.clone()];
         let mut child = Command::new(exe).args(&args).stdout(Stdio::null()).spawn().map_err(|e| e.to_string())?;
-        let mut t = launch::open(&scenario, Side::Controller, &session)?;
-        let r = run_controller(&setup, t.as_mut(), &opts, &mut record);
+        let mut t = transport::open(&setup.scenario, Side::Controller, &session)?;
+        let r = drive_plant(&setup, t.as_mut(), &opts, &mut marks);
         let _ = child.wait();
+        let _ = std::fs::remove_file(&resolved);
         r.map_err(|e| e.message)?;
     }
-    Ok(marks.windows(2).map(|w| (w[1] - w[0]).as_secs_f64()).collect())
+    Ok(marks.0.windows(2).map(|w| (w[1] - w[0]).as_secs_f64()).collect())
+}
+
+/// The FMU plant with each State and Command round-tripped through the wire format, as the
+/// lockstep does, but in one thread.
+struct Encoded(FmuPlant);
+
+impl Plant for Encoded {
+    fn start_trial(&mut self, trial: u32, initial: &PlantOutputs) -> Result<(), RunError> {
+        self.0.start_trial(trial, initial)
+    }
+
+    fn outputs(&mut self, step: u64) -> Result<PlantOutputs, RunError> {
+        let outputs = self.0.outputs(step)?;
+        match Message::decode(&Message::State { trial: 0, step, time_ns: 0, outputs }.encode()) {
+            Ok(Message::State { outputs, .. }) => Ok(outputs),
+            other => Err(RunError::other(format!("State round trip: {other:?}"))),
+        }
+    }
+
+    fn step(&mut self, step: u64, time: f64, h: f64, command: &[f64; 4]) -> Result<(), RunError> {
+        match Message::decode(&Message::Command { trial: 0, step, rotor_speed: *command }.encode()) {
+            Ok(Message::Command { rotor_speed, .. }) => self.0.step(step, time, h, &rotor_speed),
+            other => Err(RunError::other(format!("Command round trip: {other:?}"))),
+        }
+    }
+}
+
+/// The trace digest of every sample, as the plant node keeps it.
+struct Digest(TraceWriter);
+
+impl Observer for Digest {
+    fn state(&mut self, trial: u32, step: u64, time: f64, outputs: &PlantOutputs) -> Result<(), RunError> {
+        self.0.record_state(trial, step, time, outputs).map_err(RunError::other)
+    }
+
+    fn command(&mut self, _trial: u32, _step: u64, command: &[f64; 4]) -> Result<(), RunError> {
+        self.0.record_command(command).map_err(RunError::other)
+    }
 }
 
 /// The same per-step work as the lockstep (FMU step and outputs, controller step, message encode
 /// and decode, trace digest) in one thread with no transport: what a step costs besides the wire.
 fn compute_per_step(setup: &Setup) -> Result<f64, String> {
-    use quadhil_bridge::protocol::Message;
-    let fmu_path = launch::fmu_path(None)?;
-    let mut fmu = FmuPlant::load(&fmu_path, &FmuVariables::default(), &setup.fmu_parameters())?;
+    let fmu = FmuPlant::load(&fmu_path(None)?, &FmuVariables::default(), &setup.fmu_parameters(), setup.scenario.disturbance.wind())?;
     let mut controller = setup.controller();
-    let mut trace = TraceWriter::new(None, 1)?;
-    let wind = setup.scenario.disturbance.wind();
-    let h = setup.step_ns as f64 * 1e-9;
     let trials = 3;
+    let mut learner = Learner::new(&mut controller, trials, None);
+    let mut digest = Digest(TraceWriter::new(None, 1)?);
     let start = Instant::now();
-    for trial in 0..trials {
-        let initial = controller.initial_state();
-        controller.begin_trial(&initial);
-        fmu.start_trial(&initial.to_array())?;
-        for step in 0..=setup.steps as u64 {
-            let time = (step * setup.step_ns) as f64 * 1e-9;
-            let outputs = fmu.outputs()?;
-            let state = Message::decode(&Message::State { trial, step, time_ns: step * setup.step_ns, outputs }.encode())?;
-            let Message::State { outputs, .. } = state else { return Err("decode".into()) };
-            let m = quadhil_controller::Measurement::from_array(&outputs);
-            if step == setup.steps as u64 {
-                controller.end_trial(&m);
-                break;
-            }
-            let cmd = controller.step(step as usize, &m).rotor_speed_command;
-            let reply = Message::decode(&Message::Command { trial, step, rotor_speed: cmd }.encode())?;
-            let Message::Command { rotor_speed, .. } = reply else { return Err("decode".into()) };
-            trace.record(trial, step, time, &outputs, &rotor_speed)?;
-            fmu.step(time, h, &rotor_speed, &wind.force(time))?;
-        }
-    }
+    quadhil_sim::run(&mut Encoded(fmu), &mut learner, setup.timing(), &mut digest).map_err(|e| e.message)?;
     Ok(start.elapsed().as_secs_f64() / f64::from(trials) / (setup.steps + 1) as f64 * 1e6)
 }
 
@@ -215,10 +225,10 @@ fn stats(v: &[f64]) -> (f64, f64, f64) {
 fn main() -> ExitCode {
     let args = Args::parse();
     if let Some(Pong::Pong { transport, session, endpoint, wait, n }) = &args.pong {
-        return pong(transport, session, endpoint, wait, *n);
+        return pong(*transport, session, endpoint, *wait, *n);
     }
-    let base = match Scenario::load(&args.scenario) {
-        Ok(s) => s,
+    let base = match Setup::load(&args.scenario, &Default::default()) {
+        Ok(s) => s.scenario,
         Err(e) => {
             eprintln!("hil-bench: {e}");
             return ExitCode::from(2);
@@ -249,20 +259,16 @@ fn main() -> ExitCode {
             short.learning.epsilon = None;
             // The fixed-gain update between trials takes a few ms; the fuzzy one ~0.1 s per 5 s
             // trial, which would pollute a per-step figure. The paper run below keeps fuzzy.
-            short.controller.scheme = quadhil_scenario::SchemeSpec::PidIlc;
-            let path = std::env::temp_dir().join(format!("hil-bench-{}.toml", std::process::id()));
-            std::fs::write(&path, short.to_toml()).map_err(|e| e.to_string())?;
-            let setup = Setup::new(&short).map_err(|(f, m)| format!("{f}: {m}"))?;
-            let trials = lockstep(&setup, case, &path)?;
+            short.controller.scheme = quadhil_scenario::Scheme::PidIlc;
+            let setup = Setup::from_scenario(short).map_err(|(f, m)| format!("{f}: {m}"))?;
+            let trials = lockstep(&setup, case)?;
             let per_step = trials[1..].iter().sum::<f64>() / (trials.len() - 1) as f64 / setup.steps as f64 * 1e6;
             let compute = compute_per_step(&setup)?;
             let mut paper = base.clone();
             paper.learning.iterations = args.paper_iterations;
             paper.learning.epsilon = None;
-            std::fs::write(&path, paper.to_toml()).map_err(|e| e.to_string())?;
-            let setup = Setup::new(&paper).map_err(|(f, m)| format!("{f}: {m}"))?;
-            let paper_trials = lockstep(&setup, case, &path)?;
-            let _ = std::fs::remove_file(&path);
+            let setup = Setup::from_scenario(paper).map_err(|(f, m)| format!("{f}: {m}"))?;
+            let paper_trials = lockstep(&setup, case)?;
             Ok(format!(
                 "| {} | {med:.1} / {mean:.1} / {p99:.1} | {per_step:.1} | {compute:.1} | {:.2} | {:.2} | {:.2} |",
                 case.label,
@@ -284,7 +290,7 @@ fn main() -> ExitCode {
     ExitCode::SUCCESS
 }
 
-fn pong(transport: &str, session: &str, endpoint: &str, wait: &str, n: usize) -> ExitCode {
+fn pong(transport: TransportKind, session: &str, endpoint: &str, wait: WaitMode, n: usize) -> ExitCode {
     let mut s = match Scenario::parse(include_str!("../../../scenarios/paper-helix.toml"), "paper-helix.toml") {
         Ok(s) => s,
         Err(e) => {
@@ -292,10 +298,10 @@ fn pong(transport: &str, session: &str, endpoint: &str, wait: &str, n: usize) ->
             return ExitCode::FAILURE;
         }
     };
-    s.transport.kind = if transport == "zenoh" { TransportKind::Zenoh } else { TransportKind::Iceoryx2 };
-    s.transport.iceoryx2.wait = if wait == "event" { WaitMode::Event } else { WaitMode::SpinThenBlock };
+    s.transport.kind = transport;
+    s.transport.iceoryx2.wait = wait;
     s.transport.zenoh.endpoint = endpoint.to_string();
-    let r = launch::open(&s, Side::Controller, session).and_then(|mut t| echo(t.as_mut(), n));
+    let r = transport::open(&s, Side::Controller, session).and_then(|mut t| echo(t.as_mut(), n));
     match r {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -11,17 +11,12 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
+use quadhil_scenario::WaitMode as Wait;
 use std::time::{Duration, Instant};
 
 const MAX_MESSAGE: usize = 512;
 /// How long spin-then-block polls before it blocks.
 const SPIN: Duration = Duration::from_micros(50);
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Wait {
-    Event,
-    SpinThenBlock,
-}
 
 pub struct IceoryxTransport {
     publisher: Publisher<ipc::Service, [u8], ()>,

@@ -6,6 +6,7 @@ pub mod channel;
 pub mod iceoryx;
 pub mod zenoh;
 
+use quadhil_scenario::{Scenario, TransportKind, ZenohMode};
 use std::time::Duration;
 
 pub trait Transport {
@@ -33,6 +34,25 @@ impl Side {
         match self {
             Side::Plant => (state, command),
             Side::Controller => (command, state),
+        }
+    }
+}
+
+/// Opens this node's end of the scenario's cross-process transport.
+pub fn open(scenario: &Scenario, side: Side, session: &str) -> Result<Box<dyn Transport>, String> {
+    let t = &scenario.transport;
+    match t.kind {
+        TransportKind::Direct | TransportKind::InProcess => {
+            Err(format!("{} runs plant and controller in one process: nothing to open", t.kind))
+        }
+        TransportKind::Iceoryx2 => Ok(Box::new(iceoryx::IceoryxTransport::open(side, session, t.iceoryx2.wait)?)),
+        TransportKind::Zenoh => {
+            let mode = match t.zenoh.mode {
+                ZenohMode::Peer => zenoh::Endpoints::Peer { endpoint: t.zenoh.endpoint.clone() },
+                ZenohMode::Client => zenoh::Endpoints::Client { router: t.zenoh.router.clone() },
+            };
+            let patience = Duration::from_millis(t.timeout_ms);
+            Ok(Box::new(zenoh::ZenohTransport::open(side, session, &mode, t.zenoh.config_file.as_deref(), patience)?))
         }
     }
 }

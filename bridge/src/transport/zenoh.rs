@@ -10,8 +10,9 @@ use zenoh::sample::Sample;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::{Session, Wait};
 
+/// Where a node's zenoh session connects or listens.
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub enum ZenohMode {
+pub enum Endpoints {
     /// Plant listens on `endpoint`, the controller connects to it.
     Peer { endpoint: String },
     /// Both connect to a router.
@@ -30,7 +31,7 @@ fn set(config: &mut zenoh::Config, key: &str, value: &str) -> Result<(), String>
     config.insert_json5(key, value).map_err(|e| format!("zenoh config {key} = {value}: {e}"))
 }
 
-pub fn config(side: Side, mode: &ZenohMode, base: Option<&str>) -> Result<zenoh::Config, String> {
+pub fn config(side: Side, mode: &Endpoints, base: Option<&str>) -> Result<zenoh::Config, String> {
     let mut c = match base {
         Some(path) => zenoh::Config::from_file(path).map_err(|e| format!("zenoh config file {path}: {e}"))?,
         None => zenoh::Config::default(),
@@ -40,7 +41,7 @@ pub fn config(side: Side, mode: &ZenohMode, base: Option<&str>) -> Result<zenoh:
     // Retry fast when the other side is not up yet (the default waits 1, 2, 4 s...).
     set(&mut c, "connect/retry", r#"{ period_init_ms: 20, period_max_ms: 200, period_increase_factor: 1.5 }"#)?;
     match mode {
-        ZenohMode::Peer { endpoint } => {
+        Endpoints::Peer { endpoint } => {
             set(&mut c, "mode", r#""peer""#)?;
             let quoted = format!(r#"["{endpoint}"]"#);
             match side {
@@ -57,7 +58,7 @@ pub fn config(side: Side, mode: &ZenohMode, base: Option<&str>) -> Result<zenoh:
             set(&mut c, "transport/unicast/lowlatency", "true")?;
             set(&mut c, "transport/unicast/qos/enabled", "false")?;
         }
-        ZenohMode::Client { router } => {
+        Endpoints::Client { router } => {
             set(&mut c, "mode", r#""client""#)?;
             set(&mut c, "connect/endpoints", &format!(r#"["{router}"]"#))?;
         }
@@ -67,7 +68,7 @@ pub fn config(side: Side, mode: &ZenohMode, base: Option<&str>) -> Result<zenoh:
 
 impl ZenohTransport {
     /// In client mode a router that is not up yet is retried until `patience` runs out.
-    pub fn open(side: Side, session_name: &str, mode: &ZenohMode, config_file: Option<&str>, patience: Duration) -> Result<Self, String> {
+    pub fn open(side: Side, session_name: &str, mode: &Endpoints, config_file: Option<&str>, patience: Duration) -> Result<Self, String> {
         let deadline = Instant::now() + patience;
         let session = loop {
             let cfg = config(side, mode, config_file)?;
@@ -87,8 +88,8 @@ impl ZenohTransport {
             .map_err(|e| format!("zenoh publisher {tx}: {e}"))?;
         let subscriber = session.declare_subscriber(rx.clone()).wait().map_err(|e| format!("zenoh subscriber {rx}: {e}"))?;
         let name = match mode {
-            ZenohMode::Peer { endpoint } => format!("zenoh peer {endpoint}"),
-            ZenohMode::Client { router } => format!("zenoh client via {router}"),
+            Endpoints::Peer { endpoint } => format!("zenoh peer {endpoint}"),
+            Endpoints::Client { router } => format!("zenoh client via {router}"),
         };
         Ok(ZenohTransport { publisher, subscriber, _session: session, name })
     }

@@ -3,8 +3,10 @@
 // Test helpers: a failed unwrap here is a failed test.
 #![allow(dead_code, clippy::unwrap_used, clippy::panic)]
 
-use quadhil_bridge::trace::TraceDigest;
-use quadhil_scenario::{Scenario, Setup};
+use quadhil_scenario::Setup;
+use quadhil_sim::trace::TraceDigest;
+use quadhil_sim::{Learner, Observer, RunError};
+use quadrotor::outputs::PlantOutputs;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -39,25 +41,28 @@ pub fn scenario(dir: &Path, name: &str, seconds: f64, trials: u32, timeout_ms: u
     p
 }
 
-/// The digest of the same scenario run by the controller crate's in-process closed loop (the
-/// plant dynamics called directly, no FMU, no transport).
-pub fn reference_digest(path: &Path) -> String {
-    let s = Scenario::load(path).unwrap();
-    let setup = Setup::new(&s).unwrap();
-    let mut session = setup.session();
-    let mut digest = TraceDigest::default();
-    for _ in 0..s.learning.iterations {
-        let step_ns = setup.step_ns;
-        quadhil_controller::closed_loop::run_trial(
-            &mut session.controller,
-            &mut session.plant,
-            &session.wind,
-            step_ns,
-            setup.steps,
-            |step, m, cmd| digest.add((step as u64 * step_ns) as f64 * 1e-9, &m.to_array(), cmd),
-        );
+struct Digest(TraceDigest);
+
+impl Observer for Digest {
+    fn state(&mut self, _trial: u32, _step: u64, time: f64, outputs: &PlantOutputs) -> Result<(), RunError> {
+        self.0.add_state(time, outputs);
+        Ok(())
     }
-    digest.hex()
+    fn command(&mut self, _trial: u32, _step: u64, command: &[f64; 4]) -> Result<(), RunError> {
+        self.0.add_command(command);
+        Ok(())
+    }
+}
+
+/// The digest of the same scenario run directly (the plant dynamics called in this thread, no
+/// FMU, no transport): the reference every transport must reproduce.
+pub fn reference_digest(path: &Path) -> String {
+    let setup = Setup::load(path, &Default::default()).unwrap();
+    let mut controller = setup.controller();
+    let mut learner = Learner::new(&mut controller, setup.scenario.learning.iterations, None);
+    let mut digest = Digest(TraceDigest::default());
+    quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), &mut digest).unwrap();
+    digest.0.hex()
 }
 
 static NEXT: AtomicU32 = AtomicU32::new(0);

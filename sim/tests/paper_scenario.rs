@@ -1,6 +1,9 @@
 //! The paper's full scenario (45 s helix, 1 ms, wind) and what the learning must show on it.
 
-use quadhil_controller::closed_loop::Session;
+// A failed unwrap here is a failed test.
+#![allow(clippy::unwrap_used)]
+
+use quadhil_sim::session::Session;
 use quadhil_controller::learning::{Scheme, TrialMetrics};
 
 fn max_errors(ms: &[TrialMetrics]) -> Vec<f64> {
@@ -9,7 +12,7 @@ fn max_errors(ms: &[TrialMetrics]) -> Vec<f64> {
 
 #[test]
 fn fuzzy_pid_ilc_meets_the_targets_and_never_diverges() {
-    let fuzzy = max_errors(&Session::paper(Scheme::FuzzyPidIlc).run(50));
+    let fuzzy = max_errors(&Session::paper(Scheme::FuzzyPidIlc).run(50).unwrap());
     eprintln!("fuzzy max position error per iteration: {fuzzy:?}");
     // Iteration 0 is backstepping alone: within a few centimetres.
     assert!(fuzzy[0] < 0.05 && fuzzy[0] > 0.005, "iteration 0: {}", fuzzy[0]);
@@ -24,7 +27,7 @@ fn fuzzy_pid_ilc_meets_the_targets_and_never_diverges() {
     assert!(fuzzy[40..].iter().all(|&e| e < 1e-5), "settles below 10 um: {:?}", &fuzzy[40..]);
 
     // At least as fast as the fixed-gain PID-ILC with the same base gains.
-    let pid = max_errors(&Session::paper(Scheme::PidIlc).run(7));
+    let pid = max_errors(&Session::paper(Scheme::PidIlc).run(7).unwrap());
     eprintln!("pid-ilc max position error per iteration: {pid:?}");
     assert_eq!(pid[0], fuzzy[0], "iteration 0 is the same backstepping run");
     for k in 1..7 {
@@ -35,7 +38,7 @@ fn fuzzy_pid_ilc_meets_the_targets_and_never_diverges() {
 
 #[test]
 fn backstepping_alone_learns_nothing_and_repeats_exactly() {
-    let ms = Session::paper(Scheme::Backstepping).run(2);
+    let ms = Session::paper(Scheme::Backstepping).run(2).unwrap();
     assert_eq!(ms[0].max_abs, ms[1].max_abs);
     assert_eq!(ms[0].rms, ms[1].rms);
 }
@@ -47,7 +50,7 @@ fn backstepping_alone_learns_nothing_and_repeats_exactly() {
 fn without_the_learned_initial_trim_the_scheme_diverges() {
     let mut s = Session::paper(Scheme::FuzzyPidIlc);
     s.controller.learning.learned_initial_trim = false;
-    let e = max_errors(&s.run(9));
+    let e = max_errors(&s.run(9).unwrap());
     eprintln!("no trim: {e:?}");
     assert!(e[1] < e[0], "the first update still helps: {e:?}");
     assert!(e[8] > 10.0 * e[1], "then the error grows: {e:?}");

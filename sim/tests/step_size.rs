@@ -1,11 +1,15 @@
 //! The attitude loop's reference must be consistent with the plant's held input: its tracking
 //! error has to shrink with the square of the step, not merely with the step.
 
-use quadhil_controller::closed_loop::{run_trial, Plant, Wind};
+// A failed unwrap here is a failed test.
+#![allow(clippy::unwrap_used)]
+
 use quadhil_controller::inner_loop::InnerLoopConfig;
 use quadhil_controller::learning::{LearningConfig, LearningController, Scheme};
 use quadhil_controller::trajectory::Trajectory;
-use quadrotor::dynamics::{Params, State};
+use quadhil_sim::{run, DirectPlant, Learner, Timing};
+use quadrotor::disturbance::Wind;
+use quadrotor::dynamics::Params;
 
 /// Max |e_theta|, |e_phi| of one backstepping trial of the paper's helix (20 s, wind on).
 fn attitude_error(step_ns: u64) -> f64 {
@@ -13,8 +17,10 @@ fn attitude_error(step_ns: u64) -> f64 {
     let learning = LearningConfig { scheme: Scheme::Backstepping, ..Default::default() };
     let mut controller = LearningController::new(InnerLoopConfig::default(), learning, Trajectory::paper(), step_ns, steps);
     let internal_step = step_ns as f64 * 1e-9;
-    let mut plant = Plant { params: Params::default(), internal_step, state: State::default() };
-    let m = run_trial(&mut controller, &mut plant, &Wind::Paper, step_ns, steps, |_, _, _| {});
+    let mut plant = DirectPlant::new(Params::default(), internal_step, Wind::Paper);
+    let timing = Timing { step_ns, steps: steps as u64 };
+    let outcome = run(&mut plant, &mut Learner::new(&mut controller, 1, None), timing, &mut ()).unwrap();
+    let m = &outcome.metrics[0];
     m.max_abs[4].max(m.max_abs[5])
 }
 

@@ -1,7 +1,7 @@
 //! Which remedy does what: runs the paper scenario with each of them switched off in turn.
-//! `cargo run --release -p quadhil-controller --example ablation -- [ITERATIONS]`
+//! `cargo run --release -p quadhil-sim --example ablation -- [ITERATIONS]`
 
-use quadhil_controller::closed_loop::Session;
+use quadhil_sim::session::Session;
 use quadhil_controller::learning::Scheme;
 
 /// A variant: its name and how it changes the default session.
@@ -23,7 +23,12 @@ fn main() {
     for (name, apply) in variants {
         let mut s = Session::paper(Scheme::FuzzyPidIlc);
         apply(&mut s);
-        let errs: Vec<String> = s.run(iterations).iter().map(|m| format!("{:.1e}", m.max_position_error())).collect();
-        println!("{name:>26}: {}", errs.join(" "));
+        match s.run(iterations) {
+            Ok(ms) => {
+                let errs: Vec<String> = ms.iter().map(|m| format!("{:.1e}", m.max_position_error())).collect();
+                println!("{name:>26}: {}", errs.join(" "));
+            }
+            Err(e) => println!("{name:>26}: failed: {e}"),
+        }
     }
 }

@@ -1,6 +1,9 @@
 //! Same scenario, same bits: the in-process loop is the reference the transports must match.
 
-use quadhil_controller::closed_loop::Session;
+// A failed unwrap here is a failed test.
+#![allow(clippy::unwrap_used)]
+
+use quadhil_sim::session::Session;
 use quadhil_controller::learning::Scheme;
 
 fn bits(v: &[f64]) -> Vec<u64> {
@@ -11,7 +14,7 @@ fn bits(v: &[f64]) -> Vec<u64> {
 fn two_runs_give_bit_identical_errors_and_learned_inputs() {
     let run = || {
         let mut s = Session::paper_with(Scheme::FuzzyPidIlc, 3_000);
-        let metrics = s.run(3);
+        let metrics = s.run(3).unwrap();
         let learned: Vec<Vec<u64>> = s.controller.learned().iter().map(|u| bits(u)).collect();
         let errors: Vec<Vec<u64>> = s.controller.errors().iter().map(|e| bits(e)).collect();
         (metrics, learned, errors)

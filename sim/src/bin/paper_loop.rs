@@ -6,54 +6,28 @@
 //! With --results it runs all three schemes and writes the comparison as Markdown to FILE
 //! (this is how docs/RESULTS.md is made).
 
-use quadhil_controller::closed_loop::Session;
+use clap::Parser;
+use quadhil_sim::session::Session;
+use quadhil_sim::RunError;
 use quadhil_controller::learning::{Scheme, TrialMetrics, CHANNELS};
 use std::fmt::Write;
 use std::process::ExitCode;
 use std::time::Instant;
 
-const USAGE: &str = "usage: paper-loop [--iterations N] [--scheme backstepping|pid-ilc|fuzzy-pid-ilc] [--results FILE]";
-
+#[derive(clap::Parser)]
+#[command(about = "The paper's scenario in one process; with --results, the three-scheme comparison of docs/RESULTS.md")]
 struct Args {
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
     iterations: u32,
+    #[arg(long, value_enum, default_value_t = Scheme::FuzzyPidIlc)]
     scheme: Scheme,
+    /// Run all three schemes and write the comparison as Markdown here
+    #[arg(long)]
     results: Option<String>,
 }
 
-fn parse_scheme(s: &str) -> Result<Scheme, String> {
-    match s {
-        "backstepping" => Ok(Scheme::Backstepping),
-        "pid-ilc" => Ok(Scheme::PidIlc),
-        "fuzzy-pid-ilc" => Ok(Scheme::FuzzyPidIlc),
-        other => Err(format!("unknown scheme {other:?}: backstepping, pid-ilc or fuzzy-pid-ilc")),
-    }
-}
-
-fn parse() -> Result<Args, String> {
-    let mut args = Args { iterations: 10, scheme: Scheme::FuzzyPidIlc, results: None };
-    let mut it = std::env::args().skip(1);
-    while let Some(a) = it.next() {
-        let mut value = || it.next().ok_or_else(|| format!("{a} needs a value"));
-        match a.as_str() {
-            "--iterations" => {
-                let v = value()?;
-                args.iterations = v.parse().ok().filter(|&n| n > 0).ok_or(format!("--iterations {v}: want an integer > 0"))?;
-            }
-            "--scheme" => args.scheme = parse_scheme(&value()?)?,
-            "--results" => args.results = Some(value()?),
-            "-h" | "--help" => return Err(String::new()),
-            other => return Err(format!("unknown argument {other:?}")),
-        }
-    }
-    Ok(args)
-}
-
-fn name(s: Scheme) -> &'static str {
-    match s {
-        Scheme::Backstepping => "backstepping",
-        Scheme::PidIlc => "pid-ilc",
-        Scheme::FuzzyPidIlc => "fuzzy-pid-ilc",
-    }
+fn name(s: Scheme) -> String {
+    clap::ValueEnum::to_possible_value(&s).map_or_else(|| format!("{s:?}"), |v| v.get_name().to_string())
 }
 
 fn print_row(m: &TrialMetrics) {
@@ -61,18 +35,18 @@ fn print_row(m: &TrialMetrics) {
     println!("{:>4} {}", m.trial, cols.join(" "));
 }
 
-fn run(scheme: Scheme, iterations: u32, echo: bool) -> (Vec<TrialMetrics>, f64) {
+fn run(scheme: Scheme, iterations: u32, echo: bool) -> Result<(Vec<TrialMetrics>, f64), RunError> {
     let mut session = Session::paper(scheme);
     let start = Instant::now();
     let mut out = Vec::new();
     for _ in 0..iterations {
-        let m = session.trial();
+        let m = session.trial()?;
         if echo {
             print_row(&m);
         }
         out.push(m);
     }
-    (out, start.elapsed().as_secs_f64())
+    Ok((out, start.elapsed().as_secs_f64()))
 }
 
 fn first_below(ms: &[TrialMetrics], bound: f64) -> String {
@@ -90,7 +64,7 @@ fn markdown(runs: &[(Scheme, Vec<TrialMetrics>, f64)], iterations: u32) -> Strin
     let _ = writeln!(md, "learned yet).\n");
     let _ = writeln!(
         md,
-        "Made by `cargo run --release -p quadhil-controller --bin paper-loop -- --iterations {iterations} --results docs/RESULTS.md`.\n"
+        "Made by `cargo run --release -p quadhil-sim --bin paper-loop -- --iterations {iterations} --results docs/RESULTS.md`.\n"
     );
     let _ = writeln!(md, "## Summary\n");
     let _ = writeln!(md, "| scheme | iterations | max position error at 0 | first below 1 mm | below 0.1 mm | below 10 um | best | last | wall time per trial |");
@@ -126,37 +100,33 @@ fn markdown(runs: &[(Scheme, Vec<TrialMetrics>, f64)], iterations: u32) -> Strin
 }
 
 fn main() -> ExitCode {
-    let args = match parse() {
-        Ok(a) => a,
-        Err(e) if e.is_empty() => {
-            println!("{USAGE}");
-            return ExitCode::SUCCESS;
-        }
-        Err(e) => {
-            eprintln!("paper-loop: {e}\n{USAGE}");
-            return ExitCode::from(2);
-        }
-    };
+    let args = Args::parse();
     let header: Vec<String> = CHANNELS.iter().map(|c| format!("{:>11} {:>11}", format!("max|e_{c}|"), format!("rms e_{c}"))).collect();
-    let Some(path) = args.results else {
-        println!("{} over {} iterations", name(args.scheme), args.iterations);
-        println!("{:>4} {}", "iter", header.join(" "));
-        run(args.scheme, args.iterations, true);
-        return ExitCode::SUCCESS;
-    };
-    let mut runs = Vec::new();
-    for (scheme, n) in [(Scheme::Backstepping, 1), (Scheme::PidIlc, args.iterations), (Scheme::FuzzyPidIlc, args.iterations)] {
-        eprintln!("running {} for {n} iterations", name(scheme));
-        let (ms, secs) = run(scheme, n, false);
-        runs.push((scheme, ms, secs));
-    }
-    match std::fs::write(&path, markdown(&runs, args.iterations)) {
-        Ok(()) => {
-            println!("wrote {path}");
+    let result = (|| -> Result<String, RunError> {
+        let Some(path) = args.results else {
+            println!("{} over {} iterations", name(args.scheme), args.iterations);
+            println!("{:>4} {}", "iter", header.join(" "));
+            run(args.scheme, args.iterations, true)?;
+            return Ok(String::new());
+        };
+        let mut runs = Vec::new();
+        for (scheme, n) in [(Scheme::Backstepping, 1), (Scheme::PidIlc, args.iterations), (Scheme::FuzzyPidIlc, args.iterations)] {
+            eprintln!("running {} for {n} iterations", name(scheme));
+            let (ms, secs) = run(scheme, n, false)?;
+            runs.push((scheme, ms, secs));
+        }
+        std::fs::write(&path, markdown(&runs, args.iterations)).map_err(|e| RunError::other(format!("cannot write {path}: {e}")))?;
+        Ok(format!("wrote {path}"))
+    })();
+    match result {
+        Ok(msg) => {
+            if !msg.is_empty() {
+                println!("{msg}");
+            }
             ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("paper-loop: cannot write {path}: {e}");
+            eprintln!("paper-loop: {e}");
             ExitCode::FAILURE
         }
     }

@@ -1,0 +1,133 @@
+//! Running the two node programs as child processes: where they are, how they are started with
+//! the resolved scenario, and how they are supervised (one failing ends the other, nothing
+//! outlives a deadline).
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus};
+use std::time::{Duration, Instant};
+
+/// A sibling executable of the running one (cargo puts all of a workspace's binaries together).
+pub fn sibling(name: &str) -> Result<PathBuf, String> {
+    let exe = std::env::current_exe().map_err(|e| format!("cannot locate the running executable: {e}"))?;
+    let dir = exe.parent().ok_or("the executable has no directory")?;
+    for candidate in [dir.join(name), dir.join("..").join(name)] {
+        if candidate.is_file() {
+            return Ok(candidate);
+        }
+    }
+    Err(format!("{name} not found next to {}: build the workspace first (cargo build --release)", exe.display()))
+}
+
+/// How to start the two node programs: an executable and the arguments that come first.
+#[derive(Clone, Debug)]
+pub struct NodePrograms {
+    pub plant: (PathBuf, Vec<String>),
+    pub controller: (PathBuf, Vec<String>),
+}
+
+impl NodePrograms {
+    /// The `plant-node` and `controller-node` binaries next to the running one (`hil`, benches).
+    pub fn siblings() -> Result<NodePrograms, String> {
+        Ok(NodePrograms { plant: (sibling("plant-node")?, vec![]), controller: (sibling("controller-node")?, vec![]) })
+    }
+
+    /// The running executable's own `plant-node` and `controller-node` subcommands (`quadhil`).
+    pub fn this_executable() -> Result<NodePrograms, String> {
+        let exe = std::env::current_exe().map_err(|e| format!("cannot locate the running executable: {e}"))?;
+        Ok(NodePrograms { plant: (exe.clone(), vec!["plant-node".into()]), controller: (exe, vec!["controller-node".into()]) })
+    }
+}
+
+/// Outcome of one child process.
+#[derive(Debug)]
+pub struct ChildResult {
+    pub name: &'static str,
+    pub status: Option<ExitStatus>,
+    /// It had to be killed because it outlived its peer or the deadline.
+    pub killed: bool,
+}
+
+/// Waits for both children; once one has failed, the other gets `grace` to end on its own before
+/// it is killed, and nothing outlives `deadline`.
+pub fn supervise(mut children: Vec<(&'static str, Child)>, grace: Duration, deadline: Duration) -> Vec<ChildResult> {
+    let start = Instant::now();
+    let mut results: Vec<Option<ChildResult>> = children.iter().map(|_| None).collect();
+    let mut failed_at: Option<Instant> = None;
+    loop {
+        for (i, (name, child)) in children.iter_mut().enumerate() {
+            if results[i].is_none() {
+                if let Ok(Some(status)) = child.try_wait() {
+                    if !status.success() && failed_at.is_none() {
+                        failed_at = Some(Instant::now());
+                    }
+                    results[i] = Some(ChildResult { name, status: Some(status), killed: false });
+                }
+            }
+        }
+        if results.iter().all(Option::is_some) {
+            break;
+        }
+        let overdue = failed_at.is_some_and(|t| t.elapsed() > grace) || start.elapsed() > deadline;
+        if overdue {
+            for (i, (name, child)) in children.iter_mut().enumerate() {
+                if results[i].is_none() {
+                    let _ = child.kill();
+                    let status = child.wait().ok();
+                    results[i] = Some(ChildResult { name, status, killed: true });
+                }
+            }
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    results.into_iter().flatten().collect()
+}
+
+pub fn spawn(name: &'static str, exe: &Path, args: &[String]) -> Result<(&'static str, Child), String> {
+    Command::new(exe).args(args).spawn().map(|c| (name, c)).map_err(|e| format!("cannot start {}: {e}", exe.display()))
+}
+
+/// What `run_processes` starts.
+pub struct Nodes<'a> {
+    pub programs: NodePrograms,
+    /// The resolved scenario (overrides applied): both nodes read exactly this file.
+    pub scenario_file: &'a Path,
+    pub session: &'a str,
+    /// A silent peer's timeout: how long one node may outlive the other.
+    pub timeout: Duration,
+    pub fmu: Option<&'a Path>,
+    /// Gets trace.csv, digest.txt (on success) and metrics.csv.
+    pub out: &'a Path,
+    pub plant_extra: Vec<String>,
+    pub controller_extra: Vec<String>,
+}
+
+/// Runs a plant node and a controller node as child processes and waits for both; returns the
+/// worst exit code (0 = both succeeded).
+pub fn run_processes(nodes: &Nodes<'_>) -> Result<u8, String> {
+    let (plant_exe, mut plant_args) = nodes.programs.plant.clone();
+    let (controller_exe, mut controller_args) = nodes.programs.controller.clone();
+    let common = ["--scenario".to_string(), nodes.scenario_file.display().to_string(), "--session".into(), nodes.session.to_string()];
+    let out = |f: &str| nodes.out.join(f).display().to_string();
+    plant_args.extend(common.iter().cloned());
+    plant_args.extend(["--trace".into(), out("trace.csv"), "--digest-file".into(), out("digest.txt")]);
+    if let Some(f) = nodes.fmu {
+        plant_args.extend(["--fmu".into(), f.display().to_string()]);
+    }
+    plant_args.extend(nodes.plant_extra.iter().cloned());
+    controller_args.extend(common);
+    controller_args.extend(["--metrics".into(), out("metrics.csv")]);
+    controller_args.extend(nodes.controller_extra.iter().cloned());
+    let _ = std::fs::remove_file(nodes.out.join("digest.txt"));
+    let children = vec![spawn("plant", &plant_exe, &plant_args)?, spawn("controller", &controller_exe, &controller_args)?];
+    let results = supervise(children, nodes.timeout * 3 + Duration::from_secs(2), Duration::from_secs(24 * 3600));
+    let mut code = 0u8;
+    for r in results {
+        let c = r.status.and_then(|s| s.code()).map_or(1, |c| c.clamp(0, 255) as u8);
+        if c != 0 || r.killed {
+            eprintln!("{} node {}", r.name, if r.killed { "had to be killed".to_string() } else { format!("exited with {c}") });
+            code = code.max(c.max(1));
+        }
+    }
+    Ok(code)
+}

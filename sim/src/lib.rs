@@ -1,0 +1,12 @@
+//! The one trial runner every path uses: `quadhil run` in one thread (`direct`), both sides of
+//! the lockstep (`in-process`, iceoryx2, zenoh) and the benchmarks. A plant and a controller meet
+//! only through the [`Plant`] and [`Controller`] traits and the plant's output record; what sits
+//! behind them (the dynamics, the FMU, a transport to another process) is the caller's choice.
+
+pub mod plant;
+pub mod run;
+pub mod session;
+pub mod trace;
+
+pub use plant::{DirectPlant, Plant};
+pub use run::{run, Controller, Learner, Observer, RunError, RunOutcome, Timing, TrialStart};

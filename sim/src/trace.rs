@@ -1,0 +1,267 @@
+//! What a run records, in files any tool can read back by column name:
+//! - the trace digest: SHA-256 over every sample's f64 bits (time, 16 outputs, 4 commands), so
+//!   runs over different transports compare bit for bit;
+//! - trace CSV (`trial,step,time`, the output record's columns, the command's), every n-th sample;
+//! - the per-trial metrics CSV.
+//!
+//! The CSV reader here is the one every reader of these files uses.
+
+use quadhil_controller::learning::{TrialMetrics, CHANNELS};
+use quadrotor::outputs::{PlantOutputs, COMMAND_COLUMNS};
+use sha2::{Digest, Sha256};
+use std::fmt::Write as _;
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+/// SHA-256 over the little-endian bits of each sample's f64 values, in order.
+#[derive(Clone, Default)]
+pub struct TraceDigest(Sha256);
+
+impl TraceDigest {
+    pub fn add(&mut self, time: f64, outputs: &PlantOutputs, command: &[f64; 4]) {
+        self.add_state(time, outputs);
+        self.add_command(command);
+    }
+
+    /// The first part of a sample; `add_command` completes it (same bytes as `add`).
+    pub fn add_state(&mut self, time: f64, outputs: &PlantOutputs) {
+        self.0.update(time.to_le_bytes());
+        for v in outputs.to_array() {
+            self.0.update(v.to_le_bytes());
+        }
+    }
+
+    pub fn add_command(&mut self, command: &[f64; 4]) {
+        for v in command {
+            self.0.update(v.to_le_bytes());
+        }
+    }
+
+    pub fn hex(&self) -> String {
+        self.0.clone().finalize().iter().map(|b| format!("{b:02x}")).collect()
+    }
+}
+
+/// The trace CSV header: trial, step, time, the output record's columns, the command's.
+pub fn csv_header() -> String {
+    let mut h = String::from("trial,step,time");
+    for c in PlantOutputs::columns().chain(COMMAND_COLUMNS) {
+        h.push(',');
+        h.push_str(c);
+    }
+    h
+}
+
+pub struct TraceWriter {
+    csv: Option<BufWriter<File>>,
+    decimation: u64,
+    pub digest: TraceDigest,
+    pub samples: u64,
+    /// A sample whose state is recorded and whose command is not yet.
+    awaiting_command: bool,
+    /// Its CSV line so far, when the sample is one of the decimated ones.
+    line: Option<String>,
+}
+
+impl TraceWriter {
+    pub fn new(path: Option<&Path>, decimation: u32) -> Result<Self, String> {
+        let csv = match path {
+            Some(p) => {
+                if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+                    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+                }
+                let f = File::create(p).map_err(|e| format!("cannot create trace {}: {e}", p.display()))?;
+                let mut w = BufWriter::new(f);
+                writeln!(w, "{}", csv_header()).map_err(|e| format!("trace {}: {e}", p.display()))?;
+                Some(w)
+            }
+            None => None,
+        };
+        Ok(TraceWriter { csv, decimation: u64::from(decimation.max(1)), digest: TraceDigest::default(), samples: 0, awaiting_command: false, line: None })
+    }
+
+    pub fn record(&mut self, trial: u32, step: u64, time: f64, outputs: &PlantOutputs, command: &[f64; 4]) -> Result<(), String> {
+        self.record_state(trial, step, time, outputs)?;
+        self.record_command(command)
+    }
+
+    /// The state half of a sample. The plant records it after publishing the state, while the
+    /// controller computes, so the digest and the CSV formatting stay off the lockstep's path.
+    pub fn record_state(&mut self, trial: u32, step: u64, time: f64, outputs: &PlantOutputs) -> Result<(), String> {
+        if self.awaiting_command {
+            return Err(format!("trace: state of trial {trial}, step {step} recorded before the previous sample's command"));
+        }
+        self.digest.add_state(time, outputs);
+        self.awaiting_command = true;
+        self.line = match self.csv {
+            Some(_) if step.is_multiple_of(self.decimation) => {
+                let mut line = format!("{trial},{step},{time:?}");
+                for v in outputs.to_array() {
+                    let _ = write!(line, ",{v:?}");
+                }
+                Some(line)
+            }
+            _ => None,
+        };
+        Ok(())
+    }
+
+    /// Completes the sample `record_state` began.
+    pub fn record_command(&mut self, command: &[f64; 4]) -> Result<(), String> {
+        if !self.awaiting_command {
+            return Err("trace: a command recorded without its state".into());
+        }
+        self.awaiting_command = false;
+        self.digest.add_command(command);
+        self.samples += 1;
+        if let (Some(w), Some(mut line)) = (self.csv.as_mut(), self.line.take()) {
+            for v in command {
+                let _ = write!(line, ",{v:?}");
+            }
+            writeln!(w, "{line}").map_err(|e| format!("trace write: {e}"))?;
+        }
+        Ok(())
+    }
+
+    pub fn flush(&mut self) -> Result<(), String> {
+        match self.csv.as_mut() {
+            Some(w) => w.flush().map_err(|e| format!("trace flush: {e}")),
+            None => Ok(()),
+        }
+    }
+}
+
+/// The metrics CSV header: trial, then max |e|, RMS e and the time of the max per channel.
+pub fn metrics_header() -> String {
+    let mut h = String::from("trial");
+    for prefix in ["max", "rms", "t_max"] {
+        for c in CHANNELS {
+            let _ = write!(h, ",{prefix}_{c}");
+        }
+    }
+    h
+}
+
+pub fn metrics_row(m: &TrialMetrics) -> String {
+    let v: Vec<String> = m.max_abs.iter().chain(&m.rms).chain(&m.max_at).map(|x| format!("{x:?}")).collect();
+    format!("{},{}", m.trial, v.join(","))
+}
+
+/// A CSV file of numbers read back by column name.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Table {
+    pub columns: Vec<String>,
+    pub rows: Vec<Vec<f64>>,
+}
+
+impl Table {
+    /// Parses `text` (from `origin`, named in errors with the line): a header, then rows of as
+    /// many numbers.
+    pub fn parse(text: &str, origin: &str) -> Result<Table, String> {
+        let mut lines = text.lines();
+        let header = lines.next().ok_or_else(|| format!("{origin}: empty file, no header"))?;
+        let columns: Vec<String> = header.split(',').map(|c| c.trim().to_string()).collect();
+        let mut rows = Vec::new();
+        for (i, line) in lines.enumerate() {
+            let row: Vec<f64> = line
+                .split(',')
+                .map(|x| x.trim().parse::<f64>())
+                .collect::<Result<_, _>>()
+                .map_err(|e| format!("{origin}:{}: {e}", i + 2))?;
+            if row.len() != columns.len() {
+                return Err(format!("{origin}:{}: {} values, the header has {} columns", i + 2, row.len(), columns.len()));
+            }
+            rows.push(row);
+        }
+        Ok(Table { columns, rows })
+    }
+
+    pub fn read(path: &Path) -> Result<Table, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+        Table::parse(&text, &path.display().to_string())
+    }
+
+    /// The index of column `name`.
+    pub fn column(&self, name: &str) -> Result<usize, String> {
+        self.columns.iter().position(|c| c == name).ok_or_else(|| format!("no column {name:?} (columns: {})", self.columns.join(",")))
+    }
+
+    /// Indices of several columns, in the order asked.
+    pub fn columns_of<'a>(&self, names: impl IntoIterator<Item = &'a str>) -> Result<Vec<usize>, String> {
+        names.into_iter().map(|n| self.column(n)).collect()
+    }
+}
+
+/// Reads a metrics CSV back (by column name).
+pub fn read_metrics(path: &Path) -> Result<Vec<TrialMetrics>, String> {
+    let t = Table::read(path)?;
+    let at = |prefix: &str| t.columns_of(CHANNELS.iter().map(|c| format!("{prefix}_{c}")).collect::<Vec<_>>().iter().map(String::as_str));
+    let (trial, max, rms, t_max) = (t.column("trial")?, at("max")?, at("rms")?, at("t_max")?);
+    let six = |row: &[f64], idx: &[usize]| std::array::from_fn(|c| row[idx[c]]);
+    Ok(t.rows
+        .iter()
+        .map(|r| TrialMetrics { trial: r[trial] as u32, max_abs: six(r, &max), rms: six(r, &rms), max_at: six(r, &t_max) })
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn outputs(step: u64) -> PlantOutputs {
+        PlantOutputs::from_array(&std::array::from_fn(|i| step as f64 + i as f64 / 7.0))
+    }
+
+    #[test]
+    fn split_samples_give_the_same_digest_and_csv_as_whole_ones() -> Result<(), String> {
+        let dir = std::env::temp_dir().join(format!("quadhil-trace-{}", std::process::id()));
+        let (whole_path, split_path) = (dir.join("whole.csv"), dir.join("split.csv"));
+        let mut whole = TraceWriter::new(Some(&whole_path), 2)?;
+        let mut split = TraceWriter::new(Some(&split_path), 2)?;
+        for step in 0..5u64 {
+            let command = [100.0 + step as f64, 101.0, 102.0, 103.0];
+            whole.record(0, step, step as f64 * 1e-3, &outputs(step), &command)?;
+            split.record_state(0, step, step as f64 * 1e-3, &outputs(step))?;
+            split.record_command(&command)?;
+        }
+        whole.flush()?;
+        split.flush()?;
+        assert_eq!(whole.digest.hex(), split.digest.hex());
+        assert_eq!((whole.samples, split.samples), (5, 5));
+        let read = |p: &Path| std::fs::read_to_string(p).map_err(|e| e.to_string());
+        let text = read(&whole_path)?;
+        assert_eq!(text, read(&split_path)?);
+        // Header plus steps 0, 2, 4, each with trial, step, time, 16 outputs and 4 commands.
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 4);
+        assert!(lines[1..].iter().all(|l| l.split(',').count() == 23));
+        // Read back by name.
+        let t = Table::parse(&text, "whole.csv")?;
+        assert_eq!(t.rows[2][t.column("theta")?], outputs(4).attitude[1]);
+        assert_eq!(t.rows[1][t.column("cmd1")?], 102.0);
+        let _ = std::fs::remove_dir_all(&dir);
+        Ok(())
+    }
+
+    #[test]
+    fn halves_out_of_order_are_an_error() -> Result<(), String> {
+        let mut t = TraceWriter::new(None, 1)?;
+        assert!(t.record_command(&[0.0; 4]).is_err());
+        t.record_state(0, 0, 0.0, &PlantOutputs::default())?;
+        assert!(t.record_state(0, 1, 1e-3, &PlantOutputs::default()).is_err());
+        Ok(())
+    }
+
+    #[test]
+    fn metrics_round_trip_through_their_csv_including_max_at() -> Result<(), String> {
+        let m = TrialMetrics { trial: 3, max_abs: [1.0, 2.0, 3.0, 4.0, 5.0, 6.0], max_at: [0.5, 1.5, 2.5, 3.5, 4.5, 5.5], rms: [0.1; 6] };
+        let text = format!("{}\n{}\n", metrics_header(), metrics_row(&m));
+        let p = std::env::temp_dir().join(format!("quadhil-metrics-{}.csv", std::process::id()));
+        std::fs::write(&p, text).map_err(|e| e.to_string())?;
+        assert_eq!(read_metrics(&p)?, vec![m]);
+        let _ = std::fs::remove_file(&p);
+        assert!(Table::parse("a,b\n1,2\n3\n", "x.csv").unwrap_err().contains("x.csv:3"));
+        Ok(())
+    }
+}
