@@ -2,14 +2,14 @@
 //! parameters, reset between trials, step, read outputs. Works with any FMU whose variables it is
 //! told (`FmuVariables`); the defaults are quadrotor.fmu's, named by the plant's output record.
 
-use quadhil_sim::{Plant, RunError};
-use quadrotor::disturbance::Wind;
-use quadrotor::outputs::PlantOutputs;
 use fmi::fmi3::import::Fmi3Import;
 use fmi::fmi3::instance::InstanceCS;
 use fmi::fmi3::{CoSimulation, Common, Fmi3Model, GetSet};
 use fmi::schema::fmi3::{AbstractVariableTrait, ArrayableVariableTrait, Variable};
 use fmi::traits::FmiImport;
+use quadhil_sim::{Plant, RunError};
+use quadrotor::disturbance::Wind;
+use quadrotor::outputs::PlantOutputs;
 use std::path::{Path, PathBuf};
 
 /// Names of the FMU variables the lockstep exchanges.
@@ -72,11 +72,7 @@ fn resolve(import: &Fmi3Import, names: &[String], want: Option<usize>, what: &st
     let mut vrs = Vec::new();
     let mut len = 0;
     for n in names {
-        let var = vars
-            .variables
-            .iter()
-            .find(|v| var_name(v) == n)
-            .ok_or_else(|| format!("the FMU has no variable {n:?} (wanted for {what})"))?;
+        let var = vars.variables.iter().find(|v| var_name(v) == n).ok_or_else(|| format!("the FMU has no variable {n:?} (wanted for {what})"))?;
         if !matches!(var, Variable::Float64(_)) {
             return Err(format!("FMU variable {n:?} ({what}) is not Float64"));
         }

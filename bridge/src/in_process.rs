@@ -23,8 +23,7 @@ pub fn run(setup: &Setup, fmu: &Path, trace: Option<&Path>, plant_opts: &NodeOpt
     std::thread::scope(|scope| {
         let plant = scope.spawn(move || -> Result<PlantReport, RunError> {
             let mut trace = TraceWriter::new(trace, setup.scenario.output.decimation).map_err(RunError::other)?;
-            let mut fmu = FmuPlant::load(fmu, &FmuVariables::default(), &setup.fmu_parameters(), setup.scenario.disturbance.wind())
-                .map_err(RunError::other)?;
+            let mut fmu = FmuPlant::load(fmu, &FmuVariables::default(), &setup.fmu_parameters(), setup.scenario.disturbance.wind()).map_err(RunError::other)?;
             let report = serve_plant(setup, &mut fmu, &mut plant_end, &mut trace, plant_opts);
             // Whatever happened, what was recorded stays on disk.
             let flushed = trace.flush();

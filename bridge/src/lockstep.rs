@@ -105,7 +105,8 @@ fn send(t: &mut dyn Transport, m: &Message) -> Result<(), RunError> {
         Message::TrialStart { trial, .. } | Message::TrialEnd { trial } => (*trial, 0),
         _ => (0, 0),
     };
-    t.send(&m.encode()).map_err(|e| RunError { code: 3, message: format!("peer gone: cannot send {} at trial {trial}, step {step} over {}: {e}", m.name(), t.name()) })
+    t.send(&m.encode())
+        .map_err(|e| RunError { code: 3, message: format!("peer gone: cannot send {} at trial {trial}, step {step} over {}: {e}", m.name(), t.name()) })
 }
 
 /// How long a node that reports an error keeps its endpoint open: shared-memory samples of a

@@ -54,7 +54,8 @@ fn killing_the_plant_ends_the_controller_with_an_error() {
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let trace = d.join("trace.csv");
     let trace_arg = trace.display().to_string();
-    let mut plant = node(PLANT, &s, &sess, "zenoh", &["--zenoh-endpoint", &endpoint, "--trace", &trace_arg]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let mut plant =
+        node(PLANT, &s, &sess, "zenoh", &["--zenoh-endpoint", &endpoint, "--trace", &trace_arg]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
     let controller = node(CONTROLLER, &s, &sess, "zenoh", &["--zenoh-endpoint", &endpoint]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
     wait_for_rows(&trace, 20);
     plant.kill().unwrap();
@@ -134,7 +135,11 @@ fn a_crashed_iceoryx2_run_does_not_block_the_next_one() {
     let trace = d.join("again.csv").display().to_string();
     let digest_file = d.join("digest.txt");
     let digest_arg = digest_file.display().to_string();
-    let plant = node(PLANT, &short, &sess, "iceoryx2", &["--trace", &trace, "--digest-file", &digest_arg]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let plant = node(PLANT, &short, &sess, "iceoryx2", &["--trace", &trace, "--digest-file", &digest_arg])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     let controller = node(CONTROLLER, &short, &sess, "iceoryx2", &[]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
     let (p, c) = (wait(plant, Duration::from_secs(60)), wait(controller, Duration::from_secs(60)));
     assert!(p.status.success(), "{}", text(&p));

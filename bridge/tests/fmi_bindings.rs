@@ -14,12 +14,8 @@ fn vendor() -> std::path::PathBuf {
 #[test]
 fn bindings_were_generated_from_these_headers() {
     let bindings = std::fs::read_to_string(vendor().join("src/fmi3/bindings.rs")).unwrap();
-    let recorded: Vec<(&str, &str)> = bindings
-        .lines()
-        .take_while(|l| l.starts_with("//"))
-        .filter_map(|l| l.strip_prefix("// sha256 "))
-        .filter_map(|l| l.split_once(' '))
-        .collect();
+    let recorded: Vec<(&str, &str)> =
+        bindings.lines().take_while(|l| l.starts_with("//")).filter_map(|l| l.strip_prefix("// sha256 ")).filter_map(|l| l.split_once(' ')).collect();
     assert_eq!(recorded.len(), 3, "the bindings must record the hash of each of the three headers");
     for (hash, header) in recorded {
         let bytes = std::fs::read(vendor().join("headers").join(header)).unwrap();
@@ -32,11 +28,8 @@ fn bindings_were_generated_from_these_headers() {
 fn every_function_the_headers_declare_is_bound() {
     let types = std::fs::read_to_string(vendor().join("headers/fmi3FunctionTypes.h")).unwrap();
     let bindings = std::fs::read_to_string(vendor().join("src/fmi3/bindings.rs")).unwrap();
-    let mut functions: Vec<&str> = types
-        .split(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
-        .filter_map(|w| w.strip_suffix("TYPE"))
-        .filter(|w| w.starts_with("fmi3"))
-        .collect();
+    let mut functions: Vec<&str> =
+        types.split(|c: char| !(c.is_ascii_alphanumeric() || c == '_')).filter_map(|w| w.strip_suffix("TYPE")).filter(|w| w.starts_with("fmi3")).collect();
     functions.sort_unstable();
     functions.dedup();
     // FMI 3.0 has 75 functions plus the callback types; the binding struct holds the functions.

@@ -1,8 +1,8 @@
 //! `quadhil`: run scenario files end to end, check them, plot and compare runs.
 
 mod plots;
-mod rundir;
 mod run;
+mod rundir;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -68,9 +68,7 @@ fn main() -> ExitCode {
         Cmd::PlantNode(args) => quadhil_bridge::node::plant_main(&args),
         Cmd::ControllerNode(args) => quadhil_bridge::node::controller_main(&args),
         Cmd::BuildFmu { out } => report(
-            quadrotor::package::library_next_to_exe()
-                .and_then(|lib| quadrotor::package::write_fmu(&lib, &out))
-                .map(|()| format!("wrote {}", out.display())),
+            quadrotor::package::library_next_to_exe().and_then(|lib| quadrotor::package::write_fmu(&lib, &out)).map(|()| format!("wrote {}", out.display())),
         ),
     }
 }

@@ -20,7 +20,8 @@ fn font() -> Result<(), String> {
     .clone()
 }
 
-const COLOURS: [RGBColor; 6] = [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(44, 160, 44), RGBColor(214, 39, 40), RGBColor(148, 103, 189), RGBColor(140, 86, 75)];
+const COLOURS: [RGBColor; 6] =
+    [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(44, 160, 44), RGBColor(214, 39, 40), RGBColor(148, 103, 189), RGBColor(140, 86, 75)];
 
 fn err<E: std::fmt::Debug>(e: E) -> String {
     format!("plotting failed: {e:?}")
@@ -156,11 +157,8 @@ where
             hi[i] = hi[i].max(0.0) + 0.5;
         }
     }
-    let mut c = ChartBuilder::on(root)
-        .caption(title, ("sans-serif", 22))
-        .margin(12)
-        .build_cartesian_3d(lo[0]..hi[0], lo[2]..hi[2], lo[1]..hi[1])
-        .map_err(err)?;
+    let mut c =
+        ChartBuilder::on(root).caption(title, ("sans-serif", 22)).margin(12).build_cartesian_3d(lo[0]..hi[0], lo[2]..hi[2], lo[1]..hi[1]).map_err(err)?;
     c.with_projection(|mut p| {
         p.pitch = 0.35;
         p.yaw = 0.7;

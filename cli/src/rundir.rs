@@ -13,8 +13,10 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 /// The columns of traces/iteration-NNN.csv: time, position, reference, error, attitude, command.
-pub const TRACE_COLUMNS: [&str; 17] =
-    ["time", "x", "y", "z", "x_d", "y_d", "z_d", "e_x", "e_y", "e_z", "phi", "theta", "psi", COMMAND_COLUMNS[0], COMMAND_COLUMNS[1], COMMAND_COLUMNS[2], COMMAND_COLUMNS[3]];
+pub const TRACE_COLUMNS: [&str; 17] = [
+    "time", "x", "y", "z", "x_d", "y_d", "z_d", "e_x", "e_y", "e_z", "phi", "theta", "psi", COMMAND_COLUMNS[0], COMMAND_COLUMNS[1], COMMAND_COLUMNS[2],
+    COMMAND_COLUMNS[3],
+];
 
 pub fn trace_path(dir: &Path, trial: u32) -> PathBuf {
     dir.join("traces").join(format!("iteration-{trial:03}.csv"))
@@ -42,6 +44,7 @@ impl TraceFile {
         let r = self.trajectory.sample(time);
         let p = outputs.position;
         let a = outputs.attitude;
+        #[rustfmt::skip]
         let v = [
             time, p[0], p[1], p[2], r.position[0], r.position[1], r.position[2],
             r.position[0] - p[0], r.position[1] - p[1], r.position[2] - p[2],

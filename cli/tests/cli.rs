@@ -62,7 +62,11 @@ fn bad_scenarios_get_one_clear_error_and_exit_2_and_nothing_is_written() {
         ("wrong-type", PAPER.replace("step = 0.001", "step = \"fast\""), ":16:8: timing.step: invalid type"),
         ("missing-section", PAPER.replace("[learning]\niterations = 10\nepsilon = 1e-5\n", ""), "missing field `learning`"),
         ("non-finite", PAPER.replace("duration = 45.0", "duration = inf"), "timing.duration: inf is not a finite number"),
-        ("out-of-range", PAPER.replace("[controller]", "[plant]\nmax_rotor_speed = -5.0\n\n[controller]"), "plant.max_rotor_speed: max_rotor_speed must be finite and > 0"),
+        (
+            "out-of-range",
+            PAPER.replace("[controller]", "[plant]\nmax_rotor_speed = -5.0\n\n[controller]"),
+            "plant.max_rotor_speed: max_rotor_speed must be finite and > 0",
+        ),
         ("zero-iterations", PAPER.replace("iterations = 10", "iterations = 0"), ":25: learning.iterations: must be at least 1"),
         ("step-not-dividing", PAPER.replace("duration = 45.0", "duration = 45.0005"), "timing.step: 0.001 s does not divide timing.duration = 45.0005 s"),
         ("bad-kind", PAPER.replace("kind = \"paper-wind\"", "kind = \"hurricane\""), ":19:"),

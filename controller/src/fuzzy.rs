@@ -65,11 +65,7 @@ use Output::{Pb as B, Pm as M, Ps as S};
 
 /// Table 2: RULES[de][e] = (zeta_m, gamma_m, eta_m), index 0 = NB, 1 = ZO, 2 = PB.
 /// The paper labels the rows "e_theta"; they are the error rate (the only other input).
-pub const RULES: [[(Output, Output, Output); 3]; 3] = [
-    [(B, S, M), (B, S, S), (B, S, S)],
-    [(M, M, B), (S, B, M), (M, M, B)],
-    [(B, S, S), (B, S, S), (B, S, M)],
-];
+pub const RULES: [[(Output, Output, Output); 3]; 3] = [[(B, S, M), (B, S, S), (B, S, S)], [(M, M, B), (S, B, M), (M, M, B)], [(B, S, S), (B, S, S), (B, S, M)]];
 
 pub fn input_membership(set: Input, x: f64) -> f64 {
     let x = x.clamp(-1.0, 1.0);
@@ -133,7 +129,11 @@ pub fn infer_with(sets: &FuzzySets, e: f64, de: f64, method: Defuzzification) ->
             Defuzzification::WeightedAverage => {
                 let total: f64 = strength[k].iter().sum();
                 let weighted: f64 = outs.iter().map(|&o| strength[k][o as usize] * sets.output_peaks[o as usize]).sum();
-                if total > 0.0 { weighted / total } else { 0.0 }
+                if total > 0.0 {
+                    weighted / total
+                } else {
+                    0.0
+                }
             }
             Defuzzification::Centroid => {
                 let (mut num, mut den) = (0.0, 0.0);
@@ -143,7 +143,11 @@ pub fn infer_with(sets: &FuzzySets, e: f64, de: f64, method: Defuzzification) ->
                     num += mu * y;
                     den += mu;
                 }
-                if den > 0.0 { num / den } else { 0.0 }
+                if den > 0.0 {
+                    num / den
+                } else {
+                    0.0
+                }
             }
         };
     }

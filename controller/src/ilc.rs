@@ -116,10 +116,12 @@ mod tests {
     #[test]
     fn derivatives_of_a_parabola_are_exact() {
         let h = 0.01;
-        let e: Vec<f64> = (0..50).map(|j| {
-            let t = j as f64 * h;
-            3.0 * t * t + 2.0 * t
-        }).collect();
+        let e: Vec<f64> = (0..50)
+            .map(|j| {
+                let t = j as f64 * h;
+                3.0 * t * t + 2.0 * t
+            })
+            .collect();
         let (de, dde) = derivatives(&e, h);
         for j in 1..49 {
             let t = j as f64 * h;

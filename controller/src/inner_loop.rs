@@ -77,12 +77,8 @@ pub fn mix(model: &Params, thrust: f64, torque: &Vector3<f64>) -> [f64; 4] {
     let d = model.drag_torque_coefficient;
     let base = thrust / (4.0 * b);
     let yaw = if d > 0.0 { torque.z / (4.0 * d) } else { 0.0 };
-    let squares = [
-        base - torque.y / (2.0 * lb) + yaw,
-        base - torque.x / (2.0 * lb) - yaw,
-        base + torque.y / (2.0 * lb) + yaw,
-        base + torque.x / (2.0 * lb) - yaw,
-    ];
+    let squares =
+        [base - torque.y / (2.0 * lb) + yaw, base - torque.x / (2.0 * lb) - yaw, base + torque.y / (2.0 * lb) + yaw, base + torque.x / (2.0 * lb) - yaw];
     squares.map(|w2| w2.max(0.0).sqrt().min(model.max_rotor_speed))
 }
 
@@ -168,14 +164,8 @@ pub fn control(
     let g = config.gains;
     let mut acceleration = Vector3::zeros();
     for i in 0..3 {
-        acceleration[i] = backstepping(
-            g[i],
-            m.position[i],
-            m.velocity[i],
-            reference.position[i],
-            reference.velocity[i],
-            reference.acceleration[i],
-        ) + feedforward[i];
+        acceleration[i] =
+            backstepping(g[i], m.position[i], m.velocity[i], reference.position[i], reference.velocity[i], reference.acceleration[i]) + feedforward[i];
     }
     let psi_d = reference.yaw;
     let force = thrust_force(model.mass, model.gravity, &acceleration, config.max_tilt);

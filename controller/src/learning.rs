@@ -157,11 +157,7 @@ impl LearningController {
         if self.learning.learned_initial_trim {
             let a0 = self.trim_attitude(0);
             let a1 = self.trim_attitude(1);
-            let rates = Vector3::new(
-                (a1[0] - a0[0]) / self.step_s,
-                (a1[1] - a0[1]) / self.step_s,
-                (a1[2] - a0[2]) / self.step_s,
-            );
+            let rates = Vector3::new((a1[0] - a0[0]) / self.step_s, (a1[1] - a0[1]) / self.step_s, (a1[2] - a0[2]) / self.step_s);
             let body = inner_loop::body_rate_matrix(a0[0], a0[1]) * rates;
             s.attitude = a0;
             s.body_rates = [body.x, body.y, body.z];
@@ -175,10 +171,7 @@ impl LearningController {
             e.clear();
         }
         let rates = inner_loop::euler_rate_matrix(initial.attitude[0], initial.attitude[1]) * Vector3::from(initial.body_rates);
-        self.filters = [
-            CommandFilter { value: initial.attitude[0], rate: rates.x },
-            CommandFilter { value: initial.attitude[1], rate: rates.y },
-        ];
+        self.filters = [CommandFilter { value: initial.attitude[0], rate: rates.x }, CommandFilter { value: initial.attitude[1], rate: rates.y }];
     }
 
     fn evaluate(&self, step: usize, m: &Measurement) -> StepOutput {
@@ -221,9 +214,7 @@ impl LearningController {
     }
 
     fn metrics(&self) -> TrialMetrics {
-        let peak = |c: usize| {
-            self.errors[c].iter().enumerate().fold((0, 0.0f64), |(i, m), (j, v)| if v.abs() > m { (j, v.abs()) } else { (i, m) })
-        };
+        let peak = |c: usize| self.errors[c].iter().enumerate().fold((0, 0.0f64), |(i, m), (j, v)| if v.abs() > m { (j, v.abs()) } else { (i, m) });
         let max_abs = std::array::from_fn(|c| peak(c).1);
         let max_at = std::array::from_fn(|c| self.time(peak(c).0));
         let rms = std::array::from_fn(|c| {

@@ -75,11 +75,7 @@ impl Trajectory {
                     position: [a * t * co, a * t * s, c * t],
                     velocity: [a * co - a * w * t * s, a * s + a * w * t * co, c],
                     acceleration: [-2.0 * a * w * s - a * w * w * t * co, 2.0 * a * w * co - a * w * w * t * s, 0.0],
-                    jerk: [
-                        -3.0 * a * w * w * co + a * w * w * w * t * s,
-                        -3.0 * a * w * w * s - a * w * w * w * t * co,
-                        0.0,
-                    ],
+                    jerk: [-3.0 * a * w * w * co + a * w * w * w * t * s, -3.0 * a * w * w * s - a * w * w * w * t * co, 0.0],
                     yaw: [0.0; 3],
                 }
             }
@@ -154,16 +150,8 @@ mod tests {
     #[test]
     fn analytic_derivatives_are_right() {
         check_derivatives(&Trajectory::paper());
-        check_derivatives(&Trajectory {
-            path: Path::Circle { centre: [1.0, 2.0, 3.0], radius: 2.0, angular_rate: 0.7 },
-            yaw: 0.0,
-            yaw_rate: 0.0,
-        });
-        check_derivatives(&Trajectory {
-            path: Path::Figure8 { amplitude_x: 2.0, amplitude_y: 1.0, angular_rate: 0.4, height: 1.0 },
-            yaw: 0.3,
-            yaw_rate: 0.1,
-        });
+        check_derivatives(&Trajectory { path: Path::Circle { centre: [1.0, 2.0, 3.0], radius: 2.0, angular_rate: 0.7 }, yaw: 0.0, yaw_rate: 0.0 });
+        check_derivatives(&Trajectory { path: Path::Figure8 { amplitude_x: 2.0, amplitude_y: 1.0, angular_rate: 0.4, height: 1.0 }, yaw: 0.3, yaw_rate: 0.1 });
     }
 
     #[test]

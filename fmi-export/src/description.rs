@@ -125,7 +125,11 @@ fn render<M: Model>(token: &str) -> String {
         never(&["providesDirectionalDerivatives", "providesAdjointDerivatives", "providesPerElementDependencies"]),
     );
     if caps.model_exchange {
-        let _ = writeln!(x, r#"  <ModelExchange modelIdentifier="{id}" {common} needsCompletedIntegratorStep="false"{}/>"#, never(&["providesEvaluateDiscreteStates"]));
+        let _ = writeln!(
+            x,
+            r#"  <ModelExchange modelIdentifier="{id}" {common} needsCompletedIntegratorStep="false"{}/>"#,
+            never(&["providesEvaluateDiscreteStates"])
+        );
     }
     if caps.co_simulation {
         let fixed = model.fixed_internal_step().map_or(String::new(), |h| format!(r#" fixedInternalStepSize="{}""#, number(h)));
@@ -161,13 +165,7 @@ fn render<M: Model>(token: &str) -> String {
     }
     let _ = writeln!(x, "  </LogCategories>");
     let e = info.default_experiment;
-    let _ = writeln!(
-        x,
-        r#"  <DefaultExperiment startTime="{}" stopTime="{}" stepSize="{}"/>"#,
-        number(e.start_time),
-        number(e.stop_time),
-        number(e.step_size)
-    );
+    let _ = writeln!(x, r#"  <DefaultExperiment startTime="{}" stopTime="{}" stepSize="{}"/>"#, number(e.start_time), number(e.stop_time), number(e.step_size));
     let _ = writeln!(x, "  <ModelVariables>");
     for var in M::variables() {
         write_variable(&mut x, &model, var);

@@ -136,6 +136,7 @@ unsafe fn instantiate<M: Model>(
     let built = catch_unwind(AssertUnwindSafe(|| {
         // SAFETY: the host's strings, NUL-terminated or NULL (contract).
         let name = unsafe { string(instance_name) }.unwrap_or_default();
+        // SAFETY: the host's argument, valid as the FMI contract says (see the module doc).
         let given_token = unsafe { string(token) };
         let inst = Box::new(Instance::<M>::new(name, interface, logging_on, log, env));
         let function = match interface {
@@ -304,6 +305,7 @@ pub trait Exports: Model {
         guard::<Self>(instance, &format!("fmi3Get{}", T::VALUE_TYPE.xml_name()), |inst| {
             // SAFETY: the host's arrays of the stated lengths (contract).
             let vrs = unsafe { slice(vrs, n_vrs, "valueReferences") }?;
+            // SAFETY: the host's argument, valid as the FMI contract says (see the module doc).
             let values = unsafe { slice_mut(values, n, "values") }?;
             inst.get(vrs, values)
         })
@@ -313,6 +315,7 @@ pub trait Exports: Model {
         guard::<Self>(instance, &format!("fmi3Set{}", T::VALUE_TYPE.xml_name()), |inst| {
             // SAFETY: the host's arrays of the stated lengths (contract).
             let vrs = unsafe { slice(vrs, n_vrs, "valueReferences") }?;
+            // SAFETY: the host's argument, valid as the FMI contract says (see the module doc).
             let values = unsafe { slice(values, n, "values") }?;
             inst.set(vrs, values)
         })
@@ -365,7 +368,11 @@ pub trait Exports: Model {
     // ------------------------------------------------------------ never offered
 
     unsafe fn get_number_of_variable_dependencies(instance: Fmi3Instance, _vr: Fmi3ValueReference, _n: *mut usize) -> Fmi3Status {
-        refuse::<Self>(instance, "fmi3GetNumberOfVariableDependencies", "variable dependencies are not provided (ModelStructure lists none: every output may depend on every input)")
+        refuse::<Self>(
+            instance,
+            "fmi3GetNumberOfVariableDependencies",
+            "variable dependencies are not provided (ModelStructure lists none: every output may depend on every input)",
+        )
     }
 
     unsafe fn get_variable_dependencies(
@@ -377,7 +384,11 @@ pub trait Exports: Model {
         _kinds: *mut Fmi3DependencyKind,
         _n: usize,
     ) -> Fmi3Status {
-        refuse::<Self>(instance, "fmi3GetVariableDependencies", "variable dependencies are not provided (ModelStructure lists none: every output may depend on every input)")
+        refuse::<Self>(
+            instance,
+            "fmi3GetVariableDependencies",
+            "variable dependencies are not provided (ModelStructure lists none: every output may depend on every input)",
+        )
     }
 
     unsafe fn get_directional_derivative(
@@ -416,7 +427,13 @@ pub trait Exports: Model {
         refuse::<Self>(instance, "fmi3ExitConfigurationMode", "this FMU has no structural parameters, so no configuration mode")
     }
 
-    unsafe fn get_interval_decimal(instance: Fmi3Instance, _vrs: *const Fmi3ValueReference, _n: usize, _i: *mut f64, _q: *mut Fmi3IntervalQualifier) -> Fmi3Status {
+    unsafe fn get_interval_decimal(
+        instance: Fmi3Instance,
+        _vrs: *const Fmi3ValueReference,
+        _n: usize,
+        _i: *mut f64,
+        _q: *mut Fmi3IntervalQualifier,
+    ) -> Fmi3Status {
         refuse::<Self>(instance, "fmi3GetIntervalDecimal", NO_CLOCKS)
     }
 
@@ -520,6 +537,7 @@ pub trait Exports: Model {
             require_serialize_capability::<Self>()?;
             // SAFETY: one of our states and the host's out-parameter (contract).
             let snapshot = unsafe { snapshot::<Self>(state) }?;
+            // SAFETY: the host's argument, valid as the FMI contract says (see the module doc).
             *unsafe { out(size, "size") }? = inst.serialize(snapshot).len();
             Ok(())
         })
@@ -545,6 +563,7 @@ pub trait Exports: Model {
             require_serialize_capability::<Self>()?;
             // SAFETY: the host's buffer of `size` bytes and its out-parameter (contract).
             let bytes = unsafe { slice(serialized, size, "serializedState") }?;
+            // SAFETY: the host's argument, valid as the FMI contract says (see the module doc).
             let slot = unsafe { out(state, "FMUState") }?;
             let snapshot = inst.deserialize(bytes)?;
             // SAFETY: a non-NULL slot holds one of our states (contract).
@@ -597,6 +616,7 @@ pub trait Exports: Model {
             inst.require(&[Mode::ContinuousTime])?;
             // SAFETY: the host's out-parameters (contract).
             *unsafe { out(enter_event_mode, "enterEventMode") }? = false;
+            // SAFETY: the host's argument, valid as the FMI contract says (see the module doc).
             *unsafe { out(terminate_simulation, "terminateSimulation") }? = false;
             Ok(())
         })
@@ -667,8 +687,11 @@ pub trait Exports: Model {
         guard::<Self>(instance, "fmi3DoStep", |inst| {
             // SAFETY: the host's out-parameters (contract).
             let event = unsafe { out(event_handling_needed, "eventHandlingNeeded") }?;
+            // SAFETY: the host's argument, valid as the FMI contract says (see the module doc).
             let terminate = unsafe { out(terminate_simulation, "terminateSimulation") }?;
+            // SAFETY: the host's argument, valid as the FMI contract says (see the module doc).
             let early = unsafe { out(early_return, "earlyReturn") }?;
+            // SAFETY: the host's argument, valid as the FMI contract says (see the module doc).
             let last = unsafe { out(last_successful_time, "lastSuccessfulTime") }?;
             *event = false;
             *terminate = false;

@@ -194,10 +194,7 @@ impl<M: Model> Instance<M> {
     pub fn set_debug_logging(&mut self, on: bool, categories: &[String]) -> Result<(), String> {
         let mut enabled = [categories.is_empty(); 3];
         for c in categories {
-            let i = LOG_CATEGORIES
-                .iter()
-                .position(|(n, _)| n == c)
-                .ok_or_else(|| format!("unknown log category {c:?}; known: {}", category_names()))?;
+            let i = LOG_CATEGORIES.iter().position(|(n, _)| n == c).ok_or_else(|| format!("unknown log category {c:?}; known: {}", category_names()))?;
             enabled[i] = true;
         }
         if !on && categories.is_empty() {
@@ -307,10 +304,9 @@ impl<M: Model> Instance<M> {
         match var.causality {
             Causality::Input if before_init || running => Ok(()),
             Causality::Parameter if before_init => Ok(()),
-            Causality::Parameter if running => Err(format!(
-                "{} is a fixed parameter: it can only be set before fmi3ExitInitializationMode (mode is {:?})",
-                var.name, self.mode
-            )),
+            Causality::Parameter if running => {
+                Err(format!("{} is a fixed parameter: it can only be set before fmi3ExitInitializationMode (mode is {:?})", var.name, self.mode))
+            }
             Causality::Input | Causality::Parameter => Err(format!("{} cannot be set in {:?} mode", var.name, self.mode)),
             c => Err(format!("{} has causality {c:?} and cannot be set", var.name)),
         }

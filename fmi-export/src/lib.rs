@@ -9,7 +9,7 @@
 //! - [`export_fmi3!`]: the macro that exports those 75 symbols for one model type;
 //! - [`description`]: modelDescription.xml generated from the table, and the instantiation token;
 //! - [`package`]: the `.fmu` archive.
-#![deny(unsafe_op_in_unsafe_fn)]
+#![deny(unsafe_op_in_unsafe_fn, clippy::undocumented_unsafe_blocks)]
 
 pub mod description;
 pub mod ffi;
@@ -32,8 +32,8 @@ macro_rules! export_fmi3 {
         pub mod fmi3_exports {
             #[allow(unused_imports)]
             use super::*;
-            use $crate::types::*;
             use ::std::ffi::c_char;
+            use $crate::types::*;
             type M = $model;
 
             $crate::__fmi3_symbols! {

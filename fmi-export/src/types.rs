@@ -26,8 +26,7 @@ pub enum Fmi3Status {
 pub type Fmi3DependencyKind = i32;
 pub type Fmi3IntervalQualifier = i32;
 
-pub type Fmi3LogMessageCallback =
-    Option<unsafe extern "C" fn(env: Fmi3InstanceEnvironment, status: Fmi3Status, category: Fmi3String, message: Fmi3String)>;
+pub type Fmi3LogMessageCallback = Option<unsafe extern "C" fn(env: Fmi3InstanceEnvironment, status: Fmi3Status, category: Fmi3String, message: Fmi3String)>;
 
 /// The callbacks we accept but never call (the layer declares no intermediate update and no
 /// Scheduled Execution), so an opaque pointer is all we need of them.

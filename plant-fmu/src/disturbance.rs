@@ -15,7 +15,10 @@ pub enum Wind {
     Paper,
     Constant([f64; 3]),
     /// Seeded turbulence: a mean plus a sum of sinusoids (see `gust`).
-    Gust { mean: [f64; 3], modes: Vec<GustMode> },
+    Gust {
+        mean: [f64; 3],
+        modes: Vec<GustMode>,
+    },
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]

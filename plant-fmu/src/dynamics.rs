@@ -127,13 +127,7 @@ impl State {
 
     pub fn from_array(a: &[f64; STATE_LEN]) -> State {
         let three = |i: usize| [a[i], a[i + 1], a[i + 2]];
-        State {
-            position: three(0),
-            velocity: three(3),
-            attitude: three(6),
-            body_rates: three(9),
-            rotor_speed: [a[12], a[13], a[14], a[15]],
-        }
+        State { position: three(0), velocity: three(3), attitude: three(6), body_rates: three(9), rotor_speed: [a[12], a[13], a[14], a[15]] }
     }
 
     pub fn is_finite(&self) -> bool {
@@ -220,11 +214,7 @@ pub fn derivative(params: &Params, state: &State, clipped_command: &[f64; 4], wi
 
     // Eq 7: Euler angle rates from body rates (singular at theta = +-pi/2).
     let ttheta = stheta / ctheta;
-    let attitude_rate = [
-        p + sphi * ttheta * q + cphi * ttheta * r,
-        cphi * q - sphi * r,
-        (sphi * q + cphi * r) / ctheta,
-    ];
+    let attitude_rate = [p + sphi * ttheta * q + cphi * ttheta * r, cphi * q - sphi * r, (sphi * q + cphi * r) / ctheta];
 
     let tau = params.motor_time_constant;
     let mut rotor_acceleration = [0.0; 4];
@@ -234,13 +224,7 @@ pub fn derivative(params: &Params, state: &State, clipped_command: &[f64; 4], wi
         }
     }
 
-    State {
-        position: state.velocity,
-        velocity: acceleration,
-        attitude: attitude_rate,
-        body_rates: body_acceleration,
-        rotor_speed: rotor_acceleration,
-    }
+    State { position: state.velocity, velocity: acceleration, attitude: attitude_rate, body_rates: body_acceleration, rotor_speed: rotor_acceleration }
 }
 
 /// One classical RK4 step of length h with the inputs held.

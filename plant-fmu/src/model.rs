@@ -355,10 +355,7 @@ impl Model for Quadrotor {
         if bytes.len() != SERIALIZED_VALUES * 8 {
             return Err(format!("model state must be {} bytes, got {}", SERIALIZED_VALUES * 8, bytes.len()));
         }
-        let values: Vec<f64> = bytes
-            .chunks_exact(8)
-            .map(|c| f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
-            .collect();
+        let values: Vec<f64> = bytes.chunks_exact(8).map(|c| f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]])).collect();
         let model = Quadrotor::from_values(&values).ok_or("model state has the wrong length")?;
         model.params.check()?;
         if !model.state.is_finite() || !model.initial.is_finite() {

@@ -111,6 +111,8 @@ use Causality as C;
 use Initial as I;
 use Variability as V;
 
+// One row per variable, read positionally: kept as a table.
+#[rustfmt::skip]
 pub const VARIABLES: &[Variable] = &[
     v(Var::Time, 0, "time", 1, C::Independent, V::Continuous, None, Some("s"), "Simulation time"),
     input(Var::RotorSpeedCommand, 0, 1, "rotor_speed_command_1", "rad/s", "Commanded speed of rotor 1 (+x arm), clipped to [0, max_rotor_speed]"),

@@ -12,11 +12,24 @@ use std::path::Path as FilePath;
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum ScenarioError {
-    Io { file: String, message: String },
+    Io {
+        file: String,
+        message: String,
+    },
     /// Syntax, unknown key, wrong type or missing section.
-    Parse { file: String, line: usize, column: usize, message: String },
+    Parse {
+        file: String,
+        line: usize,
+        column: usize,
+        message: String,
+    },
     /// Parsed, but a value is not acceptable.
-    Invalid { file: String, line: Option<usize>, field: String, message: String },
+    Invalid {
+        file: String,
+        line: Option<usize>,
+        field: String,
+        message: String,
+    },
 }
 
 impl fmt::Display for ScenarioError {
@@ -89,9 +102,11 @@ impl ScenarioError {
         let message = e.message().trim().to_string();
         // toml points an unknown key at its table; point at the key itself.
         if let Some(key) = message.strip_prefix("unknown field `").and_then(|m| m.split('`').next()) {
-            let found = text.lines().enumerate().skip(line.saturating_sub(1)).find(|(_, l)| {
-                l.trim_start().strip_prefix(key).is_some_and(|rest| rest.trim_start().starts_with('='))
-            });
+            let found = text
+                .lines()
+                .enumerate()
+                .skip(line.saturating_sub(1))
+                .find(|(_, l)| l.trim_start().strip_prefix(key).is_some_and(|rest| rest.trim_start().starts_with('=')));
             if let Some((i, l)) = found {
                 line = i + 1;
                 column = l.len() - l.trim_start().len() + 1;
@@ -124,7 +139,11 @@ fn finite(field: &str, values: &[f64]) -> Check {
 
 fn positive(field: &str, v: f64) -> Check {
     finite(field, &[v])?;
-    if v > 0.0 { Ok(()) } else { fail(field, format!("must be > 0, got {v}")) }
+    if v > 0.0 {
+        Ok(())
+    } else {
+        fail(field, format!("must be > 0, got {v}"))
+    }
 }
 
 impl Scenario {
@@ -179,9 +198,7 @@ impl Scenario {
             Path::Helix { radius_rate, angular_rate, climb_rate } => ("trajectory", vec![*radius_rate, *angular_rate, *climb_rate]),
             Path::Hover { position } => ("trajectory.position", position.to_vec()),
             Path::Circle { centre, radius, angular_rate } => ("trajectory", [centre.as_slice(), &[*radius, *angular_rate]].concat()),
-            Path::Figure8 { amplitude_x, amplitude_y, angular_rate, height } => {
-                ("trajectory", vec![*amplitude_x, *amplitude_y, *angular_rate, *height])
-            }
+            Path::Figure8 { amplitude_x, amplitude_y, angular_rate, height } => ("trajectory", vec![*amplitude_x, *amplitude_y, *angular_rate, *height]),
             Path::Step { from, to, time } => ("trajectory", [from.as_slice(), to.as_slice(), &[*time]].concat()),
             Path::Waypoints { points, segment_time } => {
                 if points.len() < 2 {

@@ -1,8 +1,8 @@
 //! Which remedy does what: runs the paper scenario with each of them switched off in turn.
 //! `cargo run --release -p quadhil-sim --example ablation -- [ITERATIONS]`
 
-use quadhil_sim::session::Session;
 use quadhil_controller::learning::Scheme;
+use quadhil_sim::session::Session;
 
 /// A variant: its name and how it changes the default session.
 type Variant = (&'static str, fn(&mut Session));

@@ -164,11 +164,7 @@ impl Table {
         let columns: Vec<String> = header.split(',').map(|c| c.trim().to_string()).collect();
         let mut rows = Vec::new();
         for (i, line) in lines.enumerate() {
-            let row: Vec<f64> = line
-                .split(',')
-                .map(|x| x.trim().parse::<f64>())
-                .collect::<Result<_, _>>()
-                .map_err(|e| format!("{origin}:{}: {e}", i + 2))?;
+            let row: Vec<f64> = line.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|e| format!("{origin}:{}: {e}", i + 2))?;
             if row.len() != columns.len() {
                 return Err(format!("{origin}:{}: {} values, the header has {} columns", i + 2, row.len(), columns.len()));
             }
@@ -199,10 +195,7 @@ pub fn read_metrics(path: &Path) -> Result<Vec<TrialMetrics>, String> {
     let at = |prefix: &str| t.columns_of(CHANNELS.iter().map(|c| format!("{prefix}_{c}")).collect::<Vec<_>>().iter().map(String::as_str));
     let (trial, max, rms, t_max) = (t.column("trial")?, at("max")?, at("rms")?, at("t_max")?);
     let six = |row: &[f64], idx: &[usize]| std::array::from_fn(|c| row[idx[c]]);
-    Ok(t.rows
-        .iter()
-        .map(|r| TrialMetrics { trial: r[trial] as u32, max_abs: six(r, &max), rms: six(r, &rms), max_at: six(r, &t_max) })
-        .collect())
+    Ok(t.rows.iter().map(|r| TrialMetrics { trial: r[trial] as u32, max_abs: six(r, &max), rms: six(r, &rms), max_at: six(r, &t_max) }).collect())
 }
 
 #[cfg(test)]

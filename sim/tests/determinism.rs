@@ -3,8 +3,8 @@
 // A failed unwrap here is a failed test.
 #![allow(clippy::unwrap_used)]
 
-use quadhil_sim::session::Session;
 use quadhil_controller::learning::Scheme;
+use quadhil_sim::session::Session;
 
 fn bits(v: &[f64]) -> Vec<u64> {
     v.iter().map(|x| x.to_bits()).collect()

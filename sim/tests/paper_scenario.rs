@@ -3,8 +3,8 @@
 // A failed unwrap here is a failed test.
 #![allow(clippy::unwrap_used)]
 
-use quadhil_sim::session::Session;
 use quadhil_controller::learning::{Scheme, TrialMetrics};
+use quadhil_sim::session::Session;
 
 fn max_errors(ms: &[TrialMetrics]) -> Vec<f64> {
     ms.iter().map(TrialMetrics::max_position_error).collect()

@@ -9,8 +9,8 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use quadhil_scenario::WaitMode as Wait;
 use std::time::{Duration, Instant};
 
@@ -55,11 +55,7 @@ impl IceoryxTransport {
         let rx_service = pubsub(&rx)?;
         let tx_event = event(&tx)?;
         let rx_event = event(&rx)?;
-        let publisher = tx_service
-            .publisher_builder()
-            .initial_max_slice_len(MAX_MESSAGE)
-            .create()
-            .map_err(|e| format!("iceoryx2 publisher {tx}: {e:?}"))?;
+        let publisher = tx_service.publisher_builder().initial_max_slice_len(MAX_MESSAGE).create().map_err(|e| format!("iceoryx2 publisher {tx}: {e:?}"))?;
         let subscriber = rx_service.subscriber_builder().create().map_err(|e| format!("iceoryx2 subscriber {rx}: {e:?}"))?;
         let notifier = tx_event.notifier_builder().create().map_err(|e| format!("iceoryx2 notifier: {e:?}"))?;
         let listener = rx_event.listener_builder().create().map_err(|e| format!("iceoryx2 listener: {e:?}"))?;

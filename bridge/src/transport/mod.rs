@@ -42,9 +42,7 @@ impl Side {
 pub fn open(scenario: &Scenario, side: Side, session: &str) -> Result<Box<dyn Transport>, String> {
     let t = &scenario.transport;
     match t.kind {
-        TransportKind::Direct | TransportKind::InProcess => {
-            Err(format!("{} runs plant and controller in one process: nothing to open", t.kind))
-        }
+        TransportKind::Direct | TransportKind::InProcess => Err(format!("{} runs plant and controller in one process: nothing to open", t.kind)),
         TransportKind::Iceoryx2 => Ok(Box::new(iceoryx::IceoryxTransport::open(side, session, t.iceoryx2.wait)?)),
         TransportKind::Zenoh => {
             let mode = match t.zenoh.mode {

@@ -4,10 +4,10 @@
 
 use super::{Side, Transport};
 use std::time::{Duration, Instant};
+use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::Sample;
-use zenoh::handlers::FifoChannelHandler;
 use zenoh::{Session, Wait};
 
 /// Where a node's zenoh session connects or listens.

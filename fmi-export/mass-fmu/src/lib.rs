@@ -17,7 +17,16 @@ pub enum Key {
 }
 
 #[allow(clippy::too_many_arguments)] // one row of the table, read positionally
-const fn var(key: Key, vr: u32, name: &'static str, causality: C, variability: V, initial: Option<Initial>, unit: &'static str, description: &'static str) -> Variable<Key> {
+const fn var(
+    key: Key,
+    vr: u32,
+    name: &'static str,
+    causality: C,
+    variability: V,
+    initial: Option<Initial>,
+    unit: &'static str,
+    description: &'static str,
+) -> Variable<Key> {
     Variable { key, vr, name, value_type: ValueType::Float64, len: 1, causality, variability, initial, unit: Some(unit), description, derivative_of: None }
 }
 

@@ -7,9 +7,9 @@
 //! (this is how docs/RESULTS.md is made).
 
 use clap::Parser;
+use quadhil_controller::learning::{Scheme, TrialMetrics, CHANNELS};
 use quadhil_sim::session::Session;
 use quadhil_sim::RunError;
-use quadhil_controller::learning::{Scheme, TrialMetrics, CHANNELS};
 use std::fmt::Write;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -62,12 +62,10 @@ fn markdown(runs: &[(Scheme, Vec<TrialMetrics>, f64)], iterations: u32) -> Strin
     let _ = writeln!(md, "radians (psi, theta, phi); theta and phi errors are against the attitude loop's reference, the");
     let _ = writeln!(md, "position loop's command after the command filter. Iteration 0 is backstepping alone (nothing");
     let _ = writeln!(md, "learned yet).\n");
-    let _ = writeln!(
-        md,
-        "Made by `cargo run --release -p quadhil-sim --bin paper-loop -- --iterations {iterations} --results docs/RESULTS.md`.\n"
-    );
+    let _ = writeln!(md, "Made by `cargo run --release -p quadhil-sim --bin paper-loop -- --iterations {iterations} --results docs/RESULTS.md`.\n");
     let _ = writeln!(md, "## Summary\n");
-    let _ = writeln!(md, "| scheme | iterations | max position error at 0 | first below 1 mm | below 0.1 mm | below 10 um | best | last | wall time per trial |");
+    let _ =
+        writeln!(md, "| scheme | iterations | max position error at 0 | first below 1 mm | below 0.1 mm | below 10 um | best | last | wall time per trial |");
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|");
     for (s, ms, secs) in runs {
         let best = ms.iter().map(TrialMetrics::max_position_error).fold(f64::INFINITY, f64::min);
