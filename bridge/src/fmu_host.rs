@@ -113,7 +113,10 @@ fn abstract_var(v: &Variable) -> &dyn AbstractVariableTrait {
 }
 
 fn call<T>(what: &str, r: Result<T, fmi::fmi3::Fmi3Error>) -> Result<T, String> {
-    r.map_err(|e| format!("FMU {what} failed: {e:?} (see the FMU's log above)"))
+    r.map_err(|e| match crate::log_sink::take_last_fmu_message() {
+        Some(said) => format!("FMU {what} failed ({e:?}): {said}"),
+        None => format!("FMU {what} failed: {e:?} (see the FMU's log above)"),
+    })
 }
 
 impl FmuPlant {
@@ -157,19 +160,6 @@ impl FmuPlant {
         Ok(PlantOutputs::from_array(&out))
     }
 
-    /// Applies the command and the disturbance at `time` and steps by `step`.
-    pub fn advance(&mut self, time: f64, step: f64, command: &[f64; 4]) -> Result<(), String> {
-        self.inputs[..4].copy_from_slice(command);
-        self.inputs[4..].copy_from_slice(&self.wind.force(time));
-        call("fmi3SetFloat64 (inputs)", self.instance.set_float64(&self.vrs_inputs, &self.inputs))?;
-        let (mut event, mut terminate, mut early, mut last) = (false, false, false, 0.0);
-        call("fmi3DoStep", self.instance.do_step(time, step, true, &mut event, &mut terminate, &mut early, &mut last))?;
-        if terminate {
-            return Err(format!("the FMU asked to terminate at t = {last}"));
-        }
-        Ok(())
-    }
-
     pub fn sizes(&self) -> (usize, usize) {
         (self.commands.len, self.disturbance.len)
     }
@@ -185,7 +175,20 @@ impl Plant for FmuPlant {
     }
 
     fn step(&mut self, _step: u64, time: f64, h: f64, command: &[f64; 4]) -> Result<(), RunError> {
-        self.advance(time, h, command).map_err(RunError::other)
+        self.inputs[..4].copy_from_slice(command);
+        self.inputs[4..].copy_from_slice(&self.wind.force(time));
+        call("fmi3SetFloat64 (inputs)", self.instance.set_float64(&self.vrs_inputs, &self.inputs)).map_err(RunError::other)?;
+        let (mut event, mut terminate, mut early, mut last) = (false, false, false, 0.0);
+        match self.instance.do_step(time, h, true, &mut event, &mut terminate, &mut early, &mut last) {
+            Ok(_) if terminate => Err(RunError::other(format!("the FMU asked to terminate at t = {last}"))),
+            Ok(_) => Ok(()),
+            // Discard: the step was not taken for a numerical reason (our FMU: a non-finite state).
+            Err(fmi::fmi3::Fmi3Error::Discard) => {
+                let said = crate::log_sink::take_last_fmu_message().unwrap_or_else(|| "no reason logged".into());
+                Err(RunError::diverged(format!("the FMU discarded the step from t = {time} s: {said}")))
+            }
+            Err(e) => Err(RunError::other(call::<()>("fmi3DoStep", Err(e)).err().unwrap_or_default())),
+        }
     }
 }
 

@@ -3,17 +3,17 @@
 //! same proxies and files as the two-process modes, without the processes.
 
 use crate::fmu_host::{FmuPlant, FmuVariables};
-use crate::lockstep::{drive_plant, serve_plant, NodeOptions, PlantReport};
+use crate::lockstep::{drive_plant, serve_plant, ControllerReport, NodeOptions, PlantReport};
 use crate::transport::channel;
 use quadhil_scenario::Setup;
 use quadhil_sim::trace::TraceWriter;
-use quadhil_sim::{Observer, RunError, RunOutcome};
+use quadhil_sim::{Observer, RunError};
 use std::path::Path;
 
 /// Both sides' results: the controller's (metrics) and the plant's (trace digest).
 pub struct Outcome {
-    pub controller: Result<RunOutcome, RunError>,
-    pub plant: Result<PlantReport, RunError>,
+    pub controller: ControllerReport,
+    pub plant: PlantReport,
 }
 
 /// Runs `setup` with the FMU at `fmu`; the plant writes its trace (every `output.decimation`-th
@@ -21,20 +21,27 @@ pub struct Outcome {
 pub fn run(setup: &Setup, fmu: &Path, trace: Option<&Path>, plant_opts: &NodeOptions, controller_opts: &NodeOptions, observer: &mut dyn Observer) -> Outcome {
     let (mut plant_end, mut controller_end) = channel::pair();
     std::thread::scope(|scope| {
-        let plant = scope.spawn(move || -> Result<PlantReport, RunError> {
-            let mut trace = TraceWriter::new(trace, setup.scenario.output.decimation).map_err(RunError::other)?;
-            let mut fmu = FmuPlant::load(fmu, &FmuVariables::default(), &setup.fmu_parameters(), setup.scenario.disturbance.wind()).map_err(RunError::other)?;
-            let report = serve_plant(setup, &mut fmu, &mut plant_end, &mut trace, plant_opts);
+        let plant = scope.spawn(move || -> PlantReport {
+            let failed = |e: String| PlantReport { failure: Some(RunError::other(e)), ..PlantReport::default() };
+            let mut trace = match TraceWriter::new(trace, setup.scenario.output.decimation) {
+                Ok(t) => t,
+                Err(e) => return failed(e),
+            };
+            let mut fmu = match FmuPlant::load(fmu, &FmuVariables::default(), &setup.fmu_parameters(), setup.scenario.disturbance.wind()) {
+                Ok(f) => f,
+                Err(e) => return failed(e),
+            };
+            let mut report = serve_plant(setup, &mut fmu, &mut plant_end, &mut trace, plant_opts);
             // Whatever happened, what was recorded stays on disk.
-            let flushed = trace.flush();
-            let report = report?;
-            flushed.map_err(RunError::other)?;
-            Ok(report)
+            if let Err(e) = trace.flush() {
+                report.failure.get_or_insert(RunError::other(e));
+            }
+            report
         });
         let controller = drive_plant(setup, &mut controller_end, controller_opts, observer);
         // The plant thread sees the channel close and ends, whatever the controller did.
         drop(controller_end);
-        let plant = plant.join().unwrap_or_else(|_| Err(RunError::other("the plant thread panicked")));
+        let plant = plant.join().unwrap_or_else(|_| PlantReport { failure: Some(RunError::other("the plant thread panicked")), ..PlantReport::default() });
         Outcome { controller, plant }
     })
 }

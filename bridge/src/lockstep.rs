@@ -6,23 +6,28 @@
 //! counted), a message from the future is a protocol error, and a peer silent past the timeout
 //! ends the run with an error naming the peer, trial and step.
 
-use crate::protocol::{Message, Role};
+use crate::protocol::{Frame, Message, Role};
 use crate::transport::Transport;
 use quadhil_controller::learning::TrialMetrics;
 use quadhil_scenario::Setup;
 use quadhil_sim::trace::TraceWriter;
-use quadhil_sim::{Controller, Learner, Observer, Plant, RunError, RunOutcome, Timing, TrialStart};
+use quadhil_sim::{exit, Controller, Learner, Observer, Plant, RunError, RunOutcome, Timing, TrialStart};
 use quadrotor::disturbance::XorShift;
 use quadrotor::outputs::PlantOutputs;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 fn silent(peer: &str, trial: u32, step: u64, timeout: Duration) -> RunError {
-    RunError { code: 3, message: format!("{peer} silent for {} ms at trial {trial}, step {step}", timeout.as_millis()) }
+    RunError { code: exit::PEER, message: format!("{peer} silent for {} ms at trial {trial}, step {step}", timeout.as_millis()) }
 }
 
 fn protocol(message: String) -> RunError {
-    RunError { code: 4, message }
+    RunError { code: exit::PROTOCOL, message }
 }
+
+/// How long the plant waits, after a trial, for the next TrialStart while the controller learns:
+/// the message timeout plus this much per step of the trial (the fuzzy update of a 45 s trial
+/// takes about 1 s here, 27 us per step; this leaves a margin of about 40).
+pub const LEARNING_ALLOWANCE_PER_STEP: Duration = Duration::from_millis(1);
 
 /// Timing perturbation for the determinism tests: a seeded random sleep before each reply
 /// (controller) or each step (plant). It changes when things happen, never what.
@@ -90,70 +95,168 @@ pub struct NodeOptions {
     pub fault: Option<Fault>,
 }
 
-#[derive(Clone, Debug, PartialEq)]
+/// What the plant side did: trials completed, samples recorded, the trace digest so far, stale
+/// messages of the run and foreign messages (other nonces, garbage) dropped, and the failure.
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct PlantReport {
     pub trials: u32,
     pub samples: u64,
     pub digest: String,
     pub dropped: u64,
-}
-
-/// A failed send means the peer's end is gone (shared memory or connection torn down).
-fn send(t: &mut dyn Transport, m: &Message) -> Result<(), RunError> {
-    let (trial, step) = match m {
-        Message::State { trial, step, .. } | Message::Command { trial, step, .. } => (*trial, *step),
-        Message::TrialStart { trial, .. } | Message::TrialEnd { trial } => (*trial, 0),
-        _ => (0, 0),
-    };
-    t.send(&m.encode())
-        .map_err(|e| RunError { code: 3, message: format!("peer gone: cannot send {} at trial {trial}, step {step} over {}: {e}", m.name(), t.name()) })
+    pub foreign: u64,
+    pub failure: Option<RunError>,
 }
 
 /// How long a node that reports an error keeps its endpoint open: shared-memory samples of a
 /// publisher that is gone cannot be read, so leaving at once would lose the reason.
 const ERROR_GRACE: Duration = Duration::from_millis(300);
 
-/// Tells the peer why we stop (best effort: it may be gone).
-fn tell(t: &mut dyn Transport, trial: u32, step: u64, e: &RunError) {
-    if t.send(&Message::Error { trial, step, reason: e.message.clone() }.encode()).is_ok() {
-        std::thread::sleep(ERROR_GRACE);
-    }
+/// A node's end of the lockstep: the transport, the run's nonce, and the count of messages that
+/// were not for this run. Every message sent carries the nonce; every message received under
+/// another nonce is dropped and counted (never fatal, never used), so a stranger or a second
+/// node on the same session cannot change the run.
+struct Link<'t> {
+    t: &'t mut dyn Transport,
+    me: Role,
+    nonce: u64,
+    /// Messages under another nonce, and undecodable ones, dropped.
+    foreign: u64,
+    /// The peer already knows why the run stopped (it said so, or we told it).
+    peer_knows: bool,
 }
 
-fn receive(t: &mut dyn Transport, peer: &str, trial: u32, step: u64, timeout: Duration) -> Result<Message, RunError> {
-    match t.recv(timeout) {
-        Ok(Some(bytes)) => Message::decode(&bytes).map_err(|e| protocol(format!("malformed message from the {peer}: {e}"))),
-        Ok(None) => Err(silent(peer, trial, step, timeout)),
-        Err(e) => Err(RunError::other(format!("receiving from the {peer} over {}: {e}", t.name()))),
+impl<'t> Link<'t> {
+    fn peer(&self) -> &'static str {
+        if self.me == Role::Plant {
+            "controller"
+        } else {
+            "plant"
+        }
     }
-}
 
-fn handshake(t: &mut dyn Transport, me: Role, digest: [u8; 32], timeout: Duration) -> Result<(), RunError> {
-    let peer = if me == Role::Plant { "controller" } else { "plant" };
-    t.wait_for_peer(timeout).map_err(|e| RunError { code: 3, message: format!("the {peer} did not appear over {}: {e}", t.name()) })?;
-    let hello = Message::Hello { role: me, digest };
-    if me == Role::Controller {
-        send(t, &hello)?;
+    /// A failed send means the peer's end is gone (shared memory or connection torn down).
+    fn send(&mut self, m: &Message) -> Result<(), RunError> {
+        let (trial, step) = m.position();
+        self.t.send(&m.encode(self.nonce)).map_err(|e| RunError {
+            code: exit::PEER,
+            message: format!("peer gone: cannot send {} at trial {trial}, step {step} over {}: {e}", m.name(), self.t.name()),
+        })
     }
-    match receive(t, peer, 0, 0, timeout)? {
-        Message::Hello { role, digest: theirs } if role != me => {
-            if theirs != digest {
-                let e = RunError { code: 5, message: format!("the {peer} runs a different scenario (digest {} vs ours {})", hex(&theirs), hex(&digest)) };
-                tell(t, 0, 0, &e);
-                return Err(e);
+
+    /// Tells the peer why we stop (best effort: it may be gone), once.
+    fn tell(&mut self, trial: u32, step: u64, e: &RunError) {
+        if self.peer_knows {
+            return;
+        }
+        self.peer_knows = true;
+        let m = Message::Error { trial, step, code: e.code, reason: e.message.clone() };
+        if self.t.send(&m.encode(self.nonce)).is_ok() {
+            std::thread::sleep(ERROR_GRACE);
+        }
+    }
+
+    /// Fails with `e`, telling the peer first.
+    fn fail(&mut self, trial: u32, step: u64, e: RunError) -> RunError {
+        self.tell(trial, step, &e);
+        e
+    }
+
+    /// The next message of this run, waiting at most `timeout` in all. Foreign messages are
+    /// dropped and counted; a controller's Hello under another nonce (a second controller on
+    /// the session) is told that a run is under way. An Error from the peer ends the run with
+    /// its reason.
+    fn recv(&mut self, trial: u32, step: u64, timeout: Duration) -> Result<Message, RunError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let bytes = match self.t.recv(left) {
+                Ok(Some(b)) => b,
+                Ok(None) => return Err(silent(self.peer(), trial, step, timeout)),
+                Err(e) => return Err(RunError::other(format!("receiving from the {} over {}: {e}", self.peer(), self.t.name()))),
+            };
+            match Message::decode(&bytes) {
+                Ok(Frame { nonce, message }) if nonce == self.nonce => {
+                    if let Message::Error { code, reason, trial: k, step: j } = message {
+                        self.peer_knows = true;
+                        // A divergence or a refusal keeps its meaning on this side too.
+                        let code = if code == exit::DIVERGED || code == exit::REFUSED { code } else { exit::OTHER };
+                        let at = if reason.starts_with("trial ") { String::new() } else { format!(" at trial {k}, step {j}") };
+                        return Err(RunError { code, message: format!("the {} stopped{at}: {reason}", self.peer()) });
+                    }
+                    return Ok(message);
+                }
+                Ok(Frame { nonce, message: Message::Hello { role: Role::Controller, .. } }) if self.me == Role::Plant => {
+                    self.foreign += 1;
+                    let refusal = Message::Error {
+                        trial: 0,
+                        step: 0,
+                        code: exit::REFUSED,
+                        reason: "a run is already under way on this session: use another --session".into(),
+                    };
+                    let _ = self.t.send(&refusal.encode(nonce));
+                }
+                // Another run's message, or bytes that are not a message of ours at all.
+                Ok(_) | Err(_) => self.foreign += 1,
             }
         }
-        Message::Error { reason, .. } => return Err(RunError { code: 5, message: format!("the {peer} refused: {reason}") }),
-        other => {
-            let e = protocol(format!("expected Hello from the {peer}, got {}", other.name()));
-            tell(t, 0, 0, &e);
-            return Err(e);
+    }
+}
+
+/// A nonce for a new run: random (from the hasher keys the OS seeds), never 0. It does not
+/// enter the math; it only tells this run's messages from any other's.
+fn new_nonce() -> u64 {
+    use std::hash::{BuildHasher, Hasher};
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    h.write_u128(std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos()));
+    h.write_u32(std::process::id());
+    h.finish().max(1)
+}
+
+/// Opens the run: the controller chooses the nonce and says Hello first; the plant answers the
+/// first controller that does. Both compare scenario digests.
+fn handshake<'t>(t: &'t mut dyn Transport, me: Role, digest: [u8; 32], timeout: Duration) -> Result<Link<'t>, RunError> {
+    let peer = if me == Role::Plant { "controller" } else { "plant" };
+    t.wait_for_peer(timeout).map_err(|e| RunError { code: exit::PEER, message: format!("the {peer} did not appear over {}: {e}", t.name()) })?;
+    let mut link = Link { t, me, nonce: 0, foreign: 0, peer_knows: false };
+    let hello = Message::Hello { role: me, digest };
+    let theirs = if me == Role::Controller {
+        link.nonce = new_nonce();
+        link.send(&hello)?;
+        match link.recv(0, 0, timeout)? {
+            Message::Hello { role: Role::Plant, digest } => digest,
+            other => return Err(link.fail(0, 0, protocol(format!("expected Hello from the plant, got {}", other.name())))),
         }
+    } else {
+        // The plant has no nonce yet: the first controller's Hello sets it. Anything else
+        // first means another run already uses this session.
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let bytes = link.t.recv(left).map_err(|e| RunError::other(format!("receiving from the controller: {e}")))?;
+            let Some(bytes) = bytes else { return Err(silent(peer, 0, 0, timeout)) };
+            match Message::decode(&bytes) {
+                Ok(Frame { nonce, message: Message::Hello { role: Role::Controller, digest } }) if nonce != 0 => {
+                    link.nonce = nonce;
+                    break digest;
+                }
+                Ok(Frame { nonce, message }) if nonce != 0 => {
+                    return Err(RunError {
+                        code: exit::REFUSED,
+                        message: format!("a run is already under way on this session ({} under nonce {nonce:016x}): use another --session", message.name()),
+                    })
+                }
+                Ok(_) | Err(_) => link.foreign += 1,
+            }
+        }
+    };
+    if theirs != digest {
+        let e = RunError { code: exit::REFUSED, message: format!("the {peer} runs a different scenario (digest {} vs ours {})", hex(&theirs), hex(&digest)) };
+        return Err(link.fail(0, 0, e));
     }
     if me == Role::Plant {
-        send(t, &hello)?;
+        link.send(&hello)?;
     }
-    Ok(())
+    Ok(link)
 }
 
 fn hex(d: &[u8]) -> String {
@@ -162,41 +265,47 @@ fn hex(d: &[u8]) -> String {
 
 /// The controller as the plant node sees it: the far end of the transport.
 pub struct RemoteController<'t> {
-    t: &'t mut dyn Transport,
+    link: Link<'t>,
     opts: NodeOptions,
     timing: Timing,
     next: u32,
     trial: u32,
-    /// Stale messages dropped.
+    /// Stale messages of this run dropped.
     pub dropped: u64,
     /// Where the run stands, for error reports.
     step: u64,
-    /// The peer already knows why the run stopped (it said so, or we told it).
-    peer_knows: bool,
     rng: Option<(Chaos, XorShift)>,
 }
 
-impl<'t> RemoteController<'t> {
+impl RemoteController<'_> {
     fn fail(&mut self, e: RunError) -> RunError {
-        tell(self.t, self.trial, self.step, &e);
-        self.peer_knows = true;
-        e
-    }
-
-    fn peer_failed(&mut self, at: &str, reason: &str) -> RunError {
-        self.peer_knows = true;
-        RunError::other(format!("the controller failed {at}: {reason}"))
+        let (trial, step) = (self.trial, self.step);
+        self.link.fail(trial, step, e)
     }
 
     fn is_stale(&self, trial: u32, step: u64) -> bool {
         trial < self.trial || (trial == self.trial && step < self.step)
     }
+
+    /// The wait for a TrialStart: the message timeout for the first, plus the learning
+    /// allowance after a trial (the controller learns between TrialEnd and the next TrialStart).
+    fn trial_wait(&self) -> Duration {
+        if self.next == 0 {
+            self.opts.timeout
+        } else {
+            self.opts.timeout + LEARNING_ALLOWANCE_PER_STEP * u32::try_from(self.timing.steps).unwrap_or(u32::MAX)
+        }
+    }
 }
 
 impl Controller for RemoteController<'_> {
     fn next_trial(&mut self) -> Result<Option<TrialStart>, RunError> {
+        let wait = self.trial_wait();
+        let deadline = Instant::now() + wait;
         loop {
-            match receive(self.t, "controller", self.next, 0, self.opts.timeout)? {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let message = self.link.recv(self.next, 0, left).map_err(|e| if e.code == exit::PEER { silent("controller", self.next, 0, wait) } else { e })?;
+            match message {
                 Message::TrialStart { trial, initial } if trial == self.next => {
                     self.trial = trial;
                     self.step = 0;
@@ -204,7 +313,6 @@ impl Controller for RemoteController<'_> {
                     return Ok(Some(TrialStart { trial, initial }));
                 }
                 Message::Shutdown => return Ok(None),
-                Message::Error { reason, trial, step } => return Err(self.peer_failed(&format!("at trial {trial}, step {step}"), &reason)),
                 Message::TrialEnd { trial } | Message::TrialStart { trial, .. } | Message::Command { trial, .. } if trial < self.next => self.dropped += 1,
                 other => return Err(self.fail(protocol(format!("expected TrialStart {}, got {}", self.next, other.name())))),
             }
@@ -214,19 +322,19 @@ impl Controller for RemoteController<'_> {
     fn measure(&mut self, step: u64, outputs: &PlantOutputs) -> Result<(), RunError> {
         self.step = step;
         let time_ns = step * self.timing.step_ns;
-        send(self.t, &Message::State { trial: self.trial, step, time_ns, outputs: *outputs })
+        self.link.send(&Message::State { trial: self.trial, step, time_ns, outputs: *outputs })
     }
 
     fn command(&mut self, step: u64) -> Result<[f64; 4], RunError> {
         let trial = self.trial;
         let rotor_speed = loop {
-            match receive(self.t, "controller", trial, step, self.opts.timeout)? {
+            match self.link.recv(trial, step, self.opts.timeout)? {
                 Message::Command { trial: k, step: j, rotor_speed } if k == trial && j == step => break rotor_speed,
                 Message::Command { trial: k, step: j, .. } if self.is_stale(k, j) => self.dropped += 1,
                 Message::Command { trial: k, step: j, .. } => {
                     return Err(self.fail(protocol(format!("command for trial {k}, step {j} while waiting for trial {trial}, step {step}"))))
                 }
-                Message::Error { reason, .. } => return Err(self.peer_failed(&format!("at trial {trial}, step {step}"), &reason)),
+                Message::TrialStart { trial: k, .. } | Message::TrialEnd { trial: k } if k < trial => self.dropped += 1,
                 other => return Err(self.fail(protocol(format!("expected Command {step} of trial {trial}, got {}", other.name())))),
             }
         };
@@ -240,10 +348,10 @@ impl Controller for RemoteController<'_> {
         let (trial, steps) = (self.trial, self.timing.steps);
         self.measure(steps, last)?;
         loop {
-            match receive(self.t, "controller", trial, steps, self.opts.timeout)? {
+            match self.link.recv(trial, steps, self.opts.timeout)? {
                 Message::TrialEnd { trial: k } if k == trial => return Ok(None),
                 Message::Command { trial: k, step: j, .. } if self.is_stale(k, j) => self.dropped += 1,
-                Message::Error { reason, .. } => return Err(self.peer_failed(&format!("at the end of trial {trial}"), &reason)),
+                Message::TrialStart { trial: k, .. } | Message::TrialEnd { trial: k } if k < trial => self.dropped += 1,
                 other => return Err(self.fail(protocol(format!("expected TrialEnd {trial}, got {}", other.name())))),
             }
         }
@@ -252,28 +360,26 @@ impl Controller for RemoteController<'_> {
 
 /// The plant side: serves the lockstep to one controller with `plant`, recording into `trace`,
 /// until the controller says Shutdown. Any failure is told to the peer before it is returned.
-pub fn serve_plant(setup: &Setup, plant: &mut dyn Plant, t: &mut dyn Transport, trace: &mut TraceWriter, opts: &NodeOptions) -> Result<PlantReport, RunError> {
-    handshake(t, Role::Plant, setup.scenario.digest(), opts.timeout)?;
-    let mut remote = RemoteController {
-        t,
-        opts: opts.clone(),
-        timing: setup.timing(),
-        next: 0,
-        trial: 0,
-        dropped: 0,
-        step: 0,
-        peer_knows: false,
-        rng: opts.chaos.map(|c| (c, c.rng())),
+pub fn serve_plant(setup: &Setup, plant: &mut dyn Plant, t: &mut dyn Transport, trace: &mut TraceWriter, opts: &NodeOptions) -> PlantReport {
+    let link = match handshake(t, Role::Plant, setup.scenario.digest(), opts.timeout) {
+        Ok(link) => link,
+        Err(e) => return PlantReport { failure: Some(e), ..PlantReport::default() },
     };
+    let rng = opts.chaos.map(|c| (c, c.rng()));
+    let mut remote = RemoteController { link, opts: opts.clone(), timing: setup.timing(), next: 0, trial: 0, dropped: 0, step: 0, rng };
     let mut recorder = Recorder(trace);
-    match quadhil_sim::run(plant, &mut remote, setup.timing(), &mut recorder) {
-        Ok(outcome) => Ok(PlantReport { trials: outcome.trials, samples: trace.samples, digest: trace.digest.hex(), dropped: remote.dropped }),
-        Err(e) => {
-            if !remote.peer_knows {
-                tell(remote.t, remote.trial, remote.step, &e);
-            }
-            Err(e)
-        }
+    let outcome = quadhil_sim::run(plant, &mut remote, setup.timing(), &mut recorder);
+    if let Some(e) = &outcome.failure {
+        let (trial, step) = (remote.trial, remote.step);
+        remote.link.tell(trial, step, e);
+    }
+    PlantReport {
+        trials: outcome.trials,
+        samples: trace.samples,
+        digest: trace.digest.hex(),
+        dropped: remote.dropped,
+        foreign: remote.link.foreign,
+        failure: outcome.failure,
     }
 }
 
@@ -297,30 +403,28 @@ impl Observer for Recorder<'_> {
 
 /// The plant as the controller node sees it: the far end of the transport.
 pub struct RemotePlant<'t> {
-    t: &'t mut dyn Transport,
+    link: Link<'t>,
     opts: NodeOptions,
     trial: u32,
     expected: u64,
     rng: Option<(Chaos, XorShift)>,
-    peer_knows: bool,
 }
 
 impl RemotePlant<'_> {
     fn fail(&mut self, e: RunError) -> RunError {
-        tell(self.t, self.trial, self.expected, &e);
-        self.peer_knows = true;
-        e
+        let (trial, step) = (self.trial, self.expected);
+        self.link.fail(trial, step, e)
     }
 
     /// The SilentAt fault: keep listening without answering until the plant gives up (or we
     /// time out ourselves), so the faulty node still ends on its own.
     fn play_dead(&mut self, step: u64) -> RunError {
-        self.peer_knows = true;
-        let deadline = std::time::Instant::now() + self.opts.timeout * 2;
-        while std::time::Instant::now() < deadline {
-            if let Ok(Some(bytes)) = self.t.recv(self.opts.timeout) {
-                if let Ok(Message::Error { reason, .. }) = Message::decode(&bytes) {
-                    return protocol(format!("fault injected: stopped answering at step {step}; the plant reported: {reason}"));
+        self.link.peer_knows = true;
+        let deadline = Instant::now() + self.opts.timeout * 2;
+        while Instant::now() < deadline {
+            if let Err(e) = self.link.recv(self.trial, step, self.opts.timeout) {
+                if e.code != exit::PEER {
+                    return protocol(format!("fault injected: stopped answering at step {step}; then: {}", e.message));
                 }
             }
         }
@@ -332,22 +436,18 @@ impl Plant for RemotePlant<'_> {
     fn start_trial(&mut self, trial: u32, initial: &PlantOutputs) -> Result<(), RunError> {
         self.trial = trial;
         self.expected = 0;
-        send(self.t, &Message::TrialStart { trial, initial: *initial })
+        self.link.send(&Message::TrialStart { trial, initial: *initial })
     }
 
     fn outputs(&mut self, step: u64) -> Result<PlantOutputs, RunError> {
         let trial = self.trial;
         self.expected = step;
         loop {
-            match receive(self.t, "plant", trial, step, self.opts.timeout)? {
+            match self.link.recv(trial, step, self.opts.timeout)? {
                 Message::State { trial: k, step: j, outputs, .. } if k == trial && j == step => return Ok(outputs),
                 Message::State { trial: k, step: j, .. } if k < trial || (k == trial && j < step) => {}
                 Message::State { trial: k, step: j, .. } => {
                     return Err(self.fail(protocol(format!("state for trial {k}, step {j} while waiting for trial {trial}, step {step}"))))
-                }
-                Message::Error { reason, .. } => {
-                    self.peer_knows = true;
-                    return Err(RunError::other(format!("the plant failed at trial {trial}, step {step}: {reason}")));
                 }
                 other => return Err(self.fail(protocol(format!("expected State {step} of trial {trial}, got {}", other.name())))),
             }
@@ -364,33 +464,39 @@ impl Plant for RemotePlant<'_> {
             Some(Fault::WrongStepAt(s)) if self.trial == 0 && step == s => reply_step = step + 1,
             _ => {}
         }
-        send(self.t, &Message::Command { trial: self.trial, step: reply_step, rotor_speed: *command })
+        self.link.send(&Message::Command { trial: self.trial, step: reply_step, rotor_speed: *command })
     }
 
     fn end_trial(&mut self, trial: u32) -> Result<(), RunError> {
-        send(self.t, &Message::TrialEnd { trial })
+        self.link.send(&Message::TrialEnd { trial })
     }
 
     fn finish(&mut self) -> Result<(), RunError> {
-        send(self.t, &Message::Shutdown)
+        self.link.send(&Message::Shutdown)
     }
 }
 
+/// What the controller side did: the run's outcome and the foreign messages it dropped.
+pub struct ControllerReport {
+    pub outcome: RunOutcome,
+    pub foreign: u64,
+}
+
 /// The controller side: runs the scenario's learning over the transport; `observer` sees each
-/// trial's metrics as it completes. Any failure is told to the peer before it is returned.
-pub fn drive_plant(setup: &Setup, t: &mut dyn Transport, opts: &NodeOptions, observer: &mut dyn Observer) -> Result<RunOutcome, RunError> {
-    handshake(t, Role::Controller, setup.scenario.digest(), opts.timeout)?;
+/// trial's metrics as it completes. Any failure is told to the peer.
+pub fn drive_plant(setup: &Setup, t: &mut dyn Transport, opts: &NodeOptions, observer: &mut dyn Observer) -> ControllerReport {
+    let link = match handshake(t, Role::Controller, setup.scenario.digest(), opts.timeout) {
+        Ok(link) => link,
+        Err(e) => return ControllerReport { outcome: RunOutcome { failure: Some(e), ..RunOutcome::default() }, foreign: 0 },
+    };
     let mut controller = setup.controller();
     let learning = &setup.scenario.learning;
     let mut learner = Learner::new(&mut controller, learning.iterations, learning.epsilon);
-    let mut remote = RemotePlant { t, opts: opts.clone(), trial: 0, expected: 0, rng: opts.chaos.map(|c| (c, c.rng())), peer_knows: false };
-    match quadhil_sim::run(&mut remote, &mut learner, setup.timing(), observer) {
-        Ok(outcome) => Ok(outcome),
-        Err(e) => {
-            if !remote.peer_knows {
-                tell(remote.t, remote.trial, remote.expected, &e);
-            }
-            Err(e)
-        }
+    let mut remote = RemotePlant { link, opts: opts.clone(), trial: 0, expected: 0, rng: opts.chaos.map(|c| (c, c.rng())) };
+    let outcome = quadhil_sim::run(&mut remote, &mut learner, setup.timing(), observer);
+    if let Some(e) = &outcome.failure {
+        let (trial, step) = (remote.trial, remote.expected);
+        remote.link.tell(trial, step, e);
     }
+    ControllerReport { outcome, foreign: remote.link.foreign }
 }

@@ -1,5 +1,15 @@
 //! Sends the FMU's log messages (which the `fmi` crate forwards to the `log` facade with module
-//! path "fmu") and our warnings to stderr, prefixed with the node's name.
+//! path "fmu") and our warnings to stderr, prefixed with the node's name, and keeps the FMU's
+//! last message so that an error can say what the FMU said.
+
+use std::sync::Mutex;
+
+static LAST_FMU_MESSAGE: Mutex<Option<String>> = Mutex::new(None);
+
+/// The FMU's last log message since the previous call (the reason of a failed call).
+pub fn take_last_fmu_message() -> Option<String> {
+    LAST_FMU_MESSAGE.lock().unwrap_or_else(|p| p.into_inner()).take()
+}
 
 struct Sink {
     node: &'static str,
@@ -14,6 +24,9 @@ impl log::Log for Sink {
         let from_fmu = r.module_path() == Some("fmu");
         if !(from_fmu || r.level() <= log::Level::Warn) {
             return;
+        }
+        if from_fmu {
+            *LAST_FMU_MESSAGE.lock().unwrap_or_else(|p| p.into_inner()) = Some(r.args().to_string());
         }
         let source = if from_fmu { format!("fmu {}", r.target()) } else { r.target().to_string() };
         eprintln!("[{} {} {}] {}", self.node, r.level(), source, r.args());

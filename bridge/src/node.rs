@@ -4,7 +4,7 @@
 
 use crate::args::TransportArgs;
 use crate::fmu_host::{fmu_path, FmuPlant, FmuVariables};
-use crate::lockstep::{drive_plant, serve_plant, Chaos, Fault, NodeOptions};
+use crate::lockstep::{drive_plant, serve_plant, Chaos, Fault, NodeOptions, PlantReport};
 use crate::transport::{self, Side};
 use quadhil_controller::learning::TrialMetrics;
 use quadhil_sim::trace::{metrics_header, metrics_row, TraceWriter};
@@ -29,6 +29,9 @@ pub struct PlantNodeArgs {
     /// Write the SHA-256 trace digest here when the run completes
     #[arg(long)]
     pub digest_file: Option<PathBuf>,
+    /// If the run fails, write "<exit code> <reason>" here (for the launcher's summary)
+    #[arg(long)]
+    pub error_file: Option<PathBuf>,
     /// Slow the plant down: sleep a seeded random 0..N us before each step
     #[arg(long)]
     pub slow_us: Option<u64>,
@@ -55,6 +58,9 @@ pub struct ControllerNodeArgs {
     /// Inject a fault: silent-at:STEP or wrong-step-at:STEP (first trial)
     #[arg(long)]
     pub fault: Option<Fault>,
+    /// If the run fails, write "<exit code> <reason>" here (for the launcher's summary)
+    #[arg(long)]
+    pub error_file: Option<PathBuf>,
     #[command(flatten)]
     pub transport: TransportArgs,
 }
@@ -79,16 +85,23 @@ pub fn plant_main(args: &PlantNodeArgs) -> ExitCode {
             chaos: Chaos::new(Some(args.chaos_seed.unwrap_or(7)), args.slow_us),
             fault: None,
         };
-        let report = serve_plant(&setup, &mut fmu, transport.as_mut(), &mut trace, &opts);
+        let mut report = serve_plant(&setup, &mut fmu, transport.as_mut(), &mut trace, &opts);
         // Whatever happened, what was recorded stays on disk.
-        let flushed = trace.flush();
-        let report = report?;
-        flushed.map_err(RunError::other)?;
+        if let Err(e) = trace.flush() {
+            report.failure.get_or_insert(RunError::other(e));
+        }
         Ok(report)
     })();
-    match result {
-        Ok(report) => {
-            println!("plant: {} trials, {} samples, {} stale messages dropped, trace digest {}", report.trials, report.samples, report.dropped, report.digest);
+    let report = match result {
+        Ok(r) => r,
+        Err(e) => PlantReport { failure: Some(e), ..PlantReport::default() },
+    };
+    println!(
+        "plant: {} trials, {} samples, {} stale and {} foreign messages dropped, trace digest {}",
+        report.trials, report.samples, report.dropped, report.foreign, report.digest
+    );
+    match report.failure {
+        None => {
             if let Some(p) = &args.digest_file {
                 if let Err(e) = std::fs::write(p, format!("{}\n", report.digest)) {
                     eprintln!("plant-node: cannot write {}: {e}", p.display());
@@ -97,14 +110,29 @@ pub fn plant_main(args: &PlantNodeArgs) -> ExitCode {
             }
             ExitCode::SUCCESS
         }
-        Err(e) => {
+        Some(e) => {
             eprintln!("plant-node: error: {e}");
+            write_error(args.error_file.as_deref(), &e);
             if let Some(t) = &args.trace {
                 eprintln!("plant-node: the trace up to the error is in {}", t.display());
             }
             ExitCode::from(e.code)
         }
     }
+}
+
+/// "<exit code> <reason>" into `path` (best effort: the reason is on stderr too).
+fn write_error(path: Option<&std::path::Path>, e: &RunError) {
+    if let Some(p) = path {
+        let _ = std::fs::write(p, format!("{} {}\n", e.code, e.message));
+    }
+}
+
+/// Reads back what `write_error` wrote.
+pub fn read_error(path: &std::path::Path) -> Option<RunError> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let (code, message) = text.trim_end().split_once(' ')?;
+    Some(RunError { code: code.parse().ok()?, message: message.to_string() })
 }
 
 /// The controller node's observer: a line per trial on stdout, and in the metrics file.
@@ -154,15 +182,15 @@ pub fn controller_main(args: &ControllerNodeArgs) -> ExitCode {
             chaos: Chaos::new(args.chaos_seed, args.chaos_max_us),
             fault: args.fault,
         };
-        drive_plant(&setup, transport.as_mut(), &opts, &mut log)
+        let report = drive_plant(&setup, transport.as_mut(), &opts, &mut log);
+        println!("controller: {} trials, {} foreign messages dropped", report.outcome.trials, report.foreign);
+        report.outcome.into_result()
     })();
     match result {
-        Ok(outcome) => {
-            println!("controller: {} trials", outcome.trials);
-            ExitCode::SUCCESS
-        }
+        Ok(_) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("controller-node: error: {e}");
+            write_error(args.error_file.as_deref(), &e);
             ExitCode::from(e.code)
         }
     }

@@ -1,20 +1,24 @@
-//! The lockstep messages and their fixed little-endian layout (protocol version 1).
+//! The lockstep messages and their fixed little-endian layout, protocol version 2
+//! (docs/PROTOCOL.md is the specification; this is its one implementation).
 //!
-//! Header (24 bytes): magic "QH", version u8, kind u8, trial u32, step u64, time_ns u64.
-//! Payload by kind: Hello = role u8 + scenario digest [32]; TrialStart = 16 f64 (start state);
-//! State = 16 f64 (outputs); Command = 4 f64 (rotor speed commands); TrialEnd, Shutdown = none;
-//! Error = u16 length + UTF-8 reason. The 16 f64 are the plant's output record
-//! (`PlantOutputs::to_array` order). Decoding checks every byte count, the magic, the version,
-//! the kind and that every number is finite.
+//! Header (32 bytes): magic "QH", version u8, kind u8, trial u32, step u64, time_ns u64,
+//! nonce u64 (the run's, chosen by the controller in its Hello). Payload by kind:
+//! Hello = role u8 + scenario digest [32]; TrialStart = 16 f64 (start state); State = 16 f64
+//! (outputs); Command = 4 f64 (rotor speed commands); TrialEnd, Shutdown = none;
+//! Error = exit code u8 + u16 length + UTF-8 reason (at most 400 bytes). The 16 f64 are the
+//! plant's output record (`PlantOutputs::to_array` order). Decoding checks every byte count,
+//! the magic, the version, the kind, the role, the UTF-8 and that every number is finite.
 
 use quadrotor::outputs::PlantOutputs;
 
-pub const VERSION: u8 = 1;
+pub const VERSION: u8 = 2;
 const MAGIC: [u8; 2] = *b"QH";
-const HEADER: usize = 24;
+pub const HEADER: usize = 32;
 const STATE_LEN: usize = PlantOutputs::LEN;
 pub const COMMAND_LEN: usize = 4;
-const MAX_REASON: usize = 400;
+pub const MAX_REASON: usize = 400;
+/// The longest message (a State or TrialStart): transports size their buffers by it.
+pub const MAX_MESSAGE: usize = HEADER + STATE_LEN * 8;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Role {
@@ -30,7 +34,15 @@ pub enum Message {
     Command { trial: u32, step: u64, rotor_speed: [f64; COMMAND_LEN] },
     TrialEnd { trial: u32 },
     Shutdown,
-    Error { trial: u32, step: u64, reason: String },
+    /// The sender stops: `code` is its exit code (quadhil_sim::exit), `reason` says why.
+    Error { trial: u32, step: u64, code: u8, reason: String },
+}
+
+/// A message with the run's nonce it travelled under.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    pub nonce: u64,
+    pub message: Message,
 }
 
 impl Message {
@@ -58,20 +70,31 @@ impl Message {
         }
     }
 
-    pub fn encode(&self) -> Vec<u8> {
+    /// (trial, step) where the message stands in the run.
+    pub fn position(&self) -> (u32, u64) {
+        match self {
+            Message::State { trial, step, .. } | Message::Command { trial, step, .. } | Message::Error { trial, step, .. } => (*trial, *step),
+            Message::TrialStart { trial, .. } | Message::TrialEnd { trial } => (*trial, 0),
+            Message::Hello { .. } | Message::Shutdown => (0, 0),
+        }
+    }
+
+    pub fn encode(&self, nonce: u64) -> Vec<u8> {
         let (trial, step, time_ns) = match self {
-            Message::TrialStart { trial, .. } | Message::TrialEnd { trial } => (*trial, 0, 0),
             Message::State { trial, step, time_ns, .. } => (*trial, *step, *time_ns),
-            Message::Command { trial, step, .. } | Message::Error { trial, step, .. } => (*trial, *step, 0),
-            Message::Hello { .. } | Message::Shutdown => (0, 0, 0),
+            other => {
+                let (trial, step) = other.position();
+                (trial, step, 0)
+            }
         };
-        let mut out = Vec::with_capacity(HEADER + STATE_LEN * 8);
+        let mut out = Vec::with_capacity(MAX_MESSAGE);
         out.extend_from_slice(&MAGIC);
         out.push(VERSION);
         out.push(self.kind());
         out.extend_from_slice(&trial.to_le_bytes());
         out.extend_from_slice(&step.to_le_bytes());
         out.extend_from_slice(&time_ns.to_le_bytes());
+        out.extend_from_slice(&nonce.to_le_bytes());
         let floats = |out: &mut Vec<u8>, v: &[f64]| v.iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes()));
         match self {
             Message::Hello { role, digest } => {
@@ -81,7 +104,7 @@ impl Message {
             Message::TrialStart { initial, .. } => floats(&mut out, &initial.to_array()),
             Message::State { outputs, .. } => floats(&mut out, &outputs.to_array()),
             Message::Command { rotor_speed, .. } => floats(&mut out, rotor_speed),
-            Message::Error { reason, .. } => {
+            Message::Error { code, reason, .. } => {
                 let mut r = reason.as_bytes();
                 if r.len() > MAX_REASON {
                     r = &r[..MAX_REASON];
@@ -89,6 +112,7 @@ impl Message {
                         r = &r[..r.len() - 1];
                     }
                 }
+                out.push(*code);
                 out.extend_from_slice(&(r.len() as u16).to_le_bytes());
                 out.extend_from_slice(r);
             }
@@ -97,15 +121,19 @@ impl Message {
         out
     }
 
-    pub fn decode(bytes: &[u8]) -> Result<Message, String> {
-        if bytes.len() < HEADER {
+    pub fn decode(bytes: &[u8]) -> Result<Frame, String> {
+        if bytes.len() < 3 {
             return Err(format!("message of {} bytes is shorter than the {HEADER}-byte header", bytes.len()));
         }
         if bytes[..2] != MAGIC {
             return Err(format!("bad magic {:02x}{:02x}: not a quadhil message", bytes[0], bytes[1]));
         }
+        // The version before the length: a peer of another version gets a message that says so.
         if bytes[2] != VERSION {
-            return Err(format!("protocol version {} but this node speaks {VERSION}", bytes[2]));
+            return Err(format!("protocol version {} but this node speaks {VERSION} (docs/PROTOCOL.md): update one of the two", bytes[2]));
+        }
+        if bytes.len() < HEADER {
+            return Err(format!("message of {} bytes is shorter than the {HEADER}-byte header", bytes.len()));
         }
         let u32_at = |i: usize| u32::from_le_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
         let u64_at = |i: usize| {
@@ -113,7 +141,7 @@ impl Message {
             b.copy_from_slice(&bytes[i..i + 8]);
             u64::from_le_bytes(b)
         };
-        let (kind, trial, step, time_ns) = (bytes[3], u32_at(4), u64_at(8), u64_at(16));
+        let (kind, trial, step, time_ns, nonce) = (bytes[3], u32_at(4), u64_at(8), u64_at(16), u64_at(24));
         let body = &bytes[HEADER..];
         let want = |n: usize, what: &str| {
             if body.len() == n {
@@ -134,7 +162,7 @@ impl Message {
             }
             Ok(v)
         }
-        match kind {
+        let message = match kind {
             1 => {
                 want(33, "Hello")?;
                 let role = match body[0] {
@@ -144,33 +172,37 @@ impl Message {
                 };
                 let mut digest = [0u8; 32];
                 digest.copy_from_slice(&body[1..33]);
-                Ok(Message::Hello { role, digest })
+                Message::Hello { role, digest }
             }
             2 => {
                 want(STATE_LEN * 8, "TrialStart")?;
-                Ok(Message::TrialStart { trial, initial: PlantOutputs::from_array(&floats(body, "TrialStart")?) })
+                Message::TrialStart { trial, initial: PlantOutputs::from_array(&floats(body, "TrialStart")?) }
             }
             3 => {
                 want(STATE_LEN * 8, "State")?;
-                Ok(Message::State { trial, step, time_ns, outputs: PlantOutputs::from_array(&floats(body, "State")?) })
+                Message::State { trial, step, time_ns, outputs: PlantOutputs::from_array(&floats(body, "State")?) }
             }
             4 => {
                 want(COMMAND_LEN * 8, "Command")?;
-                Ok(Message::Command { trial, step, rotor_speed: floats(body, "Command")? })
+                Message::Command { trial, step, rotor_speed: floats(body, "Command")? }
             }
-            5 => want(0, "TrialEnd").map(|_| Message::TrialEnd { trial }),
-            6 => want(0, "Shutdown").map(|_| Message::Shutdown),
+            5 => want(0, "TrialEnd").map(|_| Message::TrialEnd { trial })?,
+            6 => want(0, "Shutdown").map(|_| Message::Shutdown)?,
             7 => {
-                if body.len() < 2 {
-                    return Err("Error message without a length".into());
+                if body.len() < 3 {
+                    return Err("Error message without a code and length".into());
                 }
-                let n = u16::from_le_bytes([body[0], body[1]]) as usize;
-                want(2 + n, "Error")?;
-                let reason = std::str::from_utf8(&body[2..]).map_err(|_| "Error reason is not UTF-8".to_string())?;
-                Ok(Message::Error { trial, step, reason: reason.to_string() })
+                let n = u16::from_le_bytes([body[1], body[2]]) as usize;
+                if n > MAX_REASON {
+                    return Err(format!("Error reason of {n} bytes exceeds {MAX_REASON}"));
+                }
+                want(3 + n, "Error")?;
+                let reason = std::str::from_utf8(&body[3..]).map_err(|_| "Error reason is not UTF-8".to_string())?;
+                Message::Error { trial, step, code: body[0], reason: reason.to_string() }
             }
-            k => Err(format!("unknown message kind {k}")),
-        }
+            k => return Err(format!("unknown message kind {k}")),
+        };
+        Ok(Frame { nonce, message })
     }
 }
 
@@ -186,44 +218,49 @@ mod tests {
             Message::Command { trial: 9, step: 12, rotor_speed: [100.0, 101.5, 99.0, 1e-300] },
             Message::TrialEnd { trial: 4 },
             Message::Shutdown,
-            Message::Error { trial: 1, step: 2, reason: "controller silent ✗".into() },
+            Message::Error { trial: 1, step: 2, code: 3, reason: "controller silent ✗".into() },
         ]
     }
 
     #[test]
-    fn every_message_round_trips() {
+    fn every_message_round_trips_with_its_nonce() {
         for m in all() {
-            assert_eq!(Message::decode(&m.encode()).unwrap(), m);
+            let frame = Message::decode(&m.encode(0xdead_beef_0123_4567)).unwrap();
+            assert_eq!(frame, Frame { nonce: 0xdead_beef_0123_4567, message: m });
         }
+        assert!(all().iter().all(|m| m.encode(1).len() <= MAX_MESSAGE));
     }
 
     #[test]
     fn malformed_bytes_are_rejected() {
-        let good = Message::Command { trial: 1, step: 2, rotor_speed: [1.0; 4] }.encode();
+        let good = Message::Command { trial: 1, step: 2, rotor_speed: [1.0; 4] }.encode(5);
         assert!(Message::decode(&good[..10]).unwrap_err().contains("shorter"));
         assert!(Message::decode(&good[..good.len() - 1]).unwrap_err().contains("payload bytes"));
         let mut bad = good.clone();
         bad[0] = b'X';
         assert!(Message::decode(&bad).unwrap_err().contains("magic"));
         let mut bad = good.clone();
-        bad[2] = 9;
-        assert!(Message::decode(&bad).unwrap_err().contains("version"));
+        bad[2] = 1;
+        let e = Message::decode(&bad).unwrap_err();
+        assert!(e.contains("protocol version 1 but this node speaks 2"), "{e}");
+        // Even a message too short for version 2's header names the version.
+        assert!(Message::decode(&bad[..24]).unwrap_err().contains("version 1"));
         let mut bad = good.clone();
         bad[3] = 42;
         assert!(Message::decode(&bad).unwrap_err().contains("kind"));
         let mut bad = good.clone();
-        bad[24..32].copy_from_slice(&f64::NAN.to_le_bytes());
+        bad[HEADER..HEADER + 8].copy_from_slice(&f64::NAN.to_le_bytes());
         assert!(Message::decode(&bad).unwrap_err().contains("not finite"));
-        let mut bad = Message::Error { trial: 0, step: 0, reason: "ab".into() }.encode();
-        bad[26] = 0xff;
+        let mut bad = Message::Error { trial: 0, step: 0, code: 1, reason: "ab".into() }.encode(0);
+        bad[HEADER + 3] = 0xff;
         assert!(Message::decode(&bad).unwrap_err().contains("UTF-8"));
     }
 
     #[test]
     fn long_reasons_are_cut_on_a_char_boundary() {
-        let m = Message::Error { trial: 0, step: 0, reason: "é".repeat(500) };
-        match Message::decode(&m.encode()).unwrap() {
-            Message::Error { reason, .. } => assert!(reason.len() <= MAX_REASON && reason.chars().all(|c| c == 'é')),
+        let m = Message::Error { trial: 0, step: 0, code: 4, reason: "é".repeat(500) };
+        match Message::decode(&m.encode(0)).unwrap().message {
+            Message::Error { reason, code, .. } => assert!(code == 4 && reason.len() <= MAX_REASON && reason.chars().all(|c| c == 'é')),
             other => panic!("{other:?}"),
         }
     }

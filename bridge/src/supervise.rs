@@ -83,6 +83,35 @@ pub fn supervise(mut children: Vec<(&'static str, Child)>, grace: Duration, dead
     results.into_iter().flatten().collect()
 }
 
+/// How a child ended, in words: "exited with 3", "was killed by signal 9 (SIGKILL)".
+pub fn describe(r: &ChildResult) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    if r.killed {
+        return "had to be killed (it outlived its peer or the deadline)".into();
+    }
+    match r.status {
+        Some(s) => match (s.code(), s.signal()) {
+            (Some(c), _) => format!("exited with {c}"),
+            (None, Some(sig)) => format!("was killed by signal {sig}{}", signal_name(sig).map_or(String::new(), |n| format!(" ({n})"))),
+            (None, None) => "ended without an exit code".into(),
+        },
+        None => "could not be waited for".into(),
+    }
+}
+
+fn signal_name(sig: i32) -> Option<&'static str> {
+    Some(match sig {
+        1 => "SIGHUP",
+        2 => "SIGINT",
+        6 => "SIGABRT",
+        9 => "SIGKILL",
+        11 => "SIGSEGV",
+        13 => "SIGPIPE",
+        15 => "SIGTERM",
+        _ => return None,
+    })
+}
+
 pub fn spawn(name: &'static str, exe: &Path, args: &[String]) -> Result<(&'static str, Child), String> {
     Command::new(exe).args(args).spawn().map(|c| (name, c)).map_err(|e| format!("cannot start {}: {e}", exe.display()))
 }
@@ -110,22 +139,24 @@ pub fn run_processes(nodes: &Nodes<'_>) -> Result<u8, String> {
     let common = ["--scenario".to_string(), nodes.scenario_file.display().to_string(), "--session".into(), nodes.session.to_string()];
     let out = |f: &str| nodes.out.join(f).display().to_string();
     plant_args.extend(common.iter().cloned());
-    plant_args.extend(["--trace".into(), out("trace.csv"), "--digest-file".into(), out("digest.txt")]);
+    plant_args.extend(["--trace".into(), out("trace.csv"), "--digest-file".into(), out("digest.txt"), "--error-file".into(), out("plant.error")]);
     if let Some(f) = nodes.fmu {
         plant_args.extend(["--fmu".into(), f.display().to_string()]);
     }
     plant_args.extend(nodes.plant_extra.iter().cloned());
     controller_args.extend(common);
-    controller_args.extend(["--metrics".into(), out("metrics.csv")]);
+    controller_args.extend(["--metrics".into(), out("metrics.csv"), "--error-file".into(), out("controller.error")]);
     controller_args.extend(nodes.controller_extra.iter().cloned());
-    let _ = std::fs::remove_file(nodes.out.join("digest.txt"));
+    for stale in ["digest.txt", "plant.error", "controller.error"] {
+        let _ = std::fs::remove_file(nodes.out.join(stale));
+    }
     let children = vec![spawn("plant", &plant_exe, &plant_args)?, spawn("controller", &controller_exe, &controller_args)?];
     let results = supervise(children, nodes.timeout * 3 + Duration::from_secs(2), Duration::from_secs(24 * 3600));
     let mut code = 0u8;
     for r in results {
         let c = r.status.and_then(|s| s.code()).map_or(1, |c| c.clamp(0, 255) as u8);
-        if c != 0 || r.killed {
-            eprintln!("{} node {}", r.name, if r.killed { "had to be killed".to_string() } else { format!("exited with {c}") });
+        if c != 0 || r.killed || r.status.is_none() {
+            eprintln!("{} node {}", r.name, describe(&r));
             code = code.max(c.max(1));
         }
     }

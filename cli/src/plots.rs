@@ -59,24 +59,67 @@ struct Series {
     points: Vec<(f64, f64)>,
 }
 
+/// Largest magnitude drawn: beyond it a span would overflow to infinity.
+const LIMIT: f64 = 1e300;
+/// Most decades on a log axis: a wider one is cut at the top's 1e-40.
+const MAX_DECADES: f64 = 40.0;
+
+/// A drawable axis range for `values`: always finite with lo < hi, whatever the data (none,
+/// NaN, infinities, 1e308, all zero or negative on a log axis). The note says what is not shown.
+fn axis_range(values: impl Iterator<Item = f64>, log: bool) -> (f64, f64, Option<String>) {
+    let finite: Vec<f64> = values.filter(|v| v.is_finite()).map(|v| v.clamp(-LIMIT, LIMIT)).collect();
+    if log {
+        let pos: Vec<f64> = finite.iter().copied().filter(|v| *v > 0.0).collect();
+        if pos.is_empty() {
+            return (1e-3, 1.0, Some("no positive finite value to show on a log scale".into()));
+        }
+        let hi = pos.iter().copied().fold(0.0, f64::max).max(1e-300);
+        let mut lo = pos.iter().copied().fold(f64::INFINITY, f64::min).max(1e-300);
+        let mut note = (pos.len() < finite.len()).then(|| "zero and negative values not shown".to_string());
+        if (hi / lo).log10() > MAX_DECADES {
+            lo = hi / 10f64.powf(MAX_DECADES);
+            note = Some(format!("values below {lo:.0e} not shown"));
+        }
+        return (lo / 2.0, hi * 2.0, note);
+    }
+    if finite.is_empty() {
+        return (-1.0, 1.0, Some("no finite value to show".into()));
+    }
+    let lo = finite.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = finite.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let pad = if hi > lo { (hi - lo) * 0.08 } else { (lo.abs() * 0.1).max(1e-12) };
+    (lo - pad, hi + pad, None)
+}
+
+/// The points of `points` that can be drawn in [x0, x1] x [y0, y1].
+fn drawable(points: &[(f64, f64)], (x0, x1): (f64, f64), (y0, y1): (f64, f64)) -> Vec<(f64, f64)> {
+    points.iter().map(|&(x, y)| (x, y.clamp(-LIMIT, LIMIT))).filter(|(x, y)| (x0..=x1).contains(x) && (y0..=y1).contains(y)).collect()
+}
+
+fn titled(title: &str, notes: &[Option<String>]) -> String {
+    let notes: Vec<&str> = notes.iter().flatten().map(String::as_str).collect();
+    if notes.is_empty() {
+        title.to_string()
+    } else {
+        format!("{title} ({})", notes.join("; "))
+    }
+}
+
 fn line_chart<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, x_desc: &str, y_desc: &str, log_y: bool, series: &[Series]) -> Result<(), String>
 where
     DB::ErrorType: 'static,
 {
-    let xs = series.iter().flat_map(|s| s.points.iter().map(|p| p.0));
-    let ys: Vec<f64> = series.iter().flat_map(|s| s.points.iter().map(|p| p.1)).filter(|v| v.is_finite()).collect();
-    let (x0, x1) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
-    let (x0, x1) = if x0 < x1 { (x0, x1) } else { (0.0, 1.0) };
+    let (x0, x1, x_note) = axis_range(series.iter().flat_map(|s| s.points.iter().map(|p| p.0)), false);
+    let (y0, y1, y_note) = axis_range(series.iter().flat_map(|s| s.points.iter().map(|p| p.1)), log_y);
+    let title = titled(title, &[x_note, y_note]);
     let mut chart = ChartBuilder::on(root);
-    chart.caption(title, ("sans-serif", 22)).margin(12).x_label_area_size(45).y_label_area_size(80);
-    let draw_lines = |series: &[Series]| series.iter().map(|s| (s.label.clone(), s.colour, s.dashed, s.points.clone())).collect::<Vec<_>>();
+    chart.caption(&title, ("sans-serif", 22)).margin(12).x_label_area_size(45).y_label_area_size(80);
+    let draw_lines =
+        |series: &[Series]| series.iter().map(|s| (s.label.clone(), s.colour, s.dashed, drawable(&s.points, (x0, x1), (y0, y1)))).collect::<Vec<_>>();
     if log_y {
-        let pos: Vec<f64> = ys.iter().copied().filter(|v| *v > 0.0).collect();
-        let lo = pos.iter().copied().fold(f64::INFINITY, f64::min).max(1e-15) / 2.0;
-        let hi = pos.iter().copied().fold(0.0, f64::max).max(lo * 10.0) * 2.0;
-        let mut c = chart.build_cartesian_2d(x0..x1, (lo..hi).log_scale()).map_err(err)?;
+        let mut c = chart.build_cartesian_2d(x0..x1, (y0..y1).log_scale()).map_err(err)?;
         // The log charts are per iteration: whole-number ticks.
-        let ticks = ((x1 - x0).round() as usize + 1).min(12);
+        let ticks = (x1 - x0).round().clamp(1.0, 11.0) as usize + 1;
         c.configure_mesh()
             .x_desc(x_desc)
             .y_desc(y_desc)
@@ -85,9 +128,8 @@ where
             .y_label_formatter(&|v| format!("{v:.0e}"))
             .draw()
             .map_err(err)?;
-        for (label, colour, dashed, points) in draw_lines(series) {
+        for (label, colour, dashed, pts) in draw_lines(series) {
             let style = ShapeStyle::from(&colour).stroke_width(2);
-            let pts: Vec<(f64, f64)> = points.into_iter().filter(|p| p.1 > 0.0).collect();
             let marker = pts.clone();
             if dashed {
                 c.draw_series(DashedLineSeries::new(pts, 6, 4, style)).map_err(err)?
@@ -100,11 +142,7 @@ where
         }
         c.configure_series_labels().position(SeriesLabelPosition::UpperRight).background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(err)?;
     } else {
-        let lo = ys.iter().copied().fold(f64::INFINITY, f64::min);
-        let hi = ys.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let pad = ((hi - lo) * 0.08).max(1e-12);
-        let (lo, hi) = if lo <= hi { (lo - pad, hi + pad) } else { (-1.0, 1.0) };
-        let mut c = chart.build_cartesian_2d(x0..x1, lo..hi).map_err(err)?;
+        let mut c = chart.build_cartesian_2d(x0..x1, y0..y1).map_err(err)?;
         c.configure_mesh().x_desc(x_desc).y_desc(y_desc).y_label_formatter(&|v| format!("{v:.1e}")).draw().map_err(err)?;
         for (label, colour, dashed, points) in draw_lines(series) {
             let style = ShapeStyle::from(&colour).stroke_width(2);
@@ -141,24 +179,13 @@ fn path_chart<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, pa
 where
     DB::ErrorType: 'static,
 {
-    let all = paths.iter().flat_map(|p| p.3.iter());
-    let mut lo = [f64::INFINITY; 3];
-    let mut hi = [f64::NEG_INFINITY; 3];
-    for &(x, y, z) in all {
-        for (i, v) in [x, y, z].into_iter().enumerate() {
-            lo[i] = lo[i].min(v);
-            hi[i] = hi[i].max(v);
-        }
-    }
-    for i in 0..3 {
-        // Also catches NaN bounds (no finite point at all).
-        if lo[i].partial_cmp(&hi[i]) != Some(std::cmp::Ordering::Less) {
-            lo[i] = lo[i].min(0.0) - 0.5;
-            hi[i] = hi[i].max(0.0) + 0.5;
-        }
-    }
+    let axis = |i: usize| axis_range(paths.iter().flat_map(|p| p.3.iter().map(move |q| [q.0, q.1, q.2][i])), false);
+    let ((x0, x1, nx), (y0, y1, ny), (z0, z1, nz)) = (axis(0), axis(1), axis(2));
+    let (lo, hi) = ([x0, y0, z0], [x1, y1, z1]);
+    let title = titled(title, &[nx, ny, nz]);
+    let inside = |q: &(f64, f64, f64)| (0..3).all(|i| (lo[i]..=hi[i]).contains(&[q.0, q.1, q.2][i]));
     let mut c =
-        ChartBuilder::on(root).caption(title, ("sans-serif", 22)).margin(12).build_cartesian_3d(lo[0]..hi[0], lo[2]..hi[2], lo[1]..hi[1]).map_err(err)?;
+        ChartBuilder::on(root).caption(&title, ("sans-serif", 22)).margin(12).build_cartesian_3d(lo[0]..hi[0], lo[2]..hi[2], lo[1]..hi[1]).map_err(err)?;
     c.with_projection(|mut p| {
         p.pitch = 0.35;
         p.yaw = 0.7;
@@ -169,7 +196,8 @@ where
     for (label, colour, width, pts) in paths {
         let style = ShapeStyle::from(colour).stroke_width(*width);
         // plotters' 3D axes are (x, vertical, depth): draw (x, z, y) so z is up.
-        c.draw_series(LineSeries::new(thinned(pts, 400).into_iter().map(|(x, y, z)| (x, z, y)), style))
+        let pts: Vec<(f64, f64, f64)> = pts.iter().copied().filter(inside).collect();
+        c.draw_series(LineSeries::new(thinned(&pts, 400).into_iter().map(|(x, y, z)| (x, z, y)), style))
             .map_err(err)?
             .label(label.clone())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
@@ -275,7 +303,31 @@ pub fn compare(a: &Path, b: &Path, out: &Path) -> Result<Vec<PathBuf>, String> {
 
 #[cfg(test)]
 mod tests {
-    use super::thinned;
+    use super::{axis_range, thinned};
+
+    #[test]
+    fn every_axis_range_is_finite_and_bounded() {
+        let cases: Vec<Vec<f64>> = vec![
+            vec![],
+            vec![0.0, 0.0],
+            vec![-1.0, -2.0],
+            vec![f64::NAN, f64::INFINITY, f64::NEG_INFINITY],
+            vec![1e308, -1e308],
+            vec![1e308, 1e-308],
+            vec![5.0],
+            vec![1e-12, 3e-3],
+        ];
+        for values in cases {
+            for log in [false, true] {
+                let (lo, hi, _) = axis_range(values.iter().copied(), log);
+                assert!(lo.is_finite() && hi.is_finite() && lo < hi, "{values:?} log {log}: {lo} {hi}");
+                if log {
+                    assert!(lo > 0.0 && (hi / lo).log10() <= 41.0, "{values:?}: {lo} {hi}");
+                }
+            }
+        }
+        assert!(axis_range([0.0].into_iter(), true).2.is_some(), "a note says why nothing shows");
+    }
 
     #[test]
     fn thinning_keeps_both_ends_and_bounds_the_count() {

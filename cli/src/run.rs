@@ -9,7 +9,7 @@ use quadhil_bridge::supervise::{run_processes, NodePrograms, Nodes};
 use quadhil_controller::learning::TrialMetrics;
 use quadhil_scenario::{Setup, TransportKind};
 use quadhil_sim::trace::{read_metrics, Table, TraceDigest};
-use quadhil_sim::{Learner, Observer, RunError};
+use quadhil_sim::{exit, Learner, Observer, RunError};
 use quadrotor::outputs::{PlantOutputs, COMMAND_COLUMNS};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -106,12 +106,14 @@ pub fn run(args: &RunArgs) -> ExitCode {
     let flag = stop.clone();
     let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
     match execute(args, &setup, &dir, &stop) {
-        Ok(summary) => {
+        Ok((summary, failure)) => {
             if args.json {
                 println!(
                     "{}",
                     serde_json::json!({"event": "done", "run": dir, "verdict": summary.verdict, "final_max_position_error": summary.final_max_position_error, "trace_digest": summary.trace_digest})
                 );
+            } else if summary.iterations.is_empty() {
+                println!("{}: no iteration completed over {} ({}); run directory {}", scenario.name, summary.transport, summary.verdict, dir.display());
             } else {
                 println!(
                     "{}: {} over {}, final max position error {:.3e} m ({}); run directory {}",
@@ -123,9 +125,14 @@ pub fn run(args: &RunArgs) -> ExitCode {
                     dir.display()
                 );
             }
+            if let Some(e) = failure {
+                eprintln!("quadhil: {e}");
+                eprintln!("quadhil: the run {}; what was done is in {}", summary.verdict, dir.display());
+                return ExitCode::from(e.code);
+            }
             if summary.verdict == crate::rundir::Verdict::Interrupted {
                 eprintln!("quadhil: interrupted; what was done is in {}", dir.display());
-                return ExitCode::from(130);
+                return ExitCode::from(exit::INTERRUPTED);
             }
             ExitCode::SUCCESS
         }
@@ -139,7 +146,9 @@ pub fn run(args: &RunArgs) -> ExitCode {
     }
 }
 
-fn execute(args: &RunArgs, setup: &Setup, dir: &Path, stop: &AtomicBool) -> Result<Summary, String> {
+/// Runs the scenario into `dir`; the summary is written whatever happened, and the failure (a
+/// divergence, a node's error) comes back with it.
+fn execute(args: &RunArgs, setup: &Setup, dir: &Path, stop: &AtomicBool) -> Result<(Summary, Option<RunError>), String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     let scenario = &setup.scenario;
     let resolved = dir.join("scenario.toml");
@@ -152,7 +161,9 @@ fn execute(args: &RunArgs, setup: &Setup, dir: &Path, stop: &AtomicBool) -> Resu
         TransportKind::Iceoryx2 | TransportKind::Zenoh => across_processes(args, setup, &resolved, dir, &progress)?,
     };
     progress.finish();
-    let summary = Summary::new(scenario, &outcome.metrics, start.elapsed().as_secs_f64(), outcome.digest, outcome.interrupted);
+    let complete = !outcome.interrupted && outcome.failure.is_none();
+    let digest = complete.then_some(outcome.digest);
+    let summary = Summary::new(scenario, &outcome.metrics, start.elapsed().as_secs_f64(), digest, outcome.interrupted, outcome.failure.as_ref());
     summary.write(dir)?;
     if !outcome.metrics.is_empty() {
         // A plotting failure must not cost the results: say so, and `quadhil plot` can redo them.
@@ -160,13 +171,14 @@ fn execute(args: &RunArgs, setup: &Setup, dir: &Path, stop: &AtomicBool) -> Resu
             eprintln!("quadhil: plots skipped: {e}");
         }
     }
-    Ok(summary)
+    Ok((summary, outcome.failure))
 }
 
 struct Outcome {
     metrics: Vec<TrialMetrics>,
     digest: String,
     interrupted: bool,
+    failure: Option<RunError>,
 }
 
 /// The controller's side of a run in this process: iterations.csv, progress, Ctrl-C.
@@ -279,28 +291,27 @@ fn direct(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool) -> 
     let mut controller = setup.controller();
     let l = &setup.scenario.learning;
     let mut learner = Learner::new(&mut controller, l.iterations, l.epsilon);
-    let result = quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), &mut Both(&mut traces, &mut iters));
-    // An interrupted trial's trace stays on disk as far as it went.
-    traces.finish().map_err(|e| e.message)?;
-    let outcome = result.map_err(|e| e.message)?;
-    Ok(Outcome { metrics: outcome.metrics, digest: traces.digest.hex(), interrupted: outcome.interrupted })
+    let mut outcome = quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), &mut Both(&mut traces, &mut iters));
+    // An interrupted or failed trial's trace stays on disk as far as it went.
+    if let Err(e) = traces.finish() {
+        outcome.failure.get_or_insert(e);
+    }
+    Ok(Outcome { metrics: outcome.metrics, digest: traces.digest.hex(), interrupted: outcome.interrupted, failure: outcome.failure })
 }
 
 /// Mode in-process: the FMU in a plant thread, the controller here, the lockstep over channels.
 fn in_process(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool) -> Result<Outcome, String> {
+    quadhil_bridge::log_sink::install("quadhil");
     let fmu = fmu_path(None)?;
     let opts = NodeOptions { timeout: Duration::from_millis(setup.scenario.transport.timeout_ms), chaos: None, fault: None };
     let mut iters = iterations(dir, progress, stop)?;
     let outcome = quadhil_bridge::in_process::run(setup, &fmu, Some(&dir.join("trace.csv")), &opts, &opts, &mut iters);
     split_trace(setup, dir)?;
-    let controller = outcome.controller.map_err(|e| format!("controller: {e}"))?;
-    let digest = match (controller.interrupted, outcome.plant) {
-        (false, Ok(report)) => report.digest,
-        (false, Err(e)) => return Err(format!("plant: {e}")),
-        // Interrupted: the controller stopped answering, so the plant gave up; no digest.
-        (true, _) => String::new(),
-    };
-    Ok(Outcome { metrics: controller.metrics, digest, interrupted: controller.interrupted })
+    let controller = outcome.controller.outcome;
+    // When the controller was interrupted the plant gave up waiting: that is no failure of its own.
+    let plant_failure = outcome.plant.failure.filter(|_| !controller.interrupted);
+    let failure = first_cause(controller.failure, plant_failure);
+    Ok(Outcome { metrics: controller.metrics, digest: outcome.plant.digest, interrupted: controller.interrupted, failure })
 }
 
 /// Plant node and controller node as two processes; their files become the run directory's.
@@ -327,10 +338,22 @@ fn across_processes(args: &RunArgs, setup: &Setup, resolved: &Path, dir: &Path, 
     }
     split_trace(setup, dir)?;
     let digest = std::fs::read_to_string(dir.join("digest.txt")).unwrap_or_default().trim().to_string();
-    if code != 0 {
-        return Err(format!("the nodes failed (exit {code})"));
+    let said = |node: &str| quadhil_bridge::node::read_error(&dir.join(format!("{node}.error")));
+    let failure = (code != 0).then(|| {
+        first_cause(said("controller"), said("plant"))
+            .unwrap_or_else(|| RunError { code, message: format!("the plant and controller nodes failed (worst exit code {code}; their messages are above)") })
+    });
+    Ok(Outcome { metrics, digest, interrupted: false, failure })
+}
+
+/// Of the two sides' failures, the one that says what happened: a divergence (or a refusal)
+/// over the other side's report of its peer stopping.
+fn first_cause(controller: Option<RunError>, plant: Option<RunError>) -> Option<RunError> {
+    match (controller, plant) {
+        (_, Some(p)) if p.is_divergence() => Some(p),
+        (Some(c), _) => Some(c),
+        (None, p) => p,
     }
-    Ok(Outcome { metrics, digest, interrupted: false })
 }
 
 /// The plant's combined trace.csv into traces/iteration-NNN.csv with the reference added, read

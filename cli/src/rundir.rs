@@ -113,6 +113,10 @@ pub enum Verdict {
     Diverging,
     /// Stopped by Ctrl-C.
     Interrupted,
+    /// The plant's state became non-finite (NaN or infinity): the trial was stopped there.
+    Diverged,
+    /// A node or file failed (the error says which).
+    Failed,
 }
 
 impl std::fmt::Display for Verdict {
@@ -132,21 +136,37 @@ pub struct Summary {
     /// First iteration whose max position error is within epsilon.
     pub iterations_to_epsilon: Option<u32>,
     pub verdict: Verdict,
+    /// Why the run stopped early, for the diverged and failed verdicts.
+    pub error: Option<String>,
     pub best_max_position_error: f64,
     pub final_max_position_error: f64,
     pub wall_time_s: f64,
-    pub trace_digest: String,
+    /// SHA-256 of every sample; only for a run that completed (null otherwise).
+    pub trace_digest: Option<String>,
     pub channels: [&'static str; 6],
 }
 
 impl Summary {
-    pub fn new(scenario: &quadhil_scenario::Scenario, metrics: &[TrialMetrics], wall: f64, digest: String, interrupted: bool) -> Summary {
+    pub fn new(
+        scenario: &quadhil_scenario::Scenario,
+        metrics: &[TrialMetrics],
+        wall: f64,
+        digest: Option<String>,
+        interrupted: bool,
+        failure: Option<&quadhil_sim::RunError>,
+    ) -> Summary {
         let errs: Vec<f64> = metrics.iter().map(TrialMetrics::max_position_error).collect();
         let best = errs.iter().copied().fold(f64::INFINITY, f64::min);
         let last = errs.last().copied().unwrap_or(f64::NAN);
         let epsilon = scenario.learning.epsilon;
         let to_eps = epsilon.and_then(|eps| metrics.iter().find(|m| m.max_position_error() <= eps).map(|m| m.trial));
-        let verdict = if interrupted {
+        let verdict = if let Some(e) = failure {
+            if e.is_divergence() {
+                Verdict::Diverged
+            } else {
+                Verdict::Failed
+            }
+        } else if interrupted {
             Verdict::Interrupted
         } else if to_eps.is_some() {
             Verdict::Converged
@@ -172,6 +192,7 @@ impl Summary {
             epsilon,
             iterations_to_epsilon: to_eps,
             verdict,
+            error: failure.map(|e| e.message.clone()),
             best_max_position_error: best,
             final_max_position_error: last,
             wall_time_s: wall,
@@ -188,7 +209,18 @@ impl Summary {
 
 /// Reads iterations.csv back.
 pub fn read_iterations(dir: &Path) -> Result<Vec<TrialMetrics>, String> {
-    read_metrics(&dir.join("iterations.csv"))
+    let path = dir.join("iterations.csv");
+    if let Ok(t) = Table::read(&path) {
+        warn_truncated(&path, &t);
+    }
+    read_metrics(&path)
+}
+
+/// Says that a file's last row was cut mid-write and left out (what a killed run leaves).
+fn warn_truncated(path: &Path, t: &Table) {
+    if let Some(line) = t.truncated {
+        eprintln!("quadhil: {}:{line}: row cut short (a killed run?), left out", path.display());
+    }
 }
 
 /// One iteration's trace, by column.
@@ -202,6 +234,7 @@ pub struct Trace {
 /// Reads a traces/iteration-NNN.csv back by column name.
 pub fn read_trace(path: &Path) -> Result<Trace, String> {
     let t = Table::read(path)?;
+    warn_truncated(path, &t);
     let col = |n: &str| t.column(n).map_err(|e| format!("{}: {e}", path.display()));
     let three = |names: [&str; 3]| -> Result<Vec<[f64; 3]>, String> {
         let idx = [col(names[0])?, col(names[1])?, col(names[2])?];

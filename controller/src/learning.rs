@@ -75,6 +75,12 @@ impl TrialMetrics {
     }
 }
 
+/// (index, |value|) of the largest magnitude; the first NaN wins (f64::max would skip it), so a
+/// non-finite error is never reported as a small one.
+fn peak(e: &[f64]) -> (usize, f64) {
+    e.iter().enumerate().fold((0, 0.0f64), |(i, m), (j, v)| if m.is_nan() { (i, m) } else if v.is_nan() || v.abs() > m { (j, v.abs()) } else { (i, m) })
+}
+
 pub struct LearningController {
     pub inner: InnerLoopConfig,
     pub learning: LearningConfig,
@@ -214,7 +220,7 @@ impl LearningController {
     }
 
     fn metrics(&self) -> TrialMetrics {
-        let peak = |c: usize| self.errors[c].iter().enumerate().fold((0, 0.0f64), |(i, m), (j, v)| if v.abs() > m { (j, v.abs()) } else { (i, m) });
+        let peak = |c: usize| peak(&self.errors[c]);
         let max_abs = std::array::from_fn(|c| peak(c).1);
         let max_at = std::array::from_fn(|c| self.time(peak(c).0));
         let rms = std::array::from_fn(|c| {

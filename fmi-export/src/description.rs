@@ -200,6 +200,9 @@ fn write_variable<M: Model>(x: &mut String, model: &M, var: &Variable<M::Key>) {
     if let Some(unit) = var.unit.and_then(|u| M::units().iter().find(|x| x.name == u)) {
         let _ = write!(attrs, r#" declaredType="{}""#, escape(unit.quantity));
     }
+    if let Some((min, max)) = var.range {
+        let _ = write!(attrs, r#" min="{}" max="{}""#, number(min), number(max));
+    }
     if let Some(start) = start_value(model, var) {
         let _ = write!(attrs, r#" start="{start}""#);
     }

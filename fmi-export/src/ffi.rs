@@ -10,7 +10,7 @@
 
 use crate::description;
 use crate::instance::{FmiValue, Instance, Interface, Mode, Snapshot};
-use crate::model::Model;
+use crate::model::{Model, Refusal};
 use crate::types::*;
 use crate::variable::ValueType;
 use std::ffi::{c_char, CStr};
@@ -48,6 +48,25 @@ fn guard<M: Model>(instance: Fmi3Instance, function: &str, f: impl FnOnce(&mut I
             inst.log_error(function, &message);
             Fmi3Status::Error
         }
+    }
+}
+
+/// As [`guard`], for a call that may also be discarded (fmi3Discard: the instance is unchanged).
+fn guard_refusal<M: Model>(instance: Fmi3Instance, function: &str, f: impl FnOnce(&mut Instance<M>) -> Result<(), Refusal>) -> Fmi3Status {
+    let mut discarded = None;
+    let status = guard::<M>(instance, function, |inst| match f(inst) {
+        Ok(()) => Ok(()),
+        Err(Refusal::Error(message)) => Err(message),
+        Err(Refusal::Discard(message)) => {
+            inst.log_discard(function, &message);
+            discarded = Some(());
+            Ok(())
+        }
+    });
+    if discarded.is_some() {
+        Fmi3Status::Discard
+    } else {
+        status
     }
 }
 
@@ -684,7 +703,7 @@ pub trait Exports: Model {
         early_return: *mut Fmi3Boolean,
         last_successful_time: *mut f64,
     ) -> Fmi3Status {
-        guard::<Self>(instance, "fmi3DoStep", |inst| {
+        guard_refusal::<Self>(instance, "fmi3DoStep", |inst| {
             // SAFETY: the host's out-parameters (contract).
             let event = unsafe { out(event_handling_needed, "eventHandlingNeeded") }?;
             // SAFETY: the host's argument, valid as the FMI contract says (see the module doc).

@@ -3,7 +3,7 @@
 //! leaves the instance unchanged.
 
 use crate::description;
-use crate::model::Model;
+use crate::model::{Model, Refusal};
 use crate::types::{Fmi3InstanceEnvironment, Fmi3LogMessageCallback, Fmi3Status};
 use crate::variable::{Causality, ValueType, Variable};
 use std::ffi::CString;
@@ -61,23 +61,28 @@ impl Mode {
 pub const LOG_CATEGORIES: &[(&str, &str)] = &[
     ("logEvents", "Mode changes: initialization, steps of Model Exchange event handling, reset, terminate"),
     ("logStatusWarning", "Calls that succeeded with a warning"),
+    ("logStatusDiscard", "Steps discarded for a numerical reason (the state is as before the call; on by default)"),
     ("logStatusError", "Calls that failed, with the reason (on by default)"),
 ];
+
+const EVENTS: usize = 0;
+const DISCARD: usize = 2;
+const ERROR: usize = 3;
 
 struct Logger {
     callback: Fmi3LogMessageCallback,
     env: Fmi3InstanceEnvironment,
     logging_on: bool,
     /// Per category of LOG_CATEGORIES: enabled?
-    enabled: [bool; 3],
+    enabled: [bool; 4],
 }
 
 impl Logger {
     fn send(&self, instance_name: &str, status: Fmi3Status, category: usize, message: &str) {
         let Some(cb) = self.callback else { return };
-        let is_error = matches!(status, Fmi3Status::Error | Fmi3Status::Fatal);
-        // Errors are always reported (unless that category was switched off explicitly);
-        // everything else only with debug logging on.
+        let is_error = matches!(status, Fmi3Status::Discard | Fmi3Status::Error | Fmi3Status::Fatal);
+        // Errors and discards are always reported (unless that category was switched off
+        // explicitly); everything else only with debug logging on.
         if !(self.enabled[category] && (self.logging_on || is_error)) {
             return;
         }
@@ -117,6 +122,11 @@ pub trait FmiValue: Copy + 'static {
     fn from_time(_t: f64) -> Option<Self> {
         None
     }
+
+    /// The declared range of `var`, checked on every set (Float64 only).
+    fn check_range<K: Copy + PartialEq>(_var: &Variable<K>, _values: &[Self]) -> Result<(), String> {
+        Ok(())
+    }
 }
 
 impl FmiValue for f64 {
@@ -132,6 +142,10 @@ impl FmiValue for f64 {
 
     fn from_time(t: f64) -> Option<f64> {
         Some(t)
+    }
+
+    fn check_range<K: Copy + PartialEq>(var: &Variable<K>, values: &[f64]) -> Result<(), String> {
+        var.check_range(values)
     }
 }
 
@@ -179,27 +193,31 @@ impl<M: Model> Instance<M> {
             time: 0.0,
             stop_time: None,
             model: M::default(),
-            logger: Logger { callback, env, logging_on, enabled: [true; 3] },
+            logger: Logger { callback, env, logging_on, enabled: [true; 4] },
         }
     }
 
     pub fn log_error(&self, function: &str, message: &str) {
-        self.logger.send(&self.name, Fmi3Status::Error, 2, &format!("{function}: {message}"));
+        self.logger.send(&self.name, Fmi3Status::Error, ERROR, &format!("{function}: {message}"));
+    }
+
+    pub fn log_discard(&self, function: &str, message: &str) {
+        self.logger.send(&self.name, Fmi3Status::Discard, DISCARD, &format!("{function}: {message}"));
     }
 
     pub fn log_event(&self, message: &str) {
-        self.logger.send(&self.name, Fmi3Status::Ok, 0, message);
+        self.logger.send(&self.name, Fmi3Status::Ok, EVENTS, message);
     }
 
     pub fn set_debug_logging(&mut self, on: bool, categories: &[String]) -> Result<(), String> {
-        let mut enabled = [categories.is_empty(); 3];
+        let mut enabled = [categories.is_empty(); 4];
         for c in categories {
             let i = LOG_CATEGORIES.iter().position(|(n, _)| n == c).ok_or_else(|| format!("unknown log category {c:?}; known: {}", category_names()))?;
             enabled[i] = true;
         }
         if !on && categories.is_empty() {
-            // Debug logging off: errors still reach the host.
-            enabled = [false, false, true];
+            // Debug logging off: discards and errors still reach the host.
+            enabled = [false, false, true, true];
         }
         self.logger.logging_on = on;
         self.logger.enabled = enabled;
@@ -333,7 +351,10 @@ impl<M: Model> Instance<M> {
         let mut offset = 0;
         for var in Self::resolve(vrs, T::VALUE_TYPE, values.len())? {
             self.require_settable(var)?;
-            T::set(&mut model, var, &values[offset..offset + var.len])?;
+            let these = &values[offset..offset + var.len];
+            // The model's own checks first (their messages say why), then the declared range.
+            T::set(&mut model, var, these)?;
+            T::check_range(var, these)?;
             offset += var.len;
         }
         self.commit(model)
@@ -367,7 +388,15 @@ impl<M: Model> Instance<M> {
 
     // ----- Co-Simulation -----
 
-    pub fn do_step(&mut self, current: f64, step: f64) -> Result<f64, String> {
+    pub fn do_step(&mut self, current: f64, step: f64) -> Result<f64, Refusal> {
+        let end = self.check_step(current, step)?;
+        self.model.do_step(step)?;
+        self.time = end;
+        Ok(end)
+    }
+
+    /// Everything fmi3DoStep checks before the model steps; the step's end time.
+    fn check_step(&self, current: f64, step: f64) -> Result<f64, String> {
         self.require_interface(Interface::CoSimulation)?;
         self.require(&[Mode::Step])?;
         if !(current.is_finite() && step.is_finite() && step > 0.0) {
@@ -389,8 +418,6 @@ impl<M: Model> Instance<M> {
                 return Err(format!("a step to t = {end} passes stopTime = {stop}"));
             }
         }
-        self.model.do_step(step)?;
-        self.time = end;
         Ok(end)
     }
 

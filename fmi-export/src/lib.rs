@@ -19,7 +19,7 @@ pub mod package;
 pub mod types;
 pub mod variable;
 
-pub use model::{Capabilities, DefaultExperiment, Model, ModelInfo};
+pub use model::{Capabilities, DefaultExperiment, Model, ModelInfo, Refusal};
 pub use variable::{Causality, Initial, Unit, ValueType, Variability, Variable};
 
 /// Exports the 75 FMI 3.0 C functions for one model type: `fmi_export::export_fmi3!(MyModel);`

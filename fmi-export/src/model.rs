@@ -3,6 +3,28 @@
 
 use crate::variable::{Unit, Variable};
 
+/// Why a step was not taken: fmi3Discard (the model is unchanged, a numerical problem the
+/// importer may handle) or fmi3Error.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Refusal {
+    Discard(String),
+    Error(String),
+}
+
+impl From<String> for Refusal {
+    fn from(message: String) -> Refusal {
+        Refusal::Error(message)
+    }
+}
+
+impl Refusal {
+    pub fn message(&self) -> &str {
+        match self {
+            Refusal::Discard(m) | Refusal::Error(m) => m,
+        }
+    }
+}
+
 /// Static facts of a model for modelDescription.xml.
 #[derive(Clone, Copy, Debug)]
 pub struct ModelInfo {
@@ -63,8 +85,10 @@ pub trait Model: Clone + Default + 'static {
 
     /// Applies parameters and initial values to the state (called while initializing).
     fn initialize(&mut self) -> Result<(), String>;
-    /// Co-Simulation: advance by `duration` seconds with the inputs held.
-    fn do_step(&mut self, duration: f64) -> Result<(), String>;
+    /// Co-Simulation: advance by `duration` seconds with the inputs held. `Refusal::Discard`
+    /// (fmi3Discard) for a numerical failure that leaves the model as it was, e.g. a state that
+    /// would become non-finite.
+    fn do_step(&mut self, duration: f64) -> Result<(), Refusal>;
 
     fn continuous_states(&self, out: &mut [f64]) -> Result<(), String>;
     fn set_continuous_states(&mut self, x: &[f64]) -> Result<(), String>;

@@ -109,9 +109,31 @@ pub struct Variable<K: 'static> {
     /// For a continuous state's derivative: the key of the state it is the derivative of. The
     /// table order of the derivatives is the order of the continuous state vector.
     pub derivative_of: Option<K>,
+    /// Inclusive [min, max] of every element (Float64): declared in modelDescription.xml and
+    /// enforced on every set by the layer ([`Variable::check_range`]).
+    pub range: Option<(f64, f64)>,
 }
 
 impl<K: Copy + PartialEq> Variable<K> {
+    /// The same variable with a declared and enforced range.
+    pub const fn ranged(mut self, min: f64, max: f64) -> Variable<K> {
+        self.range = Some((min, max));
+        self
+    }
+
+    /// Refuses values outside the declared range (NaN included), naming the variable and range.
+    pub fn check_range(&self, values: &[f64]) -> Result<(), String> {
+        let Some((min, max)) = self.range else { return Ok(()) };
+        match values.iter().enumerate().find(|(_, v)| !(**v >= min && **v <= max)) {
+            None => Ok(()),
+            Some((i, v)) => {
+                let at = if self.len > 1 { format!("[{i}]") } else { String::new() };
+                let unit = self.unit.map_or(String::new(), |u| format!(" {u}"));
+                Err(format!("{}{at} = {v} is outside its range [{min:?}, {max:?}]{unit}", self.name))
+            }
+        }
+    }
+
     pub fn is_array(&self) -> bool {
         self.len > 1
     }

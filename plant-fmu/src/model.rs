@@ -3,12 +3,15 @@
 
 use crate::dynamics::{self, Inputs, Params, State, STATE_LEN};
 use crate::variables::{whole, Key, Var, Variable, UNITS, VARIABLES};
-use fmi_export::{Capabilities, DefaultExperiment, Model, ModelInfo, Unit};
+use fmi_export::{Capabilities, DefaultExperiment, Model, ModelInfo, Refusal, Unit};
 
-/// Longest internal step we accept: beyond it RK4 on this vehicle is not meaningful.
-const MAX_INTERNAL_STEP: f64 = 0.1;
-/// The fixed RK4 step unless the internal_step parameter says otherwise [s].
+/// The fixed RK4 step unless the internal_step parameter says otherwise [s] (its declared range
+/// is [1e-6, 0.1] s: beyond 0.1 s RK4 on this vehicle is not meaningful, below 1e-6 s a step costs
+/// a million of them per simulated second).
 pub const DEFAULT_INTERNAL_STEP: f64 = 1e-3;
+/// Most internal RK4 steps one fmi3DoStep may take (about a second of work here): a longer
+/// communication step is refused with this limit named, instead of running for minutes.
+pub const MAX_INTERNAL_STEPS_PER_DO_STEP: u64 = 1_000_000;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Quadrotor {
@@ -109,6 +112,38 @@ impl Quadrotor {
 }
 
 impl Quadrotor {
+    /// Everything a valid model satisfies: parameters finite, positive where they must be and
+    /// within their declared ranges; a motor lag RK4 can integrate at the internal step; a start
+    /// attitude off eq 7's singularity; finite inputs, start state and state.
+    pub fn check(&self) -> Result<(), String> {
+        self.params.check()?;
+        for var in VARIABLES.iter().filter(|v| v.range.is_some() && v.causality == fmi_export::Causality::Parameter) {
+            let mut buf = [0.0; 4];
+            let values = buf.get_mut(..var.len).ok_or_else(|| format!("{} has {} elements", var.name, var.len))?;
+            self.get_float64(var, values)?;
+            var.check_range(values)?;
+        }
+        let (tau, h) = (self.params.motor_time_constant, self.internal_step);
+        if tau > 0.0 && tau < 0.5 * h {
+            return Err(format!(
+                "motor_time_constant = {tau} s is below half the internal_step = {h} s, where RK4 is unstable: use 0 (no lag) or a shorter internal_step"
+            ));
+        }
+        let theta = self.initial.attitude[1];
+        if !(theta.abs() < std::f64::consts::FRAC_PI_2) {
+            return Err(format!("initial_attitude theta = {theta} must satisfy |theta| < pi/2 (eq 7 is singular there)"));
+        }
+        let finite = |what: &str, v: &[f64]| match v.iter().find(|x| !x.is_finite()) {
+            Some(x) => Err(format!("{what} holds {x}, which is not finite")),
+            None => Ok(()),
+        };
+        finite("rotor_speed_command", &self.inputs.rotor_speed_command)?;
+        finite("wind_force", &self.inputs.wind_force)?;
+        finite("the start state", &self.initial.to_array())?;
+        finite("the state", &self.state.to_array())?;
+        Ok(())
+    }
+
     /// Sets a parameter by its FMU name with the FMU's own checks (what fmi3SetFloat64 does
     /// before initialization); unknown names, wrong sizes and out-of-range values are refused.
     pub fn set_parameter(&mut self, name: &str, values: &[f64]) -> Result<(), String> {
@@ -252,22 +287,10 @@ impl Model for Quadrotor {
             Var::MaxRotorSpeed => p.max_rotor_speed = scalar(values)?,
             Var::Gravity => p.gravity = scalar(values)?,
             Var::MotorTimeConstant => p.motor_time_constant = scalar(values)?,
-            Var::InternalStep => {
-                let h = scalar(values)?;
-                if !(h > 0.0 && h <= MAX_INTERNAL_STEP) {
-                    return Err(format!("internal_step must be in (0, {MAX_INTERNAL_STEP}] s, got {h}"));
-                }
-                next.internal_step = h;
-            }
+            Var::InternalStep => next.internal_step = scalar(values)?,
             Var::InitialPosition => next.initial.position = array(values)?,
             Var::InitialVelocity => next.initial.velocity = array(values)?,
-            Var::InitialAttitude => {
-                let a: [f64; 3] = array(values)?;
-                if a[1].abs() >= std::f64::consts::FRAC_PI_2 {
-                    return Err(format!("initial_attitude theta = {} must satisfy |theta| < pi/2 (eq 7 is singular there)", a[1]));
-                }
-                next.initial.attitude = a;
-            }
+            Var::InitialAttitude => next.initial.attitude = array(values)?,
             Var::InitialBodyRates => next.initial.body_rates = array(values)?,
             Var::InitialRotorSpeed => {
                 let w: [f64; 4] = array(values)?;
@@ -278,7 +301,7 @@ impl Model for Quadrotor {
             }
             _ => return Err(format!("{} cannot be set", var.name)),
         }
-        next.params.check()?;
+        next.check()?;
         *self = next;
         Ok(())
     }
@@ -298,7 +321,7 @@ impl Model for Quadrotor {
     }
 
     fn initialize(&mut self) -> Result<(), String> {
-        self.params.check()?;
+        self.check()?;
         let mut s = self.initial;
         if self.params.motor_time_constant <= 0.0 {
             s.rotor_speed = self.clipped_command().0;
@@ -311,10 +334,17 @@ impl Model for Quadrotor {
         Ok(())
     }
 
-    fn do_step(&mut self, duration: f64) -> Result<(), String> {
+    fn do_step(&mut self, duration: f64) -> Result<(), Refusal> {
+        let (full, _) = dynamics::substeps(duration, self.internal_step);
+        if full > MAX_INTERNAL_STEPS_PER_DO_STEP {
+            return Err(Refusal::Error(format!(
+                "a communication step of {duration} s needs {full} internal steps of {} s; one fmi3DoStep takes at most {MAX_INTERNAL_STEPS_PER_DO_STEP}: use shorter communication steps",
+                self.internal_step
+            )));
+        }
         let next = dynamics::advance(&self.params, &self.state, &self.inputs, duration, self.internal_step);
-        if !next.is_finite() {
-            return Err("the state became non-finite during the step; the step was not taken".into());
+        if let Some(why) = crate::outputs::divergence(&format!("a step of {duration} s"), &next) {
+            return Err(Refusal::Discard(why));
         }
         self.state = next;
         Ok(())
@@ -357,10 +387,9 @@ impl Model for Quadrotor {
         }
         let values: Vec<f64> = bytes.chunks_exact(8).map(|c| f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]])).collect();
         let model = Quadrotor::from_values(&values).ok_or("model state has the wrong length")?;
-        model.params.check()?;
-        if !model.state.is_finite() || !model.initial.is_finite() {
-            return Err("model state holds non-finite values".into());
-        }
+        // Exactly the checks a set would make: a crafted state cannot smuggle in what
+        // fmi3SetFloat64 refuses.
+        model.check().map_err(|e| format!("serialized state refused: {e}"))?;
         Ok(model)
     }
 }

@@ -84,7 +84,7 @@ const fn v(
     unit: Option<&'static str>,
     description: &'static str,
 ) -> Variable {
-    Variable { key: whole(var), vr, name, value_type: ValueType::Float64, len, causality, variability, initial, unit, description, derivative_of: None }
+    Variable { key: whole(var), vr, name, value_type: ValueType::Float64, len, causality, variability, initial, unit, description, derivative_of: None, range: None }
 }
 
 const fn input(var: Var, element: usize, vr: u32, name: &'static str, unit: &'static str, description: &'static str) -> Variable {
@@ -143,6 +143,7 @@ pub const VARIABLES: &[Variable] = &[
         unit: None,
         description: "True while any rotor is at a limit: its command at or beyond 0 or max_rotor_speed (clipped)",
         derivative_of: None,
+        range: None,
     },
     derivative(Var::Acceleration, 16, "acceleration", 3, "m/s2", Var::Velocity, "World-frame acceleration (eq 5)"),
     derivative(Var::AttitudeRate, 17, "attitude_rate", 3, "rad/s", Var::Attitude, "Euler angle rates (eq 7)"),
@@ -151,24 +152,24 @@ pub const VARIABLES: &[Variable] = &[
         "Rotor speed rates of the first-order motor lag (zero when motor_time_constant = 0)"),
     v(Var::HoverRotorSpeed, 20, "hover_rotor_speed", 1, C::CalculatedParameter, V::Fixed, Some(I::Calculated), Some("rad/s"),
         "Rotor speed that carries the weight: sqrt(m g / (4 b))"),
-    parameter(Var::Mass, 30, "mass", 1, "kg", "Total mass m (Table 1)"),
-    parameter(Var::ArmLength, 31, "arm_length", 1, "m", "Distance l from motor shaft to centre (Table 1)"),
-    parameter(Var::Inertia, 32, "inertia", 3, "kg.m2", "Airframe inertia I_x, I_y, I_z (Table 1)"),
-    parameter(Var::ThrustCoefficient, 33, "thrust_coefficient", 1, "N.s2/rad2", "Rotor lift coefficient b, f_i = b w_i^2"),
-    parameter(Var::DragTorqueCoefficient, 34, "drag_torque_coefficient", 1, "N.m.s2/rad2", "Rotor drag torque coefficient d"),
-    parameter(Var::RotorInertia, 35, "rotor_inertia", 1, "kg.m2", "Rotor inertia J_r (gyroscopic terms of eq 6)"),
-    parameter(Var::TranslationalDrag, 36, "translational_drag", 3, "N.s/m", "Translational drag K_dtx, K_dty, K_dtz"),
-    parameter(Var::RotationalDrag, 37, "rotational_drag", 3, "N.m.s/rad", "Rotational drag K_dmx, K_dmy, K_dmz"),
-    parameter(Var::MaxRotorSpeed, 38, "max_rotor_speed", 1, "rad/s", "Rotor saturation omega_max (Table 1)"),
-    parameter(Var::Gravity, 39, "gravity", 1, "m/s2", "Gravitational acceleration g, acting along -z"),
+    parameter(Var::Mass, 30, "mass", 1, "kg", "Total mass m (Table 1)").ranged(0.01, 1000.0),
+    parameter(Var::ArmLength, 31, "arm_length", 1, "m", "Distance l from motor shaft to centre (Table 1)").ranged(0.01, 10.0),
+    parameter(Var::Inertia, 32, "inertia", 3, "kg.m2", "Airframe inertia I_x, I_y, I_z (Table 1)").ranged(1e-06, 100.0),
+    parameter(Var::ThrustCoefficient, 33, "thrust_coefficient", 1, "N.s2/rad2", "Rotor lift coefficient b, f_i = b w_i^2").ranged(1e-09, 1.0),
+    parameter(Var::DragTorqueCoefficient, 34, "drag_torque_coefficient", 1, "N.m.s2/rad2", "Rotor drag torque coefficient d").ranged(0.0, 1.0),
+    parameter(Var::RotorInertia, 35, "rotor_inertia", 1, "kg.m2", "Rotor inertia J_r (gyroscopic terms of eq 6)").ranged(0.0, 1.0),
+    parameter(Var::TranslationalDrag, 36, "translational_drag", 3, "N.s/m", "Translational drag K_dtx, K_dty, K_dtz").ranged(0.0, 1000.0),
+    parameter(Var::RotationalDrag, 37, "rotational_drag", 3, "N.m.s/rad", "Rotational drag K_dmx, K_dmy, K_dmz").ranged(0.0, 100.0),
+    parameter(Var::MaxRotorSpeed, 38, "max_rotor_speed", 1, "rad/s", "Rotor saturation omega_max (Table 1)").ranged(1.0, 100000.0),
+    parameter(Var::Gravity, 39, "gravity", 1, "m/s2", "Gravitational acceleration g, acting along -z").ranged(0.0, 100.0),
     parameter(Var::MotorTimeConstant, 40, "motor_time_constant", 1, "s",
-        "First-order motor lag time constant; 0 = rotors follow the clipped command at once (the paper)"),
-    parameter(Var::InternalStep, 41, "internal_step", 1, "s", "Fixed RK4 step; a communication step runs as many of them as fit"),
+        "First-order motor lag time constant; 0 = rotors follow the clipped command at once (the paper)").ranged(0.0, 10.0),
+    parameter(Var::InternalStep, 41, "internal_step", 1, "s", "Fixed RK4 step; a communication step runs as many of them as fit").ranged(1e-06, 0.1),
     parameter(Var::InitialPosition, 42, "initial_position", 3, "m", "Position at the start time"),
     parameter(Var::InitialVelocity, 43, "initial_velocity", 3, "m/s", "World-frame velocity at the start time"),
     parameter(Var::InitialAttitude, 44, "initial_attitude", 3, "rad", "Euler angles at the start time (|theta| < pi/2)"),
     parameter(Var::InitialBodyRates, 45, "initial_body_rates", 3, "rad/s", "Body rates at the start time"),
-    parameter(Var::InitialRotorSpeed, 46, "initial_rotor_speed", 4, "rad/s", "Rotor speeds at the start time (used with the motor lag)"),
+    parameter(Var::InitialRotorSpeed, 46, "initial_rotor_speed", 4, "rad/s", "Rotor speeds at the start time (used with the motor lag)").ranged(0.0, 100000.0),
 ];
 
 pub fn by_vr(vr: u32) -> Option<&'static Variable> {

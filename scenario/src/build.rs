@@ -3,7 +3,7 @@
 use crate::spec::*;
 use crate::Overrides;
 use quadhil_controller::inner_loop::InnerLoopConfig;
-use quadhil_controller::learning::{LearningConfig, LearningController};
+use quadhil_controller::learning::{LearningConfig, LearningController, Scheme};
 use quadhil_controller::trajectory::{Path, Trajectory};
 use quadhil_sim::{DirectPlant, Timing};
 use quadrotor::model::Quadrotor;
@@ -126,6 +126,14 @@ impl ScenarioError {
 
 type Check = Result<(), (String, String)>;
 
+/// Most steps of one trial: 1e7 (2.8 h at 1 ms). Each step keeps 96 bytes of learning records,
+/// so a trial at the cap holds about 1 GB.
+pub const MAX_STEPS_PER_TRIAL: u64 = 10_000_000;
+/// Most internal RK4 steps of one trial (the plant's work): about two minutes here.
+pub const MAX_INTERNAL_STEPS_PER_TRIAL: f64 = 1e9;
+/// Largest scenario file read: bigger ones are refused before reading.
+pub const MAX_FILE_BYTES: u64 = 1 << 20;
+
 fn fail(field: &str, message: impl Into<String>) -> Check {
     Err((field.to_string(), message.into()))
 }
@@ -154,17 +162,7 @@ impl Scenario {
         self.validate_trajectory()?;
         finite("heading.psi", &[self.heading.psi])?;
         finite("heading.psi_rate", &[self.heading.psi_rate])?;
-        let t = &self.timing;
-        positive("timing.duration", t.duration)?;
-        positive("timing.step", t.step)?;
-        let ns = t.step * 1e9;
-        if (ns - ns.round()).abs() > 1e-6 || ns.round() < 1.0 {
-            return fail("timing.step", format!("{} s is not a whole number of nanoseconds", t.step));
-        }
-        let ratio = t.duration / t.step;
-        if (ratio - ratio.round()).abs() > 1e-9 * ratio.max(1.0) {
-            return fail("timing.step", format!("{} s does not divide timing.duration = {} s", t.step, t.duration));
-        }
+        self.validate_timing()?;
         match &self.disturbance {
             Disturbance::Constant { force } => finite("disturbance.force", force)?,
             Disturbance::Gust { mean, intensity, bandwidth, .. } => {
@@ -175,7 +173,7 @@ impl Scenario {
                 }
                 positive("disturbance.bandwidth", *bandwidth)?;
             }
-            Disturbance::None | Disturbance::PaperWind => {}
+            Disturbance::None {} | Disturbance::PaperWind {} => {}
         }
         self.validate_controller()?;
         if self.learning.iterations == 0 {
@@ -189,6 +187,36 @@ impl Scenario {
         }
         if self.output.decimation == 0 {
             return fail("output.decimation", "must be at least 1");
+        }
+        Ok(())
+    }
+
+    /// Time is integer nanoseconds: the step must be a whole number of them, the duration a
+    /// whole number of steps, and a trial between 1 and MAX_STEPS_PER_TRIAL steps.
+    fn validate_timing(&self) -> Check {
+        let t = &self.timing;
+        positive("timing.duration", t.duration)?;
+        positive("timing.step", t.step)?;
+        let ns = t.step * 1e9;
+        if (ns - ns.round()).abs() > 1e-6 || ns.round() < 1.0 {
+            return fail("timing.step", format!("{} s is not a whole number of nanoseconds", t.step));
+        }
+        let steps = (t.duration / t.step).round();
+        if steps < 1.0 {
+            return fail("timing.duration", format!("{} s is shorter than one step of {} s: a trial needs at least one step", t.duration, t.step));
+        }
+        if steps > MAX_STEPS_PER_TRIAL as f64 {
+            return fail(
+                "timing.duration",
+                format!("{} s at steps of {} s is {steps:e} steps; a trial has at most {MAX_STEPS_PER_TRIAL} (its records take 96 bytes a step)", t.duration, t.step),
+            );
+        }
+        // Exact in integers: 1000000.0004 s is not a whole number of 1 ms steps.
+        let step_ns = ns.round() as u128;
+        let duration_ns = t.duration * 1e9;
+        let exact = (duration_ns - duration_ns.round()).abs() <= 1e-3 && duration_ns.round() as u128 == steps as u128 * step_ns;
+        if !exact {
+            return fail("timing.step", format!("{} s does not divide timing.duration = {} s", t.step, t.duration));
         }
         Ok(())
     }
@@ -216,7 +244,37 @@ impl Scenario {
     fn plant_model(&self) -> Result<Quadrotor, (String, String)> {
         let mut model = Quadrotor::default();
         for (name, value) in &self.plant.0 {
-            model.set_parameter(name, &value.values()).map_err(|e| (format!("plant.{name}"), e))?;
+            let field = format!("plant.{name}");
+            if name.starts_with("initial_") {
+                return Err((field, "each trial starts where the controller puts it (the reference at t = 0, eq 20): this would be ignored".into()));
+            }
+            model.set_parameter(name, &value.values()).map_err(|e| (field, e))?;
+        }
+        // The vehicle must be able to hold itself up, or nothing the controller does can work.
+        let p = &model.params;
+        let hover = p.hover_rotor_speed();
+        if !(hover < p.max_rotor_speed) {
+            let field = ["max_rotor_speed", "mass", "thrust_coefficient", "gravity"]
+                .into_iter()
+                .find(|k| self.plant.0.contains_key(*k))
+                .map_or_else(|| "plant".to_string(), |k| format!("plant.{k}"));
+            return Err((
+                field,
+                format!(
+                    "the vehicle cannot hover: it needs {hover:.1} rad/s per rotor (mass {} kg, g {} m/s2, thrust_coefficient {}) but max_rotor_speed is {}",
+                    p.mass, p.gravity, p.thrust_coefficient, p.max_rotor_speed
+                ),
+            ));
+        }
+        let h = model.internal_step;
+        let per_step = (self.timing.step / h).ceil();
+        let field = if self.plant.0.contains_key("internal_step") { "plant.internal_step" } else { "timing.step" };
+        if per_step > quadrotor::model::MAX_INTERNAL_STEPS_PER_DO_STEP as f64 {
+            return Err((field.into(), format!("a step of {} s is {per_step:e} internal steps of {h} s; the FMU takes at most {} per step", self.timing.step, quadrotor::model::MAX_INTERNAL_STEPS_PER_DO_STEP)));
+        }
+        let per_trial = per_step * (self.timing.duration / self.timing.step).round();
+        if per_trial > MAX_INTERNAL_STEPS_PER_TRIAL {
+            return Err((field.into(), format!("a trial is {per_trial:e} internal steps of {h} s; at most {MAX_INTERNAL_STEPS_PER_TRIAL:e} (use a longer internal_step or a shorter trial)")));
         }
         Ok(model)
     }
@@ -261,8 +319,23 @@ impl Scenario {
                 return fail("controller.q_filter_hz", "must be >= 0 (0 switches the filter off)");
             }
         }
+        // Settings the scheme never reads would be ignored: refuse them instead.
+        let learns = [("base_rate", c.base_rate.is_some()), ("q_filter_hz", c.q_filter_hz.is_some()), ("shift", c.shift.is_some())];
+        let fuzzy = [("fuzzy_rate", c.fuzzy_rate.is_some()), ("defuzzification", c.defuzzification.is_some()), ("fuzzy_sets", c.fuzzy_sets.is_some())];
+        let unused: Vec<&str> = match c.scheme {
+            Scheme::Backstepping => learns.iter().chain(&fuzzy).filter(|(_, set)| *set).map(|(k, _)| *k).collect(),
+            Scheme::PidIlc => fuzzy.iter().filter(|(_, set)| *set).map(|(k, _)| *k).collect(),
+            Scheme::FuzzyPidIlc => vec![],
+        };
+        if let Some(k) = unused.first() {
+            return fail(&format!("controller.{k}"), format!("has no effect with scheme = \"{}\"", serde_name(&c.scheme)));
+        }
         Ok(())
     }
+}
+
+fn serde_name<T: serde::Serialize>(v: &T) -> String {
+    toml::Value::try_from(v).ok().and_then(|t| t.as_str().map(str::to_string)).unwrap_or_default()
 }
 
 /// A checked scenario and the runtime pieces it configures, built once.
@@ -281,9 +354,25 @@ pub struct Setup {
 
 impl Setup {
     /// Reads, parses and checks a scenario file with `overrides` applied.
+    /// Only regular files of at most MAX_FILE_BYTES are read: a FIFO or a device is refused
+    /// before it can block or exhaust memory.
     pub fn load(path: &FilePath, overrides: &Overrides) -> Result<Setup, ScenarioError> {
+        use std::io::Read;
         let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError::Io { file: origin.clone(), message: e.to_string() })?;
+        let io = |message: String| ScenarioError::Io { file: origin.clone(), message };
+        let meta = std::fs::metadata(path).map_err(|e| io(e.to_string()))?;
+        if !meta.is_file() {
+            return Err(io("not a regular file (a scenario is a TOML file)".into()));
+        }
+        if meta.len() > MAX_FILE_BYTES {
+            return Err(io(format!("{} bytes; a scenario file is at most {MAX_FILE_BYTES}", meta.len())));
+        }
+        let mut text = String::new();
+        let file = std::fs::File::open(path).map_err(|e| io(e.to_string()))?;
+        file.take(MAX_FILE_BYTES + 1).read_to_string(&mut text).map_err(|e| io(e.to_string()))?;
+        if text.len() as u64 > MAX_FILE_BYTES {
+            return Err(io(format!("grew past {MAX_FILE_BYTES} bytes while being read")));
+        }
         Setup::parse(&text, &origin, overrides)
     }
 

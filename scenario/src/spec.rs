@@ -50,13 +50,15 @@ pub struct Timing {
     pub step: f64,
 }
 
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+/// The variants without parameters are written `{}`: serde's deny_unknown_fields does not
+/// reach unit variants of an internally tagged enum, and a key such as `force` under
+/// `kind = "none"` must be refused, not ignored.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum Disturbance {
-    #[default]
-    None,
+    None {},
     /// The paper's wind, section 5.
-    PaperWind,
+    PaperWind {},
     /// A constant world-frame force [N].
     Constant { force: [f64; 3] },
     /// Seeded turbulence around `mean`, rms `intensity` [N] per axis, up to `bandwidth` [rad/s];
@@ -71,6 +73,12 @@ pub enum Disturbance {
     },
 }
 
+impl Default for Disturbance {
+    fn default() -> Self {
+        Disturbance::None {}
+    }
+}
+
 fn default_gust_bandwidth() -> f64 {
     5.0
 }
@@ -79,8 +87,8 @@ impl Disturbance {
     /// The runtime form the plant uses.
     pub fn wind(&self) -> Wind {
         match self {
-            Disturbance::None => Wind::None,
-            Disturbance::PaperWind => Wind::Paper,
+            Disturbance::None {} => Wind::None,
+            Disturbance::PaperWind {} => Wind::Paper,
             Disturbance::Constant { force } => Wind::Constant(*force),
             Disturbance::Gust { seed, mean, intensity, bandwidth } => quadrotor::disturbance::gust(*seed, *mean, *intensity, *bandwidth, 24),
         }

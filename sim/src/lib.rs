@@ -9,4 +9,4 @@ pub mod session;
 pub mod trace;
 
 pub use plant::{DirectPlant, Plant};
-pub use run::{run, Controller, Learner, Observer, RunError, RunOutcome, Timing, TrialStart};
+pub use run::{exit, run, Controller, Learner, Observer, RunError, RunOutcome, Timing, TrialStart};

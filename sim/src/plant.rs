@@ -53,9 +53,14 @@ impl Plant for DirectPlant {
     }
 
     fn step(&mut self, _step: u64, time: f64, h: f64, command: &[f64; 4]) -> Result<(), RunError> {
-        self.command = *command;
         let inputs = Inputs { rotor_speed_command: *command, wind_force: self.wind.force(time) };
-        self.state = dynamics::advance(&self.params, &self.state, &inputs, h, self.internal_step);
+        let next = dynamics::advance(&self.params, &self.state, &inputs, h, self.internal_step);
+        // As the FMU: a step into a non-finite state is refused, and that ends the run.
+        if let Some(why) = quadrotor::outputs::divergence(&format!("a step of {h} s"), &next) {
+            return Err(RunError::diverged(why));
+        }
+        self.command = *command;
+        self.state = next;
         Ok(())
     }
 }

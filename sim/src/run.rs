@@ -6,8 +6,25 @@ use crate::plant::Plant;
 use quadhil_controller::learning::{LearningController, TrialMetrics};
 use quadrotor::outputs::PlantOutputs;
 
-/// Why a run stopped early. `code` is the process exit code the nodes and the CLI use:
-/// 1 anything else (FMU, files), 3 peer silent or gone, 4 protocol violation, 5 scenario mismatch.
+/// The process exit codes of every node and of the CLI (README, "Exit codes").
+pub mod exit {
+    /// Anything else: the FMU, files.
+    pub const OTHER: u8 = 1;
+    /// Bad input (a scenario file, a flag): nothing was run.
+    pub const INPUT: u8 = 2;
+    /// The peer is silent or gone.
+    pub const PEER: u8 = 3;
+    /// The peer broke the protocol.
+    pub const PROTOCOL: u8 = 4;
+    /// The peer runs another scenario, or a run is already under way on the session.
+    pub const REFUSED: u8 = 5;
+    /// The plant's state became non-finite: verdict `diverged`.
+    pub const DIVERGED: u8 = 6;
+    /// Stopped by Ctrl-C.
+    pub const INTERRUPTED: u8 = 130;
+}
+
+/// Why a run stopped early; `code` is one of [`exit`].
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RunError {
     pub code: u8,
@@ -16,7 +33,23 @@ pub struct RunError {
 
 impl RunError {
     pub fn other(message: impl Into<String>) -> RunError {
-        RunError { code: 1, message: message.into() }
+        RunError { code: exit::OTHER, message: message.into() }
+    }
+
+    pub fn diverged(message: impl Into<String>) -> RunError {
+        RunError { code: exit::DIVERGED, message: message.into() }
+    }
+
+    pub fn is_divergence(&self) -> bool {
+        self.code == exit::DIVERGED
+    }
+
+    fn at(self, trial: u32, step: u64) -> RunError {
+        if self.is_divergence() && !self.message.starts_with("trial ") {
+            RunError { message: format!("trial {trial}, step {step}: {}", self.message), ..self }
+        } else {
+            self
+        }
     }
 }
 
@@ -103,12 +136,41 @@ pub struct RunOutcome {
     pub metrics: Vec<TrialMetrics>,
     /// Stopped by the observer before the controller said the run was over.
     pub interrupted: bool,
+    /// Why the run stopped early, if it failed; what completed before is kept above.
+    pub failure: Option<RunError>,
+}
+
+impl RunOutcome {
+    /// The outcome, or its failure (for callers that keep nothing of a failed run).
+    pub fn into_result(self) -> Result<RunOutcome, RunError> {
+        match self.failure {
+            Some(e) => Err(e),
+            None => Ok(self),
+        }
+    }
+}
+
+/// The plant's outputs, or a divergence naming the first non-finite column: a plant that
+/// reports NaN or infinity ends the run, whatever it is.
+fn checked(y: PlantOutputs, trial: u32, step: u64) -> Result<PlantOutputs, RunError> {
+    match y.first_non_finite() {
+        None => Ok(y),
+        Some((column, value)) => Err(RunError::diverged(format!("trial {trial}, step {step}: the plant reports {column} = {value}"))),
+    }
 }
 
 /// Runs trials until the controller side has none left (or the observer stops it), then tells
-/// the plant the run is over.
-pub fn run(plant: &mut dyn Plant, controller: &mut dyn Controller, timing: Timing, observer: &mut dyn Observer) -> Result<RunOutcome, RunError> {
+/// the plant the run is over. A failure ends the run where it happened: the outcome keeps every
+/// completed trial and says why (`failure`).
+pub fn run(plant: &mut dyn Plant, controller: &mut dyn Controller, timing: Timing, observer: &mut dyn Observer) -> RunOutcome {
     let mut outcome = RunOutcome::default();
+    if let Err(e) = run_trials(plant, controller, timing, observer, &mut outcome) {
+        outcome.failure = Some(e);
+    }
+    outcome
+}
+
+fn run_trials(plant: &mut dyn Plant, controller: &mut dyn Controller, timing: Timing, observer: &mut dyn Observer, outcome: &mut RunOutcome) -> Result<(), RunError> {
     let h = timing.h();
     while let Some(TrialStart { trial, initial }) = controller.next_trial()? {
         plant.start_trial(trial, &initial)?;
@@ -116,25 +178,26 @@ pub fn run(plant: &mut dyn Plant, controller: &mut dyn Controller, timing: Timin
         for step in 0..timing.steps {
             if step.is_multiple_of(1000) && observer.should_stop() {
                 outcome.interrupted = true;
-                return Ok(outcome);
+                return Ok(());
             }
             let time = timing.time(step);
-            let y = plant.outputs(step)?;
+            let y = checked(plant.outputs(step)?, trial, step)?;
             controller.measure(step, &y)?;
             observer.state(trial, step, time, &y)?;
             let u = controller.command(step)?;
             observer.command(trial, step, &u)?;
-            plant.step(step, time, h, &u)?;
+            plant.step(step, time, h, &u).map_err(|e| e.at(trial, step))?;
         }
-        let last = plant.outputs(timing.steps)?;
-        let metrics = controller.end_trial(&last)?;
+        let last = checked(plant.outputs(timing.steps)?, trial, timing.steps)?;
+        // The plant hears first that the trial is over: it then waits while the controller
+        // learns (bounded by the learning allowance, not by a message timeout).
         plant.end_trial(trial)?;
+        let metrics = controller.end_trial(&last)?;
         observer.trial_ended(trial, metrics.as_ref())?;
         outcome.trials += 1;
         outcome.metrics.extend(metrics);
     }
-    plant.finish()?;
-    Ok(outcome)
+    plant.finish()
 }
 
 /// The learning controller as the runner's controller: `iterations` trials, or fewer once a

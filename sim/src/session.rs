@@ -41,6 +41,6 @@ impl Session {
     pub fn run(&mut self, iterations: u32) -> Result<Vec<TrialMetrics>, RunError> {
         let target = self.controller.trial() + iterations;
         let mut learner = Learner::new(&mut self.controller, target, None);
-        Ok(run::run(&mut self.plant, &mut learner, self.timing, &mut ())?.metrics)
+        Ok(run::run(&mut self.plant, &mut learner, self.timing, &mut ()).into_result()?.metrics)
     }
 }

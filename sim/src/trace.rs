@@ -153,24 +153,46 @@ pub fn metrics_row(m: &TrialMetrics) -> String {
 pub struct Table {
     pub columns: Vec<String>,
     pub rows: Vec<Vec<f64>>,
+    /// The line of a last row cut mid-write (no newline at its end, and incomplete), left out:
+    /// what a killed run leaves behind.
+    pub truncated: Option<usize>,
 }
 
 impl Table {
     /// Parses `text` (from `origin`, named in errors with the line): a header, then rows of as
-    /// many numbers.
+    /// many numbers. A malformed row is an error naming its line, except an unfinished last
+    /// row, which is left out and reported in `truncated`.
     pub fn parse(text: &str, origin: &str) -> Result<Table, String> {
         let mut lines = text.lines();
-        let header = lines.next().ok_or_else(|| format!("{origin}: empty file, no header"))?;
-        let columns: Vec<String> = header.split(',').map(|c| c.trim().to_string()).collect();
-        let mut rows = Vec::new();
-        for (i, line) in lines.enumerate() {
-            let row: Vec<f64> = line.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|e| format!("{origin}:{}: {e}", i + 2))?;
-            if row.len() != columns.len() {
-                return Err(format!("{origin}:{}: {} values, the header has {} columns", i + 2, row.len(), columns.len()));
-            }
-            rows.push(row);
+        let header = lines.next().filter(|h| !h.trim().is_empty()).ok_or_else(|| format!("{origin}: empty file, no header"))?;
+        if !text.contains('\n') {
+            return Err(format!("{origin}:1: the header is cut short (no end of line)"));
         }
-        Ok(Table { columns, rows })
+        let columns: Vec<String> = header.split(',').map(|c| c.trim().to_string()).collect();
+        let unfinished = !text.ends_with('\n');
+        let count = text.lines().count();
+        let mut rows = Vec::new();
+        let mut truncated = None;
+        for (i, line) in lines.enumerate() {
+            let number = i + 2;
+            let row = line
+                .split(',')
+                .map(|x| x.trim().parse::<f64>().map_err(|e| format!("{origin}:{number}: {e}")))
+                .collect::<Result<Vec<f64>, String>>()
+                .and_then(|r| {
+                    if r.len() == columns.len() {
+                        Ok(r)
+                    } else {
+                        Err(format!("{origin}:{number}: {} values, the header has {} columns", r.len(), columns.len()))
+                    }
+                });
+            match row {
+                Ok(r) => rows.push(r),
+                Err(_) if unfinished && number == count => truncated = Some(number),
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(Table { columns, rows, truncated })
     }
 
     pub fn read(path: &Path) -> Result<Table, String> {
@@ -255,6 +277,13 @@ mod tests {
         assert_eq!(read_metrics(&p)?, vec![m]);
         let _ = std::fs::remove_file(&p);
         assert!(Table::parse("a,b\n1,2\n3\n", "x.csv").unwrap_err().contains("x.csv:3"));
+        // A row cut mid-write at the end is left out and named; in the middle it is an error.
+        let cut = Table::parse("a,b\n1,2\n3,4", "x.csv")?;
+        assert_eq!((cut.rows.len(), cut.truncated), (2, None), "a complete last row without a newline is kept");
+        let cut = Table::parse("a,b\n1,2\n3,", "x.csv")?;
+        assert_eq!((cut.rows.len(), cut.truncated), (1, Some(3)));
+        assert!(Table::parse("a,b\n1,\n3,4\n", "x.csv").unwrap_err().contains("x.csv:2"));
+        assert!(Table::parse("a,", "x.csv").unwrap_err().contains("cut short"));
         Ok(())
     }
 }

@@ -108,7 +108,7 @@ fn direct(args: &Args, setup: &Setup) -> u8 {
             let mut controller = setup.controller();
             let l = &setup.scenario.learning;
             let mut learner = Learner::new(&mut controller, l.iterations, l.epsilon);
-            quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), &mut Both(&mut trace, &mut log))?;
+            quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), &mut Both(&mut trace, &mut log)).into_result()?;
             std::fs::write(args.out.join("digest.txt"), format!("{}\n", trace.digest.hex())).map_err(|e| RunError::other(e.to_string()))
         })(),
     )
@@ -128,10 +128,13 @@ fn in_process(args: &Args, setup: &Setup) -> u8 {
     };
     let _ = std::fs::remove_file(args.out.join("digest.txt"));
     let outcome = quadhil_bridge::in_process::run(setup, &fmu, Some(&args.out.join("trace.csv")), &plant_opts, &controller_opts, &mut log);
-    let controller = report("controller", outcome.controller.map(|_| ()));
+    let controller = report("controller", outcome.controller.outcome.into_result().map(|_| ()));
     let plant = report(
         "plant",
-        outcome.plant.and_then(|r| std::fs::write(args.out.join("digest.txt"), format!("{}\n", r.digest)).map_err(|e| RunError::other(e.to_string()))),
+        match outcome.plant.failure {
+            Some(e) => Err(e),
+            None => std::fs::write(args.out.join("digest.txt"), format!("{}\n", outcome.plant.digest)).map_err(|e| RunError::other(e.to_string())),
+        },
     );
     controller.max(plant)
 }

@@ -146,8 +146,10 @@ fn lockstep(setup: &Setup, case: &Case) -> Result<Vec<f64>, String> {
     if case.kind == TransportKind::InProcess {
         let fmu = fmu_path(None)?;
         let outcome = quadhil_bridge::in_process::run(&setup, &fmu, None, &opts, &opts, &mut marks);
-        outcome.controller.map_err(|e| e.message)?;
-        outcome.plant.map_err(|e| e.message)?;
+        outcome.controller.outcome.into_result().map_err(|e| e.message)?;
+        if let Some(e) = outcome.plant.failure {
+            return Err(e.message);
+        }
     } else {
         let resolved = std::env::temp_dir().join(format!("hil-bench-{}-{}.toml", std::process::id(), setup.scenario.learning.iterations));
         std::fs::write(&resolved, setup.scenario.to_toml()).map_err(|e| e.to_string())?;
@@ -158,7 +160,7 @@ fn lockstep(setup: &Setup, case: &Case) -> Result<Vec<f64>, String> {
         let r = drive_plant(&setup, t.as_mut(), &opts, &mut marks);
         let _ = child.wait();
         let _ = std::fs::remove_file(&resolved);
-        r.map_err(|e| e.message)?;
+        r.outcome.into_result().map_err(|e| e.message)?;
     }
     Ok(marks.0.windows(2).map(|w| (w[1] - w[0]).as_secs_f64()).collect())
 }
@@ -174,14 +176,14 @@ impl Plant for Encoded {
 
     fn outputs(&mut self, step: u64) -> Result<PlantOutputs, RunError> {
         let outputs = self.0.outputs(step)?;
-        match Message::decode(&Message::State { trial: 0, step, time_ns: 0, outputs }.encode()) {
+        match Message::decode(&Message::State { trial: 0, step, time_ns: 0, outputs }.encode(1)).map(|f| f.message) {
             Ok(Message::State { outputs, .. }) => Ok(outputs),
             other => Err(RunError::other(format!("State round trip: {other:?}"))),
         }
     }
 
     fn step(&mut self, step: u64, time: f64, h: f64, command: &[f64; 4]) -> Result<(), RunError> {
-        match Message::decode(&Message::Command { trial: 0, step, rotor_speed: *command }.encode()) {
+        match Message::decode(&Message::Command { trial: 0, step, rotor_speed: *command }.encode(1)).map(|f| f.message) {
             Ok(Message::Command { rotor_speed, .. }) => self.0.step(step, time, h, &rotor_speed),
             other => Err(RunError::other(format!("Command round trip: {other:?}"))),
         }
@@ -210,7 +212,7 @@ fn compute_per_step(setup: &Setup) -> Result<f64, String> {
     let mut learner = Learner::new(&mut controller, trials, None);
     let mut digest = Digest(TraceWriter::new(None, 1)?);
     let start = Instant::now();
-    quadhil_sim::run(&mut Encoded(fmu), &mut learner, setup.timing(), &mut digest).map_err(|e| e.message)?;
+    quadhil_sim::run(&mut Encoded(fmu), &mut learner, setup.timing(), &mut digest).into_result().map_err(|e| e.message)?;
     Ok(start.elapsed().as_secs_f64() / f64::from(trials) / (setup.steps + 1) as f64 * 1e6)
 }
 

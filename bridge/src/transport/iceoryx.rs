@@ -4,7 +4,7 @@
 //! (iceoryx2's `cleanup_dead_nodes_on_creation`, on by default).
 
 use super::{Side, Transport};
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -116,8 +116,13 @@ impl Transport for IceoryxTransport {
             if now >= deadline {
                 return Ok(None);
             }
-            // Wakes on the peer's notify; the sample is then already in our buffer.
-            self.listener.timed_wait(|_| {}, deadline - now).map_err(|e| format!("iceoryx2 wait: {e:?}"))?;
+            // Wakes on the peer's notify; the sample is then already in our buffer. A signal
+            // (SIGSTOP/SIGCONT from Ctrl-Z and fg, a debugger, a cgroup freezer) interrupts the
+            // wait: that is no error, wait again for what is left.
+            match self.listener.timed_wait(|_| {}, deadline - now) {
+                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                Err(e) => return Err(format!("iceoryx2 wait: {e:?}")),
+            }
         }
     }
 

@@ -61,7 +61,7 @@ pub fn reference_digest(path: &Path) -> String {
     let mut controller = setup.controller();
     let mut learner = Learner::new(&mut controller, setup.scenario.learning.iterations, None);
     let mut digest = Digest(TraceDigest::default());
-    quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), &mut digest).unwrap();
+    quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), &mut digest).into_result().unwrap();
     digest.0.hex()
 }
 

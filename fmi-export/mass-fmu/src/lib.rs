@@ -2,7 +2,7 @@
 //! unlike the quadrotor it declares no FMU-state serialization, so the layer's capability-driven
 //! refusals are exercised too.
 
-use fmi_export::{Capabilities, Causality as C, DefaultExperiment, Initial, Model, ModelInfo, Unit, ValueType, Variability as V, Variable};
+use fmi_export::{Capabilities, Causality as C, DefaultExperiment, Initial, Model, ModelInfo, Refusal, Unit, ValueType, Variability as V, Variable};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Key {
@@ -27,7 +27,7 @@ const fn var(
     unit: &'static str,
     description: &'static str,
 ) -> Variable<Key> {
-    Variable { key, vr, name, value_type: ValueType::Float64, len: 1, causality, variability, initial, unit: Some(unit), description, derivative_of: None }
+    Variable { key, vr, name, value_type: ValueType::Float64, len: 1, causality, variability, initial, unit: Some(unit), description, derivative_of: None, range: None }
 }
 
 const fn derivative(mut v: Variable<Key>, of: Key) -> Variable<Key> {
@@ -44,7 +44,7 @@ pub const VARIABLES: &[Variable<Key>] = &[
     var(Key::Position, 2, "position", C::Output, V::Continuous, CALC, "m", "Position x"),
     derivative(var(Key::Velocity, 3, "velocity", C::Output, V::Continuous, CALC, "m/s", "Velocity x'"), Key::Position),
     derivative(var(Key::Acceleration, 4, "acceleration", C::Local, V::Continuous, CALC, "m/s2", "Acceleration F / m"), Key::Velocity),
-    var(Key::Mass, 5, "mass", C::Parameter, V::Fixed, EXACT, "kg", "Mass m > 0"),
+    var(Key::Mass, 5, "mass", C::Parameter, V::Fixed, EXACT, "kg", "Mass m > 0").ranged(1e-6, 1e6),
     var(Key::InitialPosition, 6, "initial_position", C::Parameter, V::Fixed, EXACT, "m", "Position at the start time"),
     var(Key::InitialVelocity, 7, "initial_velocity", C::Parameter, V::Fixed, EXACT, "m/s", "Velocity at the start time"),
 ];
@@ -156,7 +156,7 @@ impl Model for Mass {
     }
 
     /// Exact for a held force: x += v h + a h^2 / 2, v += a h.
-    fn do_step(&mut self, h: f64) -> Result<(), String> {
+    fn do_step(&mut self, h: f64) -> Result<(), Refusal> {
         let a = self.force / self.mass;
         let [x, v] = self.state;
         self.state = [x + v * h + 0.5 * a * h * h, v + a * h];
