@@ -28,14 +28,36 @@ pub enum Role {
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum Message {
-    Hello { role: Role, digest: [u8; 32] },
-    TrialStart { trial: u32, initial: PlantOutputs },
-    State { trial: u32, step: u64, time_ns: u64, outputs: PlantOutputs },
-    Command { trial: u32, step: u64, rotor_speed: [f64; COMMAND_LEN] },
-    TrialEnd { trial: u32 },
+    Hello {
+        role: Role,
+        digest: [u8; 32],
+    },
+    TrialStart {
+        trial: u32,
+        initial: PlantOutputs,
+    },
+    State {
+        trial: u32,
+        step: u64,
+        time_ns: u64,
+        outputs: PlantOutputs,
+    },
+    Command {
+        trial: u32,
+        step: u64,
+        rotor_speed: [f64; COMMAND_LEN],
+    },
+    TrialEnd {
+        trial: u32,
+    },
     Shutdown,
     /// The sender stops: `code` is its exit code (quadhil_sim::exit), `reason` says why.
-    Error { trial: u32, step: u64, code: u8, reason: String },
+    Error {
+        trial: u32,
+        step: u64,
+        code: u8,
+        reason: String,
+    },
 }
 
 /// A message with the run's nonce it travelled under.

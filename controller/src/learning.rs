@@ -78,7 +78,15 @@ impl TrialMetrics {
 /// (index, |value|) of the largest magnitude; the first NaN wins (f64::max would skip it), so a
 /// non-finite error is never reported as a small one.
 fn peak(e: &[f64]) -> (usize, f64) {
-    e.iter().enumerate().fold((0, 0.0f64), |(i, m), (j, v)| if m.is_nan() { (i, m) } else if v.is_nan() || v.abs() > m { (j, v.abs()) } else { (i, m) })
+    e.iter().enumerate().fold((0, 0.0f64), |(i, m), (j, v)| {
+        if m.is_nan() {
+            (i, m)
+        } else if v.is_nan() || v.abs() > m {
+            (j, v.abs())
+        } else {
+            (i, m)
+        }
+    })
 }
 
 pub struct LearningController {

@@ -130,7 +130,7 @@ impl Quadrotor {
             ));
         }
         let theta = self.initial.attitude[1];
-        if !(theta.abs() < std::f64::consts::FRAC_PI_2) {
+        if theta.is_nan() || theta.abs() >= std::f64::consts::FRAC_PI_2 {
             return Err(format!("initial_attitude theta = {theta} must satisfy |theta| < pi/2 (eq 7 is singular there)"));
         }
         let finite = |what: &str, v: &[f64]| match v.iter().find(|x| !x.is_finite()) {

@@ -84,7 +84,20 @@ const fn v(
     unit: Option<&'static str>,
     description: &'static str,
 ) -> Variable {
-    Variable { key: whole(var), vr, name, value_type: ValueType::Float64, len, causality, variability, initial, unit, description, derivative_of: None, range: None }
+    Variable {
+        key: whole(var),
+        vr,
+        name,
+        value_type: ValueType::Float64,
+        len,
+        causality,
+        variability,
+        initial,
+        unit,
+        description,
+        derivative_of: None,
+        range: None,
+    }
 }
 
 const fn input(var: Var, element: usize, vr: u32, name: &'static str, unit: &'static str, description: &'static str) -> Variable {

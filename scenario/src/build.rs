@@ -208,7 +208,10 @@ impl Scenario {
         if steps > MAX_STEPS_PER_TRIAL as f64 {
             return fail(
                 "timing.duration",
-                format!("{} s at steps of {} s is {steps:e} steps; a trial has at most {MAX_STEPS_PER_TRIAL} (its records take 96 bytes a step)", t.duration, t.step),
+                format!(
+                    "{} s at steps of {} s is {steps:e} steps; a trial has at most {MAX_STEPS_PER_TRIAL} (its records take 96 bytes a step)",
+                    t.duration, t.step
+                ),
             );
         }
         // Exact in integers: 1000000.0004 s is not a whole number of 1 ms steps.
@@ -253,7 +256,7 @@ impl Scenario {
         // The vehicle must be able to hold itself up, or nothing the controller does can work.
         let p = &model.params;
         let hover = p.hover_rotor_speed();
-        if !(hover < p.max_rotor_speed) {
+        if hover.is_nan() || hover >= p.max_rotor_speed {
             let field = ["max_rotor_speed", "mass", "thrust_coefficient", "gravity"]
                 .into_iter()
                 .find(|k| self.plant.0.contains_key(*k))
@@ -270,7 +273,14 @@ impl Scenario {
         let per_step = (self.timing.step / h).ceil();
         let field = if self.plant.0.contains_key("internal_step") { "plant.internal_step" } else { "timing.step" };
         if per_step > quadrotor::model::MAX_INTERNAL_STEPS_PER_DO_STEP as f64 {
-            return Err((field.into(), format!("a step of {} s is {per_step:e} internal steps of {h} s; the FMU takes at most {} per step", self.timing.step, quadrotor::model::MAX_INTERNAL_STEPS_PER_DO_STEP)));
+            return Err((
+                field.into(),
+                format!(
+                    "a step of {} s is {per_step:e} internal steps of {h} s; the FMU takes at most {} per step",
+                    self.timing.step,
+                    quadrotor::model::MAX_INTERNAL_STEPS_PER_DO_STEP
+                ),
+            ));
         }
         let per_trial = per_step * (self.timing.duration / self.timing.step).round();
         if per_trial > MAX_INTERNAL_STEPS_PER_TRIAL {

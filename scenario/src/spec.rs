@@ -60,7 +60,9 @@ pub enum Disturbance {
     /// The paper's wind, section 5.
     PaperWind {},
     /// A constant world-frame force [N].
-    Constant { force: [f64; 3] },
+    Constant {
+        force: [f64; 3],
+    },
     /// Seeded turbulence around `mean`, rms `intensity` [N] per axis, up to `bandwidth` [rad/s];
     /// the same in every trial.
     Gust {

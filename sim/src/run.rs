@@ -170,7 +170,13 @@ pub fn run(plant: &mut dyn Plant, controller: &mut dyn Controller, timing: Timin
     outcome
 }
 
-fn run_trials(plant: &mut dyn Plant, controller: &mut dyn Controller, timing: Timing, observer: &mut dyn Observer, outcome: &mut RunOutcome) -> Result<(), RunError> {
+fn run_trials(
+    plant: &mut dyn Plant,
+    controller: &mut dyn Controller,
+    timing: Timing,
+    observer: &mut dyn Observer,
+    outcome: &mut RunOutcome,
+) -> Result<(), RunError> {
     let h = timing.h();
     while let Some(TrialStart { trial, initial }) = controller.next_trial()? {
         plant.start_trial(trial, &initial)?;

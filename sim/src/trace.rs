@@ -175,17 +175,16 @@ impl Table {
         let mut truncated = None;
         for (i, line) in lines.enumerate() {
             let number = i + 2;
-            let row = line
-                .split(',')
-                .map(|x| x.trim().parse::<f64>().map_err(|e| format!("{origin}:{number}: {e}")))
-                .collect::<Result<Vec<f64>, String>>()
-                .and_then(|r| {
-                    if r.len() == columns.len() {
-                        Ok(r)
-                    } else {
-                        Err(format!("{origin}:{number}: {} values, the header has {} columns", r.len(), columns.len()))
-                    }
-                });
+            let row =
+                line.split(',').map(|x| x.trim().parse::<f64>().map_err(|e| format!("{origin}:{number}: {e}"))).collect::<Result<Vec<f64>, String>>().and_then(
+                    |r| {
+                        if r.len() == columns.len() {
+                            Ok(r)
+                        } else {
+                            Err(format!("{origin}:{number}: {} values, the header has {} columns", r.len(), columns.len()))
+                        }
+                    },
+                );
             match row {
                 Ok(r) => rows.push(r),
                 Err(_) if unfinished && number == count => truncated = Some(number),

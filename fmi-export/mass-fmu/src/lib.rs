@@ -27,7 +27,20 @@ const fn var(
     unit: &'static str,
     description: &'static str,
 ) -> Variable<Key> {
-    Variable { key, vr, name, value_type: ValueType::Float64, len: 1, causality, variability, initial, unit: Some(unit), description, derivative_of: None, range: None }
+    Variable {
+        key,
+        vr,
+        name,
+        value_type: ValueType::Float64,
+        len: 1,
+        causality,
+        variability,
+        initial,
+        unit: Some(unit),
+        description,
+        derivative_of: None,
+        range: None,
+    }
 }
 
 const fn derivative(mut v: Variable<Key>, of: Key) -> Variable<Key> {
