@@ -3,7 +3,7 @@
 //! same proxies and files as the two-process modes, without the processes.
 
 use crate::fmu_host::{FmuPlant, FmuVariables};
-use crate::lockstep::{drive_plant, serve_plant, ControllerReport, NodeOptions, PlantReport};
+use crate::lockstep::{drive_plant, serve_plant, ControllerReport, LearningFiles, NodeOptions, PlantReport};
 use crate::transport::channel;
 use quadhil_scenario::Setup;
 use quadhil_sim::trace::TraceWriter;
@@ -16,17 +16,21 @@ pub struct Outcome {
     pub plant: PlantReport,
 }
 
-/// Runs `setup` with the FMU at `fmu`; the plant writes its trace (every `output.decimation`-th
-/// sample) to `trace` if given; `observer` sees the controller's side.
-pub fn run(setup: &Setup, fmu: &Path, trace: Option<&Path>, plant_opts: &NodeOptions, controller_opts: &NodeOptions, observer: &mut dyn Observer) -> Outcome {
+/// Runs `setup` with the FMU at `fmu`; the plant records into `trace` (a new or resumed
+/// trace); `observer` sees the controller's side, which keeps its learning in `files`.
+pub fn run(
+    setup: &Setup,
+    fmu: &Path,
+    mut trace: TraceWriter,
+    plant_opts: &NodeOptions,
+    controller_opts: &NodeOptions,
+    files: &LearningFiles,
+    observer: &mut dyn Observer,
+) -> Outcome {
     let (mut plant_end, mut controller_end) = channel::pair();
     std::thread::scope(|scope| {
         let plant = scope.spawn(move || -> PlantReport {
             let failed = |e: String| PlantReport { failure: Some(RunError::other(e)), ..PlantReport::default() };
-            let mut trace = match TraceWriter::new(trace, setup.scenario.output.decimation) {
-                Ok(t) => t,
-                Err(e) => return failed(e),
-            };
             let mut fmu = match FmuPlant::load(fmu, &FmuVariables::default(), &setup.fmu_parameters(), setup.scenario.disturbance.wind()) {
                 Ok(f) => f,
                 Err(e) => return failed(e),
@@ -38,7 +42,7 @@ pub fn run(setup: &Setup, fmu: &Path, trace: Option<&Path>, plant_opts: &NodeOpt
             }
             report
         });
-        let controller = drive_plant(setup, &mut controller_end, controller_opts, observer);
+        let controller = drive_plant(setup, &mut controller_end, controller_opts, files, observer);
         // The plant thread sees the channel close and ends, whatever the controller did.
         drop(controller_end);
         let plant = plant.join().unwrap_or_else(|_| PlantReport { failure: Some(RunError::other("the plant thread panicked")), ..PlantReport::default() });

@@ -10,6 +10,7 @@ use crate::protocol::{Frame, Message, Role};
 use crate::transport::Transport;
 use quadhil_controller::learning::TrialMetrics;
 use quadhil_scenario::Setup;
+use quadhil_sim::checkpoint::{Checkpoint, CheckpointFile};
 use quadhil_sim::trace::TraceWriter;
 use quadhil_sim::{exit, Controller, Learner, Observer, Plant, RunError, RunOutcome, Timing, TrialStart};
 use quadrotor::disturbance::XorShift;
@@ -290,7 +291,7 @@ impl RemoteController<'_> {
     /// The wait for a TrialStart: the message timeout for the first, plus the learning
     /// allowance after a trial (the controller learns between TrialEnd and the next TrialStart).
     fn trial_wait(&self) -> Duration {
-        if self.next == 0 {
+        if self.step == 0 && self.trial == self.next {
             self.opts.timeout
         } else {
             self.opts.timeout + LEARNING_ALLOWANCE_PER_STEP * u32::try_from(self.timing.steps).unwrap_or(u32::MAX)
@@ -366,7 +367,9 @@ pub fn serve_plant(setup: &Setup, plant: &mut dyn Plant, t: &mut dyn Transport, 
         Err(e) => return PlantReport { failure: Some(e), ..PlantReport::default() },
     };
     let rng = opts.chaos.map(|c| (c, c.rng()));
-    let mut remote = RemoteController { link, opts: opts.clone(), timing: setup.timing(), next: 0, trial: 0, dropped: 0, step: 0, rng };
+    // A resumed trace continues after its complete trials: the controller starts there too.
+    let next = trace.digest.trials();
+    let mut remote = RemoteController { link, opts: opts.clone(), timing: setup.timing(), next, trial: next, dropped: 0, step: 0, rng };
     let mut recorder = Recorder(trace);
     let outcome = quadhil_sim::run(plant, &mut remote, setup.timing(), &mut recorder);
     if let Some(e) = &outcome.failure {
@@ -397,7 +400,7 @@ impl Observer for Recorder<'_> {
     }
 
     fn trial_ended(&mut self, _trial: u32, _metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
-        self.0.flush().map_err(RunError::other)
+        self.0.end_trial().map_err(RunError::other)
     }
 }
 
@@ -476,6 +479,15 @@ impl Plant for RemotePlant<'_> {
     }
 }
 
+/// The controller side's learning files: where to write the checkpoint after each trial, what to
+/// resume from, and the last completed trial's metrics before it (for the epsilon stop).
+#[derive(Clone, Debug, Default)]
+pub struct LearningFiles {
+    pub checkpoint: Option<CheckpointFile>,
+    pub resume: Option<Checkpoint>,
+    pub last: Option<TrialMetrics>,
+}
+
 /// What the controller side did: the run's outcome and the foreign messages it dropped.
 pub struct ControllerReport {
     pub outcome: RunOutcome,
@@ -484,14 +496,27 @@ pub struct ControllerReport {
 
 /// The controller side: runs the scenario's learning over the transport; `observer` sees each
 /// trial's metrics as it completes. Any failure is told to the peer.
-pub fn drive_plant(setup: &Setup, t: &mut dyn Transport, opts: &NodeOptions, observer: &mut dyn Observer) -> ControllerReport {
+pub fn drive_plant(setup: &Setup, t: &mut dyn Transport, opts: &NodeOptions, files: &LearningFiles, observer: &mut dyn Observer) -> ControllerReport {
+    let failed = |e: RunError| ControllerReport { outcome: RunOutcome { failure: Some(e), ..RunOutcome::default() }, foreign: 0 };
+    let mut controller = setup.controller();
+    if let Some(from) = &files.resume {
+        if from.scenario_digest != setup.scenario.digest() {
+            return failed(RunError { code: exit::REFUSED, message: "the checkpoint belongs to another scenario".into() });
+        }
+        if let Err(e) = controller.restore(from.trials, from.learned.clone()) {
+            return failed(RunError::other(format!("checkpoint: {e}")));
+        }
+    }
     let link = match handshake(t, Role::Controller, setup.scenario.digest(), opts.timeout) {
         Ok(link) => link,
-        Err(e) => return ControllerReport { outcome: RunOutcome { failure: Some(e), ..RunOutcome::default() }, foreign: 0 },
+        Err(e) => return failed(e),
     };
-    let mut controller = setup.controller();
     let learning = &setup.scenario.learning;
     let mut learner = Learner::new(&mut controller, learning.iterations, learning.epsilon);
+    learner.checkpoint = files.checkpoint.clone();
+    if let Some(last) = &files.last {
+        learner.stop_after(last);
+    }
     let mut remote = RemotePlant { link, opts: opts.clone(), trial: 0, expected: 0, rng: opts.chaos.map(|c| (c, c.rng())) };
     let outcome = quadhil_sim::run(&mut remote, &mut learner, setup.timing(), observer);
     if let Some(e) = &outcome.failure {

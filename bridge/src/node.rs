@@ -4,11 +4,12 @@
 
 use crate::args::TransportArgs;
 use crate::fmu_host::{fmu_path, FmuPlant, FmuVariables};
-use crate::lockstep::{drive_plant, serve_plant, Chaos, Fault, NodeOptions, PlantReport};
+use crate::lockstep::{drive_plant, serve_plant, Chaos, Fault, LearningFiles, NodeOptions, PlantReport};
 use crate::transport::{self, Side};
 use quadhil_controller::learning::TrialMetrics;
-use quadhil_sim::trace::{metrics_header, metrics_row, TraceWriter};
-use quadhil_sim::{Observer, RunError};
+use quadhil_sim::checkpoint::{Checkpoint, CheckpointFile};
+use quadhil_sim::trace::{metrics_header, metrics_row, unhex, ChainLog, TraceWriter};
+use quadhil_sim::{exit, Observer, RunError};
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -32,6 +33,15 @@ pub struct PlantNodeArgs {
     /// If the run fails, write "<exit code> <reason>" here (for the launcher's summary)
     #[arg(long)]
     pub error_file: Option<PathBuf>,
+    /// Append the trace digest chain after each trial here ("TRIALS HEX" lines, for resume)
+    #[arg(long)]
+    pub chain_log: Option<PathBuf>,
+    /// Resume after this many complete trials (with --resume-chain; the trace is appended to)
+    #[arg(long, requires = "resume_chain")]
+    pub resume_trials: Option<u32>,
+    /// The digest chain after the --resume-trials trials (64 hex digits)
+    #[arg(long, requires = "resume_trials")]
+    pub resume_chain: Option<String>,
     /// Slow the plant down: sleep a seeded random 0..N us before each step
     #[arg(long)]
     pub slow_us: Option<u64>,
@@ -61,6 +71,12 @@ pub struct ControllerNodeArgs {
     /// If the run fails, write "<exit code> <reason>" here (for the launcher's summary)
     #[arg(long)]
     pub error_file: Option<PathBuf>,
+    /// Write what learning needs after each trial here (learning.bin, for resume)
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
+    /// Continue from this checkpoint (its trials are done)
+    #[arg(long)]
+    pub resume: Option<PathBuf>,
     #[command(flatten)]
     pub transport: TransportArgs,
 }
@@ -78,7 +94,17 @@ pub fn plant_main(args: &PlantNodeArgs) -> ExitCode {
     let result = (|| -> Result<_, RunError> {
         let fmu_path = fmu_path(args.fmu.as_deref()).map_err(RunError::other)?;
         let mut fmu = FmuPlant::load(&fmu_path, &FmuVariables::default(), &setup.fmu_parameters(), scenario.disturbance.wind()).map_err(RunError::other)?;
-        let mut trace = TraceWriter::new(args.trace.as_deref(), scenario.output.decimation).map_err(RunError::other)?;
+        let mut trace = match (args.resume_trials, args.resume_chain.as_deref()) {
+            (Some(k), Some(chain)) => {
+                let chain = unhex(chain).ok_or_else(|| RunError { code: exit::INPUT, message: "--resume-chain: want 64 hex digits".into() })?;
+                TraceWriter::resume(args.trace.as_deref(), scenario.output.decimation, k, chain)
+            }
+            _ => TraceWriter::new(args.trace.as_deref(), scenario.output.decimation),
+        }
+        .map_err(RunError::other)?;
+        if let Some(log) = &args.chain_log {
+            trace.log_chain(ChainLog::new(log));
+        }
         let mut transport = transport::open(scenario, Side::Plant, &args.transport.session).map_err(RunError::other)?;
         let opts = NodeOptions {
             timeout: Duration::from_millis(scenario.transport.timeout_ms),
@@ -119,6 +145,17 @@ pub fn plant_main(args: &PlantNodeArgs) -> ExitCode {
             ExitCode::from(e.code)
         }
     }
+}
+
+/// The controller's learning files: write the checkpoint to `checkpoint`, resume from `resume`.
+pub fn learning_files(
+    setup: &quadhil_scenario::Setup,
+    checkpoint: Option<&std::path::Path>,
+    resume: Option<&std::path::Path>,
+) -> Result<LearningFiles, String> {
+    let resume = resume.map(|p| Checkpoint::read(p, setup.steps)).transpose()?;
+    let checkpoint = checkpoint.map(|p| CheckpointFile { path: p.to_path_buf(), scenario_digest: setup.scenario.digest() });
+    Ok(LearningFiles { checkpoint, resume, last: None })
 }
 
 /// "<exit code> <reason>" into `path` (best effort: the reason is on stderr too).
@@ -182,7 +219,8 @@ pub fn controller_main(args: &ControllerNodeArgs) -> ExitCode {
             chaos: Chaos::new(args.chaos_seed, args.chaos_max_us),
             fault: args.fault,
         };
-        let report = drive_plant(&setup, transport.as_mut(), &opts, &mut log);
+        let files = learning_files(&setup, args.checkpoint.as_deref(), args.resume.as_deref()).map_err(RunError::other)?;
+        let report = drive_plant(&setup, transport.as_mut(), &opts, &files, &mut log);
         println!("controller: {} trials, {} foreign messages dropped", report.outcome.trials, report.foreign);
         report.outcome.into_result()
     })();

@@ -21,6 +21,9 @@ enum Cmd {
     /// all in a run directory. In-process by default; --transport iceoryx2|zenoh runs the plant
     /// FMU and the controller as two processes in lockstep.
     Run(run::RunArgs),
+    /// Continue an interrupted or failed run after its last complete iteration: it ends with the
+    /// same digest and tables as a run that was never stopped
+    Resume(run::ResumeArgs),
     /// Validate scenario files without running them (exit 2 on the first bad one)
     Check {
         #[arg(required = true)]
@@ -58,6 +61,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Cmd::Run(args) => run::run(&args),
+        Cmd::Resume(args) => run::resume(&args),
         Cmd::Check { files } => check(&files),
         Cmd::List { dir } => list(&dir),
         Cmd::Plot { run } => report(plots::plot_run(&run).map(|files| format!("wrote {} plots in {}", files.len(), run.join("plots").display()))),

@@ -4,11 +4,12 @@ use crate::plots;
 use crate::rundir::{IterationsFile, Summary, TraceFile};
 use quadhil_bridge::args::TransportArgs;
 use quadhil_bridge::fmu_host::fmu_path;
-use quadhil_bridge::lockstep::NodeOptions;
+use quadhil_bridge::lockstep::{LearningFiles, NodeOptions};
 use quadhil_bridge::supervise::{run_processes, NodePrograms, Nodes};
 use quadhil_controller::learning::TrialMetrics;
 use quadhil_scenario::{Setup, TransportKind};
-use quadhil_sim::trace::{read_metrics, Table, TraceDigest};
+use quadhil_sim::checkpoint::{Checkpoint, CheckpointFile};
+use quadhil_sim::trace::{hex, read_metrics, ChainLog, Table, TraceWriter};
 use quadhil_sim::{exit, Learner, Observer, RunError};
 use quadrotor::outputs::{PlantOutputs, COMMAND_COLUMNS};
 use std::path::{Path, PathBuf};
@@ -24,15 +25,52 @@ pub struct RunArgs {
     /// Run directory (default: <output.dir>/<name>-<UTC timestamp>)
     #[arg(long)]
     pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub show: Show,
+    #[command(flatten)]
+    pub transport: TransportArgs,
+}
+
+/// How a run reports as it goes.
+#[derive(Clone, Copy, Debug, clap::Args)]
+pub struct Show {
     /// No progress bar; only the final line
     #[arg(long, short)]
     pub quiet: bool,
     /// One JSON object per line on stdout (per iteration, then the summary), for scripts
     #[arg(long)]
     pub json: bool,
-    #[command(flatten)]
-    pub transport: TransportArgs,
 }
+
+#[derive(clap::Args)]
+pub struct ResumeArgs {
+    /// The run directory of an interrupted or failed run
+    pub run: PathBuf,
+    #[command(flatten)]
+    pub show: Show,
+    /// Names the topics of a cross-process run (default: one of its own)
+    #[arg(long, default_value = "default")]
+    pub session: String,
+}
+
+/// Where a run starts: from nothing, or after the complete trials of an earlier one.
+pub struct Start {
+    /// Complete trials, their metrics, the learning after them, the digest chain after them.
+    pub trials: u32,
+    pub metrics: Vec<TrialMetrics>,
+    pub checkpoint: Option<Checkpoint>,
+    pub chain: [u8; 32],
+}
+
+impl Start {
+    fn fresh() -> Start {
+        Start { trials: 0, metrics: vec![], checkpoint: None, chain: [0; 32] }
+    }
+}
+
+/// The files of a run directory that a resume reads.
+const LEARNING: &str = "learning.bin";
+const CHAIN: &str = "digest-chain.txt";
 
 enum Progress {
     Bar(indicatif::ProgressBar),
@@ -41,14 +79,15 @@ enum Progress {
 }
 
 impl Progress {
-    fn new(args: &RunArgs, iterations: u32) -> Progress {
-        if args.json {
+    fn new(show: Show, iterations: u32, done: u32) -> Progress {
+        if show.json {
             return Progress::Json;
         }
-        if args.quiet {
+        if show.quiet {
             return Progress::Quiet;
         }
         let bar = indicatif::ProgressBar::new(u64::from(iterations));
+        bar.set_position(u64::from(done));
         let style = indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] iteration {pos}/{len} {msg}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
             .progress_chars("=> ");
@@ -97,17 +136,124 @@ pub fn run(args: &RunArgs) -> ExitCode {
         Ok(s) => s,
         Err(e) => {
             eprintln!("quadhil: {e}");
-            return ExitCode::from(2);
+            return ExitCode::from(exit::INPUT);
         }
     };
     let scenario = &setup.scenario;
     let dir = args.out.clone().unwrap_or_else(|| Path::new(&scenario.output.dir).join(format!("{}-{}", scenario.name, timestamp())));
+    if let Err(e) = std::fs::create_dir_all(&dir).and_then(|()| std::fs::write(dir.join("scenario.toml"), scenario.to_toml())) {
+        eprintln!("quadhil: cannot write {}: {e}", dir.display());
+        return ExitCode::FAILURE;
+    }
+    // A run directory given again with --out starts clean: no trace of an older run survives.
+    let start = Start::fresh();
+    if let Err(e) = truncate_run(&dir, &start) {
+        eprintln!("quadhil: {e}");
+        return ExitCode::FAILURE;
+    }
+    go(&setup, &dir, args.show, &args.transport.session, start)
+}
+
+/// `quadhil resume RUN`: continues an interrupted or failed run after its last complete trial,
+/// with the scenario it ran; it ends with the digest and tables an uninterrupted run would have.
+pub fn resume(args: &ResumeArgs) -> ExitCode {
+    let prepared = (|| -> Result<(Setup, Start), (u8, String)> {
+        let input = |e: String| (exit::INPUT, e);
+        let setup = Setup::load(&args.run.join("scenario.toml"), &Default::default()).map_err(|e| input(e.to_string()))?;
+        let start = resume_point(&setup, &args.run).map_err(input)?;
+        truncate_run(&args.run, &start).map_err(|e| (exit::OTHER, e))?;
+        Ok((setup, start))
+    })();
+    match prepared {
+        Ok((setup, start)) => {
+            if !args.show.json && !args.show.quiet {
+                println!(
+                    "resuming {} after {} of {}",
+                    args.run.display(),
+                    count(start.trials as usize, "complete iteration"),
+                    setup.scenario.learning.iterations
+                );
+            }
+            go(&setup, &args.run, args.show, &args.session, start)
+        }
+        Err((code, e)) => {
+            eprintln!("quadhil: cannot resume {}: {e}", args.run.display());
+            ExitCode::from(code)
+        }
+    }
+}
+
+/// What an earlier run left: its checkpoint (the learning after its last complete trial), the
+/// digest chain then, and the metrics of those trials.
+fn resume_point(setup: &Setup, dir: &Path) -> Result<Start, String> {
+    let learning = dir.join(LEARNING);
+    let checkpoint = if learning.is_file() { Some(Checkpoint::read(&learning, setup.steps)?) } else { None };
+    if let Some(c) = &checkpoint {
+        if c.scenario_digest != setup.scenario.digest() {
+            return Err(format!("{} belongs to another scenario than {}", learning.display(), dir.join("scenario.toml").display()));
+        }
+    }
+    let trials = checkpoint.as_ref().map_or(0, |c| c.trials);
+    let chain = ChainLog::read(&dir.join(CHAIN), trials)?;
+    // iterations.csv, or the controller node's metrics.csv when the launcher did not live to copy it.
+    let read = |name: &str| -> Result<Vec<TrialMetrics>, String> {
+        let p = dir.join(name);
+        Ok(if p.is_file() { read_metrics(&p)?.into_iter().filter(|m| m.trial < trials).collect() } else { vec![] })
+    };
+    let mut metrics = read("iterations.csv")?;
+    if metrics.len() < trials as usize {
+        metrics = read("metrics.csv")?;
+    }
+    let iterations = dir.join("iterations.csv");
+    if metrics.len() != trials as usize || metrics.iter().enumerate().any(|(k, m)| m.trial as usize != k) {
+        return Err(format!("{} holds {} of the {trials} complete iterations the checkpoint has", iterations.display(), metrics.len()));
+    }
+    Ok(Start { trials, metrics, checkpoint, chain })
+}
+
+/// Removes from a run directory what trials after the resume point left: their iterations,
+/// traces, trace rows and digest chain lines. What the resumed run writes then follows on.
+fn truncate_run(dir: &Path, start: &Start) -> Result<(), String> {
+    let mut file = IterationsFile::create(dir)?;
+    for m in &start.metrics {
+        file.add(m)?;
+    }
+    for (trial, path) in crate::rundir::traces(dir) {
+        if trial >= start.trials {
+            std::fs::remove_file(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        }
+    }
+    let trace = dir.join("trace.csv");
+    if trace.is_file() {
+        let text = std::fs::read_to_string(&trace).map_err(|e| format!("{}: {e}", trace.display()))?;
+        let mut kept: Vec<&str> = text.lines().take(1).collect();
+        kept.extend(text.lines().skip(1).filter(|l| l.split(',').next().and_then(|t| t.parse::<u32>().ok()).is_some_and(|t| t < start.trials)));
+        std::fs::write(&trace, kept.join("\n") + "\n").map_err(|e| format!("{}: {e}", trace.display()))?;
+    }
+    let chain = dir.join(CHAIN);
+    if chain.is_file() {
+        let text = std::fs::read_to_string(&chain).map_err(|e| format!("{}: {e}", chain.display()))?;
+        let kept: Vec<&str> = text.lines().filter(|l| l.split(' ').next().and_then(|n| n.parse::<u32>().ok()).is_some_and(|n| n <= start.trials)).collect();
+        std::fs::write(&chain, kept.iter().map(|l| format!("{l}\n")).collect::<String>()).map_err(|e| format!("{}: {e}", chain.display()))?;
+    }
+    for stale in ["summary.json", "metrics.csv", "digest.txt", "plant.error", "controller.error"] {
+        let _ = std::fs::remove_file(dir.join(stale));
+    }
+    if start.trials == 0 {
+        let _ = std::fs::remove_file(dir.join(LEARNING));
+    }
+    Ok(())
+}
+
+/// Runs (or continues) the scenario into `dir` and reports.
+fn go(setup: &Setup, dir: &Path, show: Show, session: &str, start: Start) -> ExitCode {
+    let scenario = &setup.scenario;
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
     let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
-    match execute(args, &setup, &dir, &stop) {
+    match execute(setup, dir, show, session, &stop, start) {
         Ok((summary, failure)) => {
-            if args.json {
+            if show.json {
                 println!(
                     "{}",
                     serde_json::json!({"event": "done", "run": dir, "verdict": summary.verdict, "final_max_position_error": summary.final_max_position_error, "trace_digest": summary.trace_digest})
@@ -127,11 +273,11 @@ pub fn run(args: &RunArgs) -> ExitCode {
             }
             if let Some(e) = failure {
                 eprintln!("quadhil: {e}");
-                eprintln!("quadhil: the run {}; what was done is in {}", summary.verdict, dir.display());
+                eprintln!("quadhil: the run {}; what was done is in {} (`quadhil resume` continues it)", summary.verdict, dir.display());
                 return ExitCode::from(e.code);
             }
             if summary.verdict == crate::rundir::Verdict::Interrupted {
-                eprintln!("quadhil: interrupted; what was done is in {}", dir.display());
+                eprintln!("quadhil: interrupted; what was done is in {} (`quadhil resume` continues it)", dir.display());
                 return ExitCode::from(exit::INTERRUPTED);
             }
             ExitCode::SUCCESS
@@ -146,32 +292,55 @@ pub fn run(args: &RunArgs) -> ExitCode {
     }
 }
 
-/// Runs the scenario into `dir`; the summary is written whatever happened, and the failure (a
-/// divergence, a node's error) comes back with it.
-fn execute(args: &RunArgs, setup: &Setup, dir: &Path, stop: &AtomicBool) -> Result<(Summary, Option<RunError>), String> {
-    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+/// Runs the scenario into `dir` (its scenario.toml is written); the summary is written whatever
+/// happened, and the failure (a divergence, a node's error) comes back with it.
+fn execute(setup: &Setup, dir: &Path, show: Show, session: &str, stop: &AtomicBool, start: Start) -> Result<(Summary, Option<RunError>), String> {
     let scenario = &setup.scenario;
-    let resolved = dir.join("scenario.toml");
-    std::fs::write(&resolved, scenario.to_toml()).map_err(|e| format!("{}: {e}", resolved.display()))?;
-    let start = Instant::now();
-    let progress = Progress::new(args, scenario.learning.iterations);
-    let outcome = match scenario.transport.kind {
-        TransportKind::Direct => direct(setup, dir, &progress, stop)?,
-        TransportKind::InProcess => in_process(setup, dir, &progress, stop)?,
-        TransportKind::Iceoryx2 | TransportKind::Zenoh => across_processes(args, setup, &resolved, dir, &progress)?,
+    let began = Instant::now();
+    let progress = Progress::new(show, scenario.learning.iterations, start.trials);
+    let mut metrics = start.metrics.clone();
+    let done = metrics.last().is_some_and(|m| scenario.learning.epsilon.is_some_and(|eps| m.max_position_error() <= eps))
+        || start.trials >= scenario.learning.iterations;
+    let outcome = if done {
+        // The earlier run had finished its learning: nothing is left but the summary.
+        Outcome { metrics: vec![], digest: hex(&start.chain), interrupted: false, failure: None }
+    } else {
+        match scenario.transport.kind {
+            TransportKind::Direct => direct(setup, dir, &progress, stop, &start)?,
+            TransportKind::InProcess => in_process(setup, dir, &progress, stop, &start)?,
+            TransportKind::Iceoryx2 | TransportKind::Zenoh => across_processes(setup, session, dir, &progress, &start)?,
+        }
     };
     progress.finish();
+    metrics.extend(outcome.metrics);
     let complete = !outcome.interrupted && outcome.failure.is_none();
     let digest = complete.then_some(outcome.digest);
-    let summary = Summary::new(scenario, &outcome.metrics, start.elapsed().as_secs_f64(), digest, outcome.interrupted, outcome.failure.as_ref());
+    let summary = Summary::new(scenario, &metrics, began.elapsed().as_secs_f64(), digest, outcome.interrupted, outcome.failure.as_ref());
     summary.write(dir)?;
-    if !outcome.metrics.is_empty() {
+    if !metrics.is_empty() {
         // A plotting failure must not cost the results: say so, and `quadhil plot` can redo them.
         if let Err(e) = plots::plot_run(dir) {
             eprintln!("quadhil: plots skipped: {e}");
         }
     }
     Ok((summary, outcome.failure))
+}
+
+/// The learning files of a run in `dir`, resuming from `start`.
+fn learning_files(setup: &Setup, dir: &Path, start: &Start) -> LearningFiles {
+    LearningFiles {
+        checkpoint: Some(CheckpointFile { path: dir.join(LEARNING), scenario_digest: setup.scenario.digest() }),
+        resume: start.checkpoint.clone(),
+        last: start.metrics.last().cloned(),
+    }
+}
+
+/// The plant's trace of a run in `dir`: the digest (continued from `start`) with its chain
+/// logged after each trial, and the combined CSV at `csv` if given.
+fn plant_trace(setup: &Setup, dir: &Path, csv: Option<&Path>, start: &Start) -> Result<TraceWriter, String> {
+    let mut trace = TraceWriter::resume(csv, setup.scenario.output.decimation, start.trials, start.chain)?;
+    trace.log_chain(ChainLog::new(&dir.join(CHAIN)));
+    Ok(trace)
 }
 
 struct Outcome {
@@ -215,7 +384,8 @@ impl Observer for Iterations<'_> {
 struct Traces<'a> {
     setup: &'a Setup,
     dir: &'a Path,
-    digest: TraceDigest,
+    /// The digest and its chain (no CSV: the per-iteration files below carry the samples).
+    digest: TraceWriter,
     file: Option<TraceFile>,
     decimation: u64,
     pending: Option<(f64, PlantOutputs)>,
@@ -227,14 +397,14 @@ impl Observer for Traces<'_> {
         Ok(())
     }
 
-    fn state(&mut self, _trial: u32, step: u64, time: f64, outputs: &PlantOutputs) -> Result<(), RunError> {
-        self.digest.add_state(time, outputs);
+    fn state(&mut self, trial: u32, step: u64, time: f64, outputs: &PlantOutputs) -> Result<(), RunError> {
+        self.digest.record_state(trial, step, time, outputs).map_err(RunError::other)?;
         self.pending = step.is_multiple_of(self.decimation).then_some((time, *outputs));
         Ok(())
     }
 
     fn command(&mut self, _trial: u32, _step: u64, command: &[f64; 4]) -> Result<(), RunError> {
-        self.digest.add_command(command);
+        self.digest.record_command(command).map_err(RunError::other)?;
         if let (Some((time, outputs)), Some(file)) = (self.pending.take(), self.file.as_mut()) {
             file.row(time, &outputs, command).map_err(RunError::other)?;
         }
@@ -242,6 +412,7 @@ impl Observer for Traces<'_> {
     }
 
     fn trial_ended(&mut self, _trial: u32, _metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
+        self.digest.end_trial().map_err(RunError::other)?;
         self.finish()
     }
 }
@@ -281,31 +452,41 @@ impl Observer for Both<'_, '_> {
 }
 
 fn iterations<'a>(dir: &Path, progress: &'a Progress, stop: &'a AtomicBool) -> Result<Iterations<'a>, String> {
-    Ok(Iterations { file: IterationsFile::create(dir)?, progress, stop, last: None })
+    Ok(Iterations { file: IterationsFile::append(dir)?, progress, stop, last: None })
 }
 
 /// Mode direct: the dynamics in this thread, no FMI.
-fn direct(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool) -> Result<Outcome, String> {
-    let mut traces = Traces { setup, dir, digest: TraceDigest::default(), file: None, decimation: u64::from(setup.scenario.output.decimation), pending: None };
+fn direct(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool, start: &Start) -> Result<Outcome, String> {
+    let digest = plant_trace(setup, dir, None, start)?;
+    let mut traces = Traces { setup, dir, digest, file: None, decimation: u64::from(setup.scenario.output.decimation), pending: None };
     let mut iters = iterations(dir, progress, stop)?;
     let mut controller = setup.controller();
+    let files = learning_files(setup, dir, start);
+    if let Some(c) = &files.resume {
+        controller.restore(c.trials, c.learned.clone())?;
+    }
     let l = &setup.scenario.learning;
     let mut learner = Learner::new(&mut controller, l.iterations, l.epsilon);
+    learner.checkpoint = files.checkpoint.clone();
+    if let Some(last) = &files.last {
+        learner.stop_after(last);
+    }
     let mut outcome = quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), &mut Both(&mut traces, &mut iters));
     // An interrupted or failed trial's trace stays on disk as far as it went.
     if let Err(e) = traces.finish() {
         outcome.failure.get_or_insert(e);
     }
-    Ok(Outcome { metrics: outcome.metrics, digest: traces.digest.hex(), interrupted: outcome.interrupted, failure: outcome.failure })
+    Ok(Outcome { metrics: outcome.metrics, digest: traces.digest.digest.hex(), interrupted: outcome.interrupted, failure: outcome.failure })
 }
 
 /// Mode in-process: the FMU in a plant thread, the controller here, the lockstep over channels.
-fn in_process(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool) -> Result<Outcome, String> {
+fn in_process(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool, start: &Start) -> Result<Outcome, String> {
     quadhil_bridge::log_sink::install("quadhil");
     let fmu = fmu_path(None)?;
     let opts = NodeOptions { timeout: Duration::from_millis(setup.scenario.transport.timeout_ms), chaos: None, fault: None };
     let mut iters = iterations(dir, progress, stop)?;
-    let outcome = quadhil_bridge::in_process::run(setup, &fmu, Some(&dir.join("trace.csv")), &opts, &opts, &mut iters);
+    let trace = plant_trace(setup, dir, Some(&dir.join("trace.csv")), start)?;
+    let outcome = quadhil_bridge::in_process::run(setup, &fmu, trace, &opts, &opts, &learning_files(setup, dir, start), &mut iters);
     split_trace(setup, dir)?;
     let controller = outcome.controller.outcome;
     // When the controller was interrupted the plant gave up waiting: that is no failure of its own.
@@ -315,23 +496,31 @@ fn in_process(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool)
 }
 
 /// Plant node and controller node as two processes; their files become the run directory's.
-fn across_processes(args: &RunArgs, setup: &Setup, resolved: &Path, dir: &Path, progress: &Progress) -> Result<Outcome, String> {
-    let session = if args.transport.session == "default" { format!("run-{}", std::process::id()) } else { args.transport.session.clone() };
+fn across_processes(setup: &Setup, session: &str, dir: &Path, progress: &Progress, start: &Start) -> Result<Outcome, String> {
+    let session = if session == "default" { format!("run-{}", std::process::id()) } else { session.to_string() };
+    let path = |f: &str| dir.join(f).display().to_string();
+    let mut plant_extra = vec!["--chain-log".to_string(), path(CHAIN)];
+    let mut controller_extra = vec!["--checkpoint".to_string(), path(LEARNING)];
+    if start.trials > 0 {
+        plant_extra.extend(["--resume-trials".into(), start.trials.to_string(), "--resume-chain".into(), hex(&start.chain)]);
+        controller_extra.extend(["--resume".into(), path(LEARNING)]);
+    }
     // The nodes are this executable's own hidden subcommands: nothing else needs building.
+    let resolved = dir.join("scenario.toml");
     let nodes = Nodes {
         programs: NodePrograms::this_executable()?,
-        scenario_file: resolved,
+        scenario_file: &resolved,
         session: &session,
         timeout: Duration::from_millis(setup.scenario.transport.timeout_ms),
         fmu: None,
         out: dir,
-        plant_extra: vec![],
-        controller_extra: vec![],
+        plant_extra,
+        controller_extra,
     };
     let code = run_processes(&nodes)?;
     let metrics_file = dir.join("metrics.csv");
     let metrics = if metrics_file.is_file() { read_metrics(&metrics_file)? } else { Vec::new() };
-    let mut file = IterationsFile::create(dir)?;
+    let mut file = IterationsFile::append(dir)?;
     for m in &metrics {
         file.add(m)?;
         progress.iteration(m);

@@ -70,6 +70,16 @@ impl IterationsFile {
         Ok(IterationsFile(w))
     }
 
+    /// Appends to the run's iterations.csv (created with its header if there is none).
+    pub fn append(dir: &Path) -> Result<IterationsFile, String> {
+        let p = dir.join("iterations.csv");
+        if !p.is_file() {
+            return IterationsFile::create(dir);
+        }
+        let f = std::fs::OpenOptions::new().append(true).open(&p).map_err(|e| format!("cannot append to {}: {e}", p.display()))?;
+        Ok(IterationsFile(BufWriter::new(f)))
+    }
+
     pub fn add(&mut self, m: &TrialMetrics) -> Result<(), String> {
         writeln!(self.0, "{}", metrics_row(m)).and_then(|_| self.0.flush()).map_err(|e| format!("iterations.csv: {e}"))
     }

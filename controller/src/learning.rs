@@ -128,6 +128,20 @@ impl LearningController {
         &self.learned
     }
 
+    /// Continues after `trial` complete trials that learned `learned` (a resumed run): the
+    /// state between two trials is exactly the trial count and the learned inputs.
+    pub fn restore(&mut self, trial: u32, learned: [Vec<f64>; 6]) -> Result<(), String> {
+        if let Some(c) = learned.iter().position(|u| u.len() != self.steps) {
+            return Err(format!("learned input of channel {} has {} steps, the trial {}", CHANNELS[c], learned[c].len(), self.steps));
+        }
+        if learned.iter().flatten().any(|v| !v.is_finite()) {
+            return Err("a learned input is not finite".into());
+        }
+        self.learned = learned;
+        self.trial = trial;
+        Ok(())
+    }
+
     /// This trial's errors so far (x, y, z, psi, theta, phi).
     pub fn errors(&self) -> &[Vec<f64>; 6] {
         &self.errors

@@ -3,6 +3,7 @@
 //! only through the [`Plant`] and [`Controller`] traits and the plant's output record; what sits
 //! behind them (the dynamics, the FMU, a transport to another process) is the caller's choice.
 
+pub mod checkpoint;
 pub mod plant;
 pub mod run;
 pub mod session;

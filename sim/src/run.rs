@@ -2,6 +2,7 @@
 //! trial is: start state, then for each step the plant's outputs, the controller's command, the
 //! plant's step; then the final outputs and the controller's end of trial.
 
+use crate::checkpoint::{Checkpoint, CheckpointFile};
 use crate::plant::Plant;
 use quadhil_controller::learning::{LearningController, TrialMetrics};
 use quadrotor::outputs::PlantOutputs;
@@ -212,13 +213,26 @@ pub struct Learner<'a> {
     pub controller: &'a mut LearningController,
     pub iterations: u32,
     pub epsilon: Option<f64>,
+    /// Where to keep what learning needs after each trial (`quadhil resume`).
+    pub checkpoint: Option<CheckpointFile>,
     done: bool,
     pending: [f64; 4],
 }
 
 impl<'a> Learner<'a> {
     pub fn new(controller: &'a mut LearningController, iterations: u32, epsilon: Option<f64>) -> Learner<'a> {
-        Learner { controller, iterations, epsilon, done: false, pending: [0.0; 4] }
+        Learner { controller, iterations, epsilon, checkpoint: None, done: false, pending: [0.0; 4] }
+    }
+
+    /// The same, writing a checkpoint after each trial.
+    pub fn with_checkpoint(mut self, file: CheckpointFile) -> Learner<'a> {
+        self.checkpoint = Some(file);
+        self
+    }
+
+    /// Whether a resumed run is already over: its last trial reached epsilon.
+    pub fn stop_after(&mut self, last: &TrialMetrics) {
+        self.done = self.epsilon.is_some_and(|eps| last.max_position_error() <= eps);
     }
 }
 
@@ -244,7 +258,11 @@ impl Controller for Learner<'_> {
 
     fn end_trial(&mut self, last: &PlantOutputs) -> Result<Option<TrialMetrics>, RunError> {
         let metrics = self.controller.end_trial(last);
-        self.done = self.epsilon.is_some_and(|eps| metrics.max_position_error() <= eps);
+        self.stop_after(&metrics);
+        if let Some(file) = &self.checkpoint {
+            let c = Checkpoint { scenario_digest: file.scenario_digest, trials: self.controller.trial(), learned: self.controller.learned().clone() };
+            c.write(&file.path).map_err(|e| RunError::other(format!("checkpoint: {e}")))?;
+        }
         Ok(Some(metrics))
     }
 }

@@ -14,32 +14,124 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
-/// SHA-256 over the little-endian bits of each sample's f64 values, in order.
+/// The trace digest: per trial, SHA-256 over the little-endian bits of each sample's f64
+/// values (time, the 16 outputs, the 4 commands) in order; the run's digest chains the trials,
+/// chain_k = SHA-256(chain_{k-1} || digest of trial k), chain_{-1} = 32 zero bytes. Chained so
+/// that a resumed run continues it from the chain of its last complete trial.
 #[derive(Clone, Default)]
-pub struct TraceDigest(Sha256);
+pub struct TraceDigest {
+    chain: [u8; 32],
+    /// Completed (chained) trials.
+    trials: u32,
+    /// The trial being hashed, and its hash so far.
+    open: Option<(u32, Sha256)>,
+}
 
 impl TraceDigest {
-    pub fn add(&mut self, time: f64, outputs: &PlantOutputs, command: &[f64; 4]) {
-        self.add_state(time, outputs);
+    /// A digest that continues after `trials` complete trials whose chain is `chain`.
+    pub fn resume(trials: u32, chain: [u8; 32]) -> TraceDigest {
+        TraceDigest { chain, trials, open: None }
+    }
+
+    pub fn add(&mut self, trial: u32, time: f64, outputs: &PlantOutputs, command: &[f64; 4]) {
+        self.add_state(trial, time, outputs);
         self.add_command(command);
     }
 
-    /// The first part of a sample; `add_command` completes it (same bytes as `add`).
-    pub fn add_state(&mut self, time: f64, outputs: &PlantOutputs) {
-        self.0.update(time.to_le_bytes());
+    /// The first part of a sample; `add_command` completes it (same bytes as `add`). A sample of
+    /// a new trial closes the previous one.
+    pub fn add_state(&mut self, trial: u32, time: f64, outputs: &PlantOutputs) {
+        if self.open.as_ref().is_some_and(|(t, _)| *t != trial) {
+            self.end_trial();
+        }
+        let (_, h) = self.open.get_or_insert_with(|| (trial, Sha256::new()));
+        h.update(time.to_le_bytes());
         for v in outputs.to_array() {
-            self.0.update(v.to_le_bytes());
+            h.update(v.to_le_bytes());
         }
     }
 
     pub fn add_command(&mut self, command: &[f64; 4]) {
-        for v in command {
-            self.0.update(v.to_le_bytes());
+        if let Some((_, h)) = self.open.as_mut() {
+            for v in command {
+                h.update(v.to_le_bytes());
+            }
         }
     }
 
+    /// Trials closed into the chain.
+    pub fn trials(&self) -> u32 {
+        self.trials
+    }
+
+    /// Closes the open trial into the chain; the chain and the number of trials in it.
+    pub fn end_trial(&mut self) -> (u32, [u8; 32]) {
+        if let Some((_, h)) = self.open.take() {
+            self.chain = chain(&self.chain, &h.finalize().into());
+            self.trials += 1;
+        }
+        (self.trials, self.chain)
+    }
+
+    /// The run's digest: the chain with the open trial, if any, closed into it.
     pub fn hex(&self) -> String {
-        self.0.clone().finalize().iter().map(|b| format!("{b:02x}")).collect()
+        let chain = match &self.open {
+            Some((_, h)) => chain(&self.chain, &h.clone().finalize().into()),
+            None => self.chain,
+        };
+        hex(&chain)
+    }
+}
+
+fn chain(previous: &[u8; 32], trial: &[u8; 32]) -> [u8; 32] {
+    let mut h = Sha256::new();
+    h.update(previous);
+    h.update(trial);
+    h.finalize().into()
+}
+
+pub fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// The 32 bytes of a 64-digit hex string.
+pub fn unhex(text: &str) -> Option<[u8; 32]> {
+    let text = text.trim();
+    if text.len() != 64 || !text.is_ascii() {
+        return None;
+    }
+    let mut out = [0u8; 32];
+    for (i, b) in out.iter_mut().enumerate() {
+        *b = u8::from_str_radix(&text[2 * i..2 * i + 2], 16).ok()?;
+    }
+    Some(out)
+}
+
+/// The digest chain after each trial, one line "TRIALS HEX" per trial, appended as trials end:
+/// what a resumed run needs of the plant's side (docs/ARCHITECTURE.md, "Resume").
+pub struct ChainLog(std::path::PathBuf);
+
+impl ChainLog {
+    pub fn new(path: &Path) -> ChainLog {
+        ChainLog(path.to_path_buf())
+    }
+
+    pub fn append(&self, trials: u32, chain: &[u8; 32]) -> Result<(), String> {
+        let mut f = std::fs::OpenOptions::new().create(true).append(true).open(&self.0).map_err(|e| format!("{}: {e}", self.0.display()))?;
+        writeln!(f, "{trials} {}", hex(chain)).and_then(|()| f.sync_data()).map_err(|e| format!("{}: {e}", self.0.display()))
+    }
+
+    /// The chain after `trials` trials, from a log (32 zero bytes for 0 trials).
+    pub fn read(path: &Path, trials: u32) -> Result<[u8; 32], String> {
+        if trials == 0 {
+            return Ok([0; 32]);
+        }
+        let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+        text.lines()
+            .filter_map(|l| l.split_once(' '))
+            .filter(|(n, _)| n.parse::<u32>().ok() == Some(trials))
+            .find_map(|(_, h)| unhex(h))
+            .ok_or_else(|| format!("{}: no digest chain after {trials} trials", path.display()))
     }
 }
 
@@ -55,6 +147,7 @@ pub fn csv_header() -> String {
 
 pub struct TraceWriter {
     csv: Option<BufWriter<File>>,
+    chain_log: Option<ChainLog>,
     decimation: u64,
     pub digest: TraceDigest,
     pub samples: u64,
@@ -78,7 +171,57 @@ impl TraceWriter {
             }
             None => None,
         };
-        Ok(TraceWriter { csv, decimation: u64::from(decimation.max(1)), digest: TraceDigest::default(), samples: 0, awaiting_command: false, line: None })
+        Ok(TraceWriter {
+            csv,
+            chain_log: None,
+            decimation: u64::from(decimation.max(1)),
+            digest: TraceDigest::default(),
+            samples: 0,
+            awaiting_command: false,
+            line: None,
+        })
+    }
+
+    /// A trace that continues a run after `trials` complete trials: the CSV is appended to (a
+    /// header first if it is new) and the digest continues the chain.
+    pub fn resume(path: Option<&Path>, decimation: u32, trials: u32, chain: [u8; 32]) -> Result<Self, String> {
+        let csv = match path {
+            Some(p) if p.is_file() => {
+                let f = std::fs::OpenOptions::new().append(true).open(p).map_err(|e| format!("cannot append to trace {}: {e}", p.display()))?;
+                Some(BufWriter::new(f))
+            }
+            Some(p) => {
+                return TraceWriter::new(Some(p), decimation).map(|mut w| {
+                    w.digest = TraceDigest::resume(trials, chain);
+                    w
+                })
+            }
+            None => None,
+        };
+        Ok(TraceWriter {
+            csv,
+            chain_log: None,
+            decimation: u64::from(decimation.max(1)),
+            digest: TraceDigest::resume(trials, chain),
+            samples: 0,
+            awaiting_command: false,
+            line: None,
+        })
+    }
+
+    /// Appends the digest chain to `log` after each trial.
+    pub fn log_chain(&mut self, log: ChainLog) {
+        self.chain_log = Some(log);
+    }
+
+    /// The trial is over: the CSV is flushed and the digest chain (logged, if asked) closed.
+    pub fn end_trial(&mut self) -> Result<(), String> {
+        self.flush()?;
+        let (trials, chain) = self.digest.end_trial();
+        match &self.chain_log {
+            Some(log) => log.append(trials, &chain),
+            None => Ok(()),
+        }
     }
 
     pub fn record(&mut self, trial: u32, step: u64, time: f64, outputs: &PlantOutputs, command: &[f64; 4]) -> Result<(), String> {
@@ -92,7 +235,7 @@ impl TraceWriter {
         if self.awaiting_command {
             return Err(format!("trace: state of trial {trial}, step {step} recorded before the previous sample's command"));
         }
-        self.digest.add_state(time, outputs);
+        self.digest.add_state(trial, time, outputs);
         self.awaiting_command = true;
         self.line = match self.csv {
             Some(_) if step.is_multiple_of(self.decimation) => {

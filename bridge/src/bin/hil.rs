@@ -94,7 +94,7 @@ impl Observer for Both<'_> {
         self.0.record_command(command).map_err(RunError::other)
     }
     fn trial_ended(&mut self, trial: u32, metrics: Option<&quadhil_controller::learning::TrialMetrics>) -> Result<(), RunError> {
-        self.0.flush().map_err(RunError::other)?;
+        self.0.end_trial().map_err(RunError::other)?;
         self.1.trial_ended(trial, metrics)
     }
 }
@@ -127,7 +127,11 @@ fn in_process(args: &Args, setup: &Setup) -> u8 {
         Err(e) => return report("controller", Err(RunError::other(e))),
     };
     let _ = std::fs::remove_file(args.out.join("digest.txt"));
-    let outcome = quadhil_bridge::in_process::run(setup, &fmu, Some(&args.out.join("trace.csv")), &plant_opts, &controller_opts, &mut log);
+    let trace = match TraceWriter::new(Some(&args.out.join("trace.csv")), setup.scenario.output.decimation) {
+        Ok(t) => t,
+        Err(e) => return report("plant", Err(RunError::other(e))),
+    };
+    let outcome = quadhil_bridge::in_process::run(setup, &fmu, trace, &plant_opts, &controller_opts, &Default::default(), &mut log);
     let controller = report("controller", outcome.controller.outcome.into_result().map(|_| ()));
     let plant = report(
         "plant",

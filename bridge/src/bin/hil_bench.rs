@@ -145,7 +145,8 @@ fn lockstep(setup: &Setup, case: &Case) -> Result<Vec<f64>, String> {
     let mut marks = Marks(vec![Instant::now()]);
     if case.kind == TransportKind::InProcess {
         let fmu = fmu_path(None)?;
-        let outcome = quadhil_bridge::in_process::run(&setup, &fmu, None, &opts, &opts, &mut marks);
+        let trace = TraceWriter::new(None, 1)?;
+        let outcome = quadhil_bridge::in_process::run(&setup, &fmu, trace, &opts, &opts, &Default::default(), &mut marks);
         outcome.controller.outcome.into_result().map_err(|e| e.message)?;
         if let Some(e) = outcome.plant.failure {
             return Err(e.message);
@@ -157,7 +158,7 @@ fn lockstep(setup: &Setup, case: &Case) -> Result<Vec<f64>, String> {
         let args = ["--scenario".to_string(), resolved.display().to_string(), "--session".into(), session.clone()];
         let mut child = Command::new(exe).args(&args).stdout(Stdio::null()).spawn().map_err(|e| e.to_string())?;
         let mut t = transport::open(&setup.scenario, Side::Controller, &session)?;
-        let r = drive_plant(&setup, t.as_mut(), &opts, &mut marks);
+        let r = drive_plant(&setup, t.as_mut(), &opts, &Default::default(), &mut marks);
         let _ = child.wait();
         let _ = std::fs::remove_file(&resolved);
         r.outcome.into_result().map_err(|e| e.message)?;

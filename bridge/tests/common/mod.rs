@@ -44,8 +44,8 @@ pub fn scenario(dir: &Path, name: &str, seconds: f64, trials: u32, timeout_ms: u
 struct Digest(TraceDigest);
 
 impl Observer for Digest {
-    fn state(&mut self, _trial: u32, _step: u64, time: f64, outputs: &PlantOutputs) -> Result<(), RunError> {
-        self.0.add_state(time, outputs);
+    fn state(&mut self, trial: u32, _step: u64, time: f64, outputs: &PlantOutputs) -> Result<(), RunError> {
+        self.0.add_state(trial, time, outputs);
         Ok(())
     }
     fn command(&mut self, _trial: u32, _step: u64, command: &[f64; 4]) -> Result<(), RunError> {
