@@ -61,6 +61,8 @@ pub enum Fault {
     SilentAt(u64),
     /// Send the command for step + 1 instead of step at this step of the first trial.
     WrongStepAt(u64),
+    /// Send the command of this step of the first trial twice (the copy arrives stale).
+    DuplicateAt(u64),
 }
 
 impl std::fmt::Display for Fault {
@@ -69,6 +71,7 @@ impl std::fmt::Display for Fault {
         match self {
             Fault::SilentAt(s) => write!(f, "silent-at:{s}"),
             Fault::WrongStepAt(s) => write!(f, "wrong-step-at:{s}"),
+            Fault::DuplicateAt(s) => write!(f, "duplicate-at:{s}"),
         }
     }
 }
@@ -76,14 +79,15 @@ impl std::fmt::Display for Fault {
 impl std::str::FromStr for Fault {
     type Err = String;
 
-    /// `silent-at:STEP` or `wrong-step-at:STEP`.
+    /// `silent-at:STEP`, `wrong-step-at:STEP` or `duplicate-at:STEP`.
     fn from_str(s: &str) -> Result<Fault, String> {
-        let usage = || format!("{s:?}: want silent-at:STEP or wrong-step-at:STEP");
+        let usage = || format!("{s:?}: want silent-at:STEP, wrong-step-at:STEP or duplicate-at:STEP");
         let (kind, step) = s.split_once(':').ok_or_else(usage)?;
         let step: u64 = step.parse().map_err(|_| format!("{s:?}: STEP must be an integer"))?;
         match kind {
             "silent-at" => Ok(Fault::SilentAt(step)),
             "wrong-step-at" => Ok(Fault::WrongStepAt(step)),
+            "duplicate-at" => Ok(Fault::DuplicateAt(step)),
             _ => Err(usage()),
         }
     }
@@ -462,12 +466,17 @@ impl Plant for RemotePlant<'_> {
             chaos.sleep(rng);
         }
         let mut reply_step = step;
+        let mut copies = 1;
         match self.opts.fault {
             Some(Fault::SilentAt(s)) if self.trial == 0 && step == s => return Err(self.play_dead(step)),
             Some(Fault::WrongStepAt(s)) if self.trial == 0 && step == s => reply_step = step + 1,
+            Some(Fault::DuplicateAt(s)) if self.trial == 0 && step == s => copies = 2,
             _ => {}
         }
-        self.link.send(&Message::Command { trial: self.trial, step: reply_step, rotor_speed: *command })
+        for _ in 0..copies {
+            self.link.send(&Message::Command { trial: self.trial, step: reply_step, rotor_speed: *command })?;
+        }
+        Ok(())
     }
 
     fn end_trial(&mut self, trial: u32) -> Result<(), RunError> {

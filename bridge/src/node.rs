@@ -65,7 +65,7 @@ pub struct ControllerNodeArgs {
     pub chaos_max_us: Option<u64>,
     #[arg(long)]
     pub chaos_seed: Option<u64>,
-    /// Inject a fault: silent-at:STEP or wrong-step-at:STEP (first trial)
+    /// Inject a fault: silent-at:STEP, wrong-step-at:STEP or duplicate-at:STEP (first trial)
     #[arg(long)]
     pub fault: Option<Fault>,
     /// If the run fails, write "<exit code> <reason>" here (for the launcher's summary)

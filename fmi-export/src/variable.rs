@@ -129,7 +129,7 @@ impl<K: Copy + PartialEq> Variable<K> {
             Some((i, v)) => {
                 let at = if self.len > 1 { format!("[{i}]") } else { String::new() };
                 let unit = self.unit.map_or(String::new(), |u| format!(" {u}"));
-                Err(format!("{}{at} = {v} is outside its range [{min:?}, {max:?}]{unit}", self.name))
+                Err(format!("{}{at} = {v:?} is outside its range [{min:?}, {max:?}]{unit}", self.name))
             }
         }
     }

@@ -203,7 +203,7 @@ impl Scenario {
         }
         let steps = (t.duration / t.step).round();
         if steps < 1.0 {
-            return fail("timing.duration", format!("{} s is shorter than one step of {} s: a trial needs at least one step", t.duration, t.step));
+            return fail("timing.duration", format!("{:?} s is shorter than one step of {:?} s: a trial needs at least one step", t.duration, t.step));
         }
         if steps > MAX_STEPS_PER_TRIAL as f64 {
             return fail(

@@ -164,3 +164,93 @@ def test_debug_logging_reports_mode_changes(fmu):
         inst.setDebugLogging(True, ["noSuchCategory"])
     assert "unknown log category" in inst.log.text()
     inst.freeInstance()
+
+
+# ----- issue 10: the FMU bounds its work, and what it declares it checks -----
+
+def test_a_do_step_needing_too_many_internal_steps_is_refused_quickly(inst):
+    import time
+    running(inst)
+    for step in (1e4, 1e12):
+        start = time.monotonic()
+        fails(inst, lambda: inst.doStep(0.0, step), "fmi3DoStep", "at most 1000000")
+        assert time.monotonic() - start < 1.0, f"doStep(0, {step}) took {time.monotonic() - start:.1f} s to refuse"
+    inst.doStep(0.0, 0.01)  # and the instance still works
+
+
+def test_internal_step_outside_its_declared_range_is_refused(fmu, inst):
+    fails(inst, lambda: fmu.set(inst, "internal_step", [1e-300]), "internal_step = 1e-300 is outside its range [1e-6, 0.1]")
+
+
+def test_every_range_checked_parameter_declares_min_and_max(fmu_path):
+    import xml.etree.ElementTree as ET
+    import zipfile
+    with zipfile.ZipFile(fmu_path) as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    ranged = {v.get("name"): (float(v.get("min")), float(v.get("max"))) for v in root.iter("Float64") if v.get("min") is not None}
+    for name in ("mass", "arm_length", "inertia", "thrust_coefficient", "max_rotor_speed", "gravity", "internal_step", "motor_time_constant"):
+        assert name in ranged, f"{name} declares no min/max"
+    assert ranged["mass"] == (0.01, 1000.0) and ranged["internal_step"] == (1e-6, 0.1)
+
+
+def serialized(fmu):
+    inst = running(fmu.cs("ser"))
+    state = inst.getFMUState()
+    blob = bytearray(inst.serializeFMUState(state))
+    inst.freeFMUState(state)
+    return inst, blob
+
+
+def model_offset(blob):
+    """Where the model's values start: the layer's magic (16), version (4), token length (4) and
+    token, interface and mode (1 + 1), time (8), stop flag and stop time (1 + 8)."""
+    import struct
+    (token_len,) = struct.unpack_from("<I", blob, 20)
+    return 24 + token_len + 2 + 8 + 9
+
+
+def test_crafted_fmu_states_pass_the_same_checks_as_a_set(fmu):
+    import struct
+    inst, blob = serialized(fmu)
+    model = model_offset(blob)
+    # Model values: 17 parameter values, then internal_step (index 17), the 16-value start
+    # state, 4 rotor commands (index 34), 3 wind forces, the 16-value state.
+    cases = {
+        "internal_step NaN": (17, float("nan"), "internal_step"),
+        "internal_step 0": (17, 0.0, "internal_step"),
+        "internal_step -1": (17, -1.0, "internal_step"),
+        "a NaN command": (34, float("nan"), "rotor_speed_command"),
+        "a NaN state": (41, float("nan"), "not finite"),
+        "mass 0": (0, 0.0, "mass"),
+    }
+    for name, (index, value, expected) in cases.items():
+        bad = bytearray(blob)
+        struct.pack_into("<d", bad, model + 8 * index, value)
+        fails(inst, lambda: inst.deserializeFMUState(bytes(bad)), "fmi3DeserializeFMUState", expected)
+    mode_at = 24 + struct.unpack_from("<I", blob, 20)[0] + 1
+    for mode, label in ((2, "Event"), (3, "ContinuousTime"), (6, "Failed")):
+        bad = bytearray(blob)
+        bad[mode_at] = mode
+        fails(inst, lambda: inst.deserializeFMUState(bytes(bad)), "fmi3DeserializeFMUState", label)
+    # The untouched state still restores.
+    restored = inst.deserializeFMUState(bytes(blob))
+    inst.setFMUState(restored)
+    inst.freeFMUState(restored)
+    inst.freeInstance()
+
+
+def test_a_step_into_a_non_finite_state_is_discarded_and_changes_nothing(fmu):
+    inst = fmu.cs("stiff")
+    # Rotational drag 100 N m s/rad on 4e-3 kg m^2 is a time constant of 40 us: RK4 at 1 ms explodes.
+    fmu.set(inst, "rotational_drag", [100.0, 100.0, 100.0])
+    fmu.set(inst, "initial_body_rates", [1.0, 0.0, 0.0])
+    running(inst)
+    before = fmu.get(inst, "body_rates")
+    with pytest.raises(FMICallException) as e:
+        for k in range(1000):
+            inst.doStep(k * 1e-3, 1e-3)
+            before = fmu.get(inst, "body_rates")
+    assert e.value.status == 2, "fmi3Discard"
+    assert "non-finite" in inst.log.text() and "the step was not taken" in inst.log.text(), inst.log.text()
+    assert fmu.get(inst, "body_rates") == before, "a discarded step leaves the state as it was"
+    inst.freeInstance()

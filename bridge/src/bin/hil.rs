@@ -34,7 +34,7 @@ struct Args {
     slow_us: Option<u64>,
     #[arg(long)]
     chaos_seed: Option<u64>,
-    /// Controller fault: silent-at:STEP or wrong-step-at:STEP
+    /// Controller fault: silent-at:STEP, wrong-step-at:STEP or duplicate-at:STEP
     #[arg(long)]
     fault: Option<Fault>,
     #[command(flatten)]

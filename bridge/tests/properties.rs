@@ -1,0 +1,49 @@
+//! The protocol decoder meets arbitrary bytes (a stranger on the network, a damaged link) with an
+//! error, never a panic or a hang.
+// Test helpers: a failed unwrap here is a failed test.
+#![allow(clippy::unwrap_used)]
+
+use proptest::prelude::*;
+use quadhil_bridge::protocol::{Message, Role};
+use quadrotor::outputs::PlantOutputs;
+
+fn valid() -> Vec<Vec<u8>> {
+    [
+        Message::Hello { role: Role::Controller, digest: [3; 32] },
+        Message::TrialStart { trial: 1, initial: PlantOutputs::default() },
+        Message::State { trial: 1, step: 7, time_ns: 7_000_000, outputs: PlantOutputs::default() },
+        Message::Command { trial: 1, step: 7, rotor_speed: [100.0; 4] },
+        Message::TrialEnd { trial: 1 },
+        Message::Shutdown,
+        Message::Error { trial: 0, step: 0, code: 4, reason: "why".into() },
+    ]
+    .iter()
+    .map(|m| m.encode(0x1234))
+    .collect()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(2000))]
+
+    #[test]
+    fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..600)) {
+        let _ = Message::decode(&bytes);
+    }
+
+    #[test]
+    fn damaged_messages_are_refused_or_decode_to_finite_values(which in 0usize..7, at in 0usize..200, value in any::<u8>(), cut in 0usize..200) {
+        let mut bytes = valid()[which].clone();
+        let at = at % bytes.len();
+        bytes[at] = value;
+        bytes.truncate(cut.max(1).min(bytes.len()));
+        if let Ok(frame) = Message::decode(&bytes) {
+            // Whatever decodes is a well-formed message: its numbers are finite.
+            match frame.message {
+                Message::State { outputs, .. } | Message::TrialStart { initial: outputs, .. } => prop_assert!(outputs.is_finite()),
+                Message::Command { rotor_speed, .. } => prop_assert!(rotor_speed.iter().all(|v| v.is_finite())),
+                Message::Error { reason, .. } => prop_assert!(reason.len() <= 400),
+                _ => {}
+            }
+        }
+    }
+}

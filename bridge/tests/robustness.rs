@@ -1,0 +1,124 @@
+//! What must not end a run, and what must not be mistaken for the peer (issue 10): a slow
+//! learning update, a stopped and continued process, a stale duplicate, a second node on the
+//! session, a plant that diverges.
+// Test helpers: a failed unwrap here is a failed test.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+use common::*;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn node(exe: &str, scenario: &std::path::Path, session: &str, transport: &str, extra: &[&str]) -> Command {
+    let mut c = Command::new(exe);
+    c.args(["--scenario"]).arg(scenario).args(["--transport", transport, "--session", session]).args(extra);
+    c
+}
+
+fn spawn(mut c: Command) -> Child {
+    c.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
+}
+
+fn wait_for_rows(trace: &std::path::Path, rows: usize) {
+    let start = Instant::now();
+    while trace_rows(trace) < rows {
+        assert!(start.elapsed() < Duration::from_secs(60), "the run never got going");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// A 40 s fuzzy trial learns for about 2 s here, longer than the 1 s message timeout: the
+/// plant must wait for the learning, not call the controller silent (it did, 7 times of 7).
+#[test]
+fn a_slow_learning_update_is_not_a_dead_peer() {
+    let d = dir("slow-learning");
+    let s = scenario(&d, "slow-learning", 40.0, 2, 1000);
+    let (o, digest) = hil(&s, "in-process", &d.join("run"), &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(digest, reference_digest(&s));
+}
+
+/// Ctrl-Z then fg, a debugger, a cgroup freezer: the waits of a stopped and continued node are
+/// interrupted by the signal, which is no error (iceoryx2 nodes died in 7 of 8 runs).
+#[test]
+fn stopping_and_continuing_a_node_changes_nothing() {
+    let d = dir("sigstop");
+    let s = scenario(&d, "sigstop", 8.0, 2, 5000);
+    let sess = session("sigstop");
+    let trace = d.join("trace.csv");
+    let digest = d.join("digest.txt");
+    let (trace_arg, digest_arg) = (trace.display().to_string(), digest.display().to_string());
+    let plant = spawn(node(PLANT, &s, &sess, "iceoryx2", &["--trace", &trace_arg, "--digest-file", &digest_arg]));
+    let controller = spawn(node(CONTROLLER, &s, &sess, "iceoryx2", &[]));
+    wait_for_rows(&trace, 20);
+    for pid in [controller.id(), plant.id(), controller.id()] {
+        for sig in ["-STOP", "-CONT"] {
+            assert!(Command::new("kill").args([sig, &pid.to_string()]).status().unwrap().success());
+            std::thread::sleep(Duration::from_millis(150));
+        }
+    }
+    let (p, c) = (wait(plant, Duration::from_secs(120)), wait(controller, Duration::from_secs(120)));
+    assert!(p.status.success(), "{}", text(&p));
+    assert!(c.status.success(), "{}", text(&c));
+    assert_eq!(std::fs::read_to_string(&digest).unwrap().trim(), reference_digest(&s));
+}
+
+/// A copy of the last command of a trial arrives while the plant waits for TrialEnd: stale,
+/// dropped and counted, never a protocol error (it was exit 4).
+#[test]
+fn a_stale_command_after_the_trial_is_dropped() {
+    let d = dir("stale");
+    let s = scenario(&d, "stale", 2.0, 2, 5000);
+    for transport in ["in-process", "iceoryx2"] {
+        let (o, digest) = hil(&s, transport, &d.join(transport), &["--fault", "duplicate-at:1999"]);
+        assert!(o.status.success(), "{transport}: {}", text(&o));
+        assert_eq!(digest, reference_digest(&s), "{transport}");
+    }
+    let (o, _) = hil(&s, "iceoryx2", &d.join("mid-trial"), &["--fault", "duplicate-at:500"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("1 stale"), "the copy is counted: {}", text(&o));
+}
+
+/// A second plant or controller started on a running session is refused with a clear message
+/// and exit 5; the running pair carries on to the digest it would have had alone.
+#[test]
+fn a_second_node_on_the_session_is_refused_and_the_pair_carries_on() {
+    let d = dir("duplicate");
+    let s = scenario(&d, "duplicate", 6.0, 2, 5000);
+    let sess = session("duplicate");
+    let trace = d.join("trace.csv");
+    let digest = d.join("digest.txt");
+    let (trace_arg, digest_arg) = (trace.display().to_string(), digest.display().to_string());
+    let plant = spawn(node(PLANT, &s, &sess, "iceoryx2", &["--trace", &trace_arg, "--digest-file", &digest_arg]));
+    let controller = spawn(node(CONTROLLER, &s, &sess, "iceoryx2", &[]));
+    wait_for_rows(&trace, 20);
+    let second_plant = run(node(PLANT, &s, &sess, "iceoryx2", &[]), Duration::from_secs(60));
+    assert_eq!(second_plant.status.code(), Some(5), "{}", text(&second_plant));
+    assert!(text(&second_plant).contains("already under way"), "{}", text(&second_plant));
+    let second_controller = run(node(CONTROLLER, &s, &sess, "iceoryx2", &[]), Duration::from_secs(60));
+    assert_eq!(second_controller.status.code(), Some(5), "{}", text(&second_controller));
+    assert!(text(&second_controller).contains("already under way"), "{}", text(&second_controller));
+    let (p, c) = (wait(plant, Duration::from_secs(120)), wait(controller, Duration::from_secs(120)));
+    assert!(p.status.success(), "the running plant: {}", text(&p));
+    assert!(c.status.success(), "the running controller: {}", text(&c));
+    assert_eq!(std::fs::read_to_string(&digest).unwrap().trim(), reference_digest(&s));
+    assert!(text(&p).contains("foreign messages dropped"), "{}", text(&p));
+}
+
+/// A state that becomes non-finite ends the run with verdict diverged (exit 6) on every
+/// transport, at the same trial, step and channel, with the trace so far on disk.
+#[test]
+fn a_diverging_plant_gives_the_same_verdict_everywhere() {
+    let d = dir("diverge");
+    let base = std::fs::read_to_string(scenario(&d, "base", 2.0, 2, 5000)).unwrap();
+    let s = d.join("diverge.toml");
+    std::fs::write(&s, base.replace("[controller]", "[plant]\nrotational_drag = [100.0, 100.0, 100.0]\n\n[controller]")).unwrap();
+    for transport in ["direct", "in-process", "iceoryx2"] {
+        let (o, digest) = hil(&s, transport, &d.join(transport), &[]);
+        assert_eq!(o.status.code(), Some(6), "{transport}: {}", text(&o));
+        assert!(digest.is_empty(), "{transport}: a diverged run has no digest");
+        let log = text(&o);
+        assert!(log.contains("trial 0, step 7") && log.contains("vx = NaN") && log.contains("non-finite"), "{transport}: {log}");
+        assert_eq!(trace_rows(&d.join(transport).join("trace.csv")), 1, "{transport}: the samples before it are kept");
+    }
+}
