@@ -7,7 +7,7 @@ use fmi::fmi3::instance::InstanceCS;
 use fmi::fmi3::{CoSimulation, Common, Fmi3Model, GetSet};
 use fmi::schema::fmi3::{AbstractVariableTrait, ArrayableVariableTrait, Variable};
 use fmi::traits::FmiImport;
-use quadhil_sim::{Plant, RunError};
+use quadhil_sim::{Plant, RunError, Sample};
 use quadrotor::disturbance::Wind;
 use quadrotor::outputs::PlantOutputs;
 use std::path::{Path, PathBuf};
@@ -170,8 +170,8 @@ impl Plant for FmuPlant {
         self.start(initial).map_err(RunError::other)
     }
 
-    fn outputs(&mut self, _step: u64) -> Result<PlantOutputs, RunError> {
-        self.read_outputs().map_err(RunError::other)
+    fn outputs(&mut self, _step: u64) -> Result<Sample, RunError> {
+        self.read_outputs().map(Sample::exact).map_err(RunError::other)
     }
 
     fn step(&mut self, _step: u64, time: f64, h: f64, command: &[f64; 4]) -> Result<(), RunError> {

@@ -32,7 +32,7 @@ pub fn run(
         let plant = scope.spawn(move || -> PlantReport {
             let failed = |e: String| PlantReport { failure: Some(RunError::other(e)), ..PlantReport::default() };
             let mut fmu = match FmuPlant::load(fmu, &FmuVariables::default(), &setup.fmu_parameters(), setup.scenario.disturbance.wind()) {
-                Ok(f) => f,
+                Ok(f) => setup.instrumented(f),
                 Err(e) => return failed(e),
             };
             let mut report = serve_plant(setup, &mut fmu, &mut plant_end, &mut trace, plant_opts);

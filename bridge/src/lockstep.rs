@@ -12,7 +12,7 @@ use quadhil_controller::learning::TrialMetrics;
 use quadhil_scenario::Setup;
 use quadhil_sim::checkpoint::{Checkpoint, CheckpointFile};
 use quadhil_sim::trace::TraceWriter;
-use quadhil_sim::{exit, Controller, Learner, Observer, Plant, RunError, RunOutcome, Timing, TrialStart};
+use quadhil_sim::{exit, Command, Controller, Learner, Observer, Plant, RunError, RunOutcome, Sample, Timing, TrialStart};
 use quadrotor::disturbance::XorShift;
 use quadrotor::outputs::PlantOutputs;
 use std::time::{Duration, Instant};
@@ -324,13 +324,13 @@ impl Controller for RemoteController<'_> {
         }
     }
 
-    fn measure(&mut self, step: u64, outputs: &PlantOutputs) -> Result<(), RunError> {
+    fn measure(&mut self, step: u64, sample: &Sample) -> Result<(), RunError> {
         self.step = step;
         let time_ns = step * self.timing.step_ns;
-        self.link.send(&Message::State { trial: self.trial, step, time_ns, outputs: *outputs })
+        self.link.send(&Message::State { trial: self.trial, step, time_ns, outputs: sample.truth, measured: sample.measured })
     }
 
-    fn command(&mut self, step: u64) -> Result<[f64; 4], RunError> {
+    fn command(&mut self, step: u64) -> Result<Command, RunError> {
         let trial = self.trial;
         let rotor_speed = loop {
             match self.link.recv(trial, step, self.opts.timeout)? {
@@ -346,15 +346,15 @@ impl Controller for RemoteController<'_> {
         if let Some((chaos, rng)) = self.rng.as_mut() {
             chaos.sleep(rng);
         }
-        Ok(rotor_speed)
+        Ok(Command { rotor_speed })
     }
 
-    fn end_trial(&mut self, last: &PlantOutputs) -> Result<Option<TrialMetrics>, RunError> {
+    fn end_trial(&mut self, last: &Sample, _metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
         let (trial, steps) = (self.trial, self.timing.steps);
         self.measure(steps, last)?;
         loop {
             match self.link.recv(trial, steps, self.opts.timeout)? {
-                Message::TrialEnd { trial: k } if k == trial => return Ok(None),
+                Message::TrialEnd { trial: k } if k == trial => return Ok(()),
                 Message::Command { trial: k, step: j, .. } if self.is_stale(k, j) => self.dropped += 1,
                 Message::TrialStart { trial: k, .. } | Message::TrialEnd { trial: k } if k < trial => self.dropped += 1,
                 other => return Err(self.fail(protocol(format!("expected TrialEnd {trial}, got {}", other.name())))),
@@ -375,7 +375,7 @@ pub fn serve_plant(setup: &Setup, plant: &mut dyn Plant, t: &mut dyn Transport, 
     let next = trace.digest.trials();
     let mut remote = RemoteController { link, opts: opts.clone(), timing: setup.timing(), next, trial: next, dropped: 0, step: 0, rng };
     let mut recorder = Recorder(trace);
-    let outcome = quadhil_sim::run(plant, &mut remote, setup.timing(), &mut recorder);
+    let outcome = quadhil_sim::run(plant, &mut remote, setup.timing(), None, &mut recorder);
     if let Some(e) = &outcome.failure {
         let (trial, step) = (remote.trial, remote.step);
         remote.link.tell(trial, step, e);
@@ -395,8 +395,8 @@ pub fn serve_plant(setup: &Setup, plant: &mut dyn Plant, t: &mut dyn Transport, 
 struct Recorder<'a>(&'a mut TraceWriter);
 
 impl Observer for Recorder<'_> {
-    fn state(&mut self, trial: u32, step: u64, time: f64, outputs: &PlantOutputs) -> Result<(), RunError> {
-        self.0.record_state(trial, step, time, outputs).map_err(RunError::other)
+    fn state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
+        self.0.record_state(trial, step, time, sample).map_err(RunError::other)
     }
 
     fn command(&mut self, _trial: u32, _step: u64, command: &[f64; 4]) -> Result<(), RunError> {
@@ -446,12 +446,12 @@ impl Plant for RemotePlant<'_> {
         self.link.send(&Message::TrialStart { trial, initial: *initial })
     }
 
-    fn outputs(&mut self, step: u64) -> Result<PlantOutputs, RunError> {
+    fn outputs(&mut self, step: u64) -> Result<Sample, RunError> {
         let trial = self.trial;
         self.expected = step;
         loop {
             match self.link.recv(trial, step, self.opts.timeout)? {
-                Message::State { trial: k, step: j, outputs, .. } if k == trial && j == step => return Ok(outputs),
+                Message::State { trial: k, step: j, outputs, measured, .. } if k == trial && j == step => return Ok(Sample { truth: outputs, measured }),
                 Message::State { trial: k, step: j, .. } if k < trial || (k == trial && j < step) => {}
                 Message::State { trial: k, step: j, .. } => {
                     return Err(self.fail(protocol(format!("state for trial {k}, step {j} while waiting for trial {trial}, step {step}"))))
@@ -527,7 +527,7 @@ pub fn drive_plant(setup: &Setup, t: &mut dyn Transport, opts: &NodeOptions, fil
         learner.stop_after(last);
     }
     let mut remote = RemotePlant { link, opts: opts.clone(), trial: 0, expected: 0, rng: opts.chaos.map(|c| (c, c.rng())) };
-    let outcome = quadhil_sim::run(&mut remote, &mut learner, setup.timing(), observer);
+    let outcome = quadhil_sim::run(&mut remote, &mut learner, setup.timing(), Some(&setup.trajectory), observer);
     if let Some(e) = &outcome.failure {
         let (trial, step) = (remote.trial, remote.expected);
         remote.link.tell(trial, step, e);

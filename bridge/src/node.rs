@@ -93,7 +93,8 @@ pub fn plant_main(args: &PlantNodeArgs) -> ExitCode {
     let scenario = &setup.scenario;
     let result = (|| -> Result<_, RunError> {
         let fmu_path = fmu_path(args.fmu.as_deref()).map_err(RunError::other)?;
-        let mut fmu = FmuPlant::load(&fmu_path, &FmuVariables::default(), &setup.fmu_parameters(), scenario.disturbance.wind()).map_err(RunError::other)?;
+        let fmu = FmuPlant::load(&fmu_path, &FmuVariables::default(), &setup.fmu_parameters(), scenario.disturbance.wind()).map_err(RunError::other)?;
+        let mut fmu = setup.instrumented(fmu);
         let mut trace = match (args.resume_trials, args.resume_chain.as_deref()) {
             (Some(k), Some(chain)) => {
                 let chain = unhex(chain).ok_or_else(|| RunError { code: exit::INPUT, message: "--resume-chain: want 64 hex digits".into() })?;

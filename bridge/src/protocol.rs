@@ -4,9 +4,10 @@
 //! Header (32 bytes): magic "QH", version u8, kind u8, trial u32, step u64, time_ns u64,
 //! nonce u64 (the run's, chosen by the controller in its Hello). Payload by kind:
 //! Hello = role u8 + scenario digest [32]; TrialStart = 16 f64 (start state); State = 16 f64
-//! (outputs); Command = 4 f64 (rotor speed commands); TrialEnd, Shutdown = none;
-//! Error = exit code u8 + u16 length + UTF-8 reason (at most 400 bytes). The 16 f64 are the
-//! plant's output record (`PlantOutputs::to_array` order). Decoding checks every byte count,
+//! true outputs + 16 f64 measured outputs (what the sensors report: all a controller may use;
+//! the truth is for the bench's evaluation); Command = 4 f64 (rotor speed commands); TrialEnd,
+//! Shutdown = none; Error = exit code u8 + u16 length + UTF-8 reason (at most 400 bytes). Each 16
+//! f64 are the plant's output record (`PlantOutputs::to_array` order). Decoding checks every byte count,
 //! the magic, the version, the kind, the role, the UTF-8 and that every number is finite.
 
 use quadrotor::outputs::PlantOutputs;
@@ -17,8 +18,8 @@ pub const HEADER: usize = 32;
 const STATE_LEN: usize = PlantOutputs::LEN;
 pub const COMMAND_LEN: usize = 4;
 pub const MAX_REASON: usize = 400;
-/// The longest message (a State or TrialStart): transports size their buffers by it.
-pub const MAX_MESSAGE: usize = HEADER + STATE_LEN * 8;
+/// The longest message (an Error with the longest reason): transports size their buffers by it.
+pub const MAX_MESSAGE: usize = HEADER + 3 + MAX_REASON;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Role {
@@ -36,11 +37,13 @@ pub enum Message {
         trial: u32,
         initial: PlantOutputs,
     },
+    /// The plant's sample at `step`: its true `outputs` and what its sensors `measured`.
     State {
         trial: u32,
         step: u64,
         time_ns: u64,
         outputs: PlantOutputs,
+        measured: PlantOutputs,
     },
     Command {
         trial: u32,
@@ -124,7 +127,10 @@ impl Message {
                 out.extend_from_slice(digest);
             }
             Message::TrialStart { initial, .. } => floats(&mut out, &initial.to_array()),
-            Message::State { outputs, .. } => floats(&mut out, &outputs.to_array()),
+            Message::State { outputs, measured, .. } => {
+                floats(&mut out, &outputs.to_array());
+                floats(&mut out, &measured.to_array());
+            }
             Message::Command { rotor_speed, .. } => floats(&mut out, rotor_speed),
             Message::Error { code, reason, .. } => {
                 let mut r = reason.as_bytes();
@@ -201,8 +207,10 @@ impl Message {
                 Message::TrialStart { trial, initial: PlantOutputs::from_array(&floats(body, "TrialStart")?) }
             }
             3 => {
-                want(STATE_LEN * 8, "State")?;
-                Message::State { trial, step, time_ns, outputs: PlantOutputs::from_array(&floats(body, "State")?) }
+                want(2 * STATE_LEN * 8, "State")?;
+                let outputs = PlantOutputs::from_array(&floats(body, "State")?);
+                let measured = PlantOutputs::from_array(&floats(&body[STATE_LEN * 8..], "State (measured)")?);
+                Message::State { trial, step, time_ns, outputs, measured }
             }
             4 => {
                 want(COMMAND_LEN * 8, "Command")?;
@@ -236,7 +244,13 @@ mod tests {
         vec![
             Message::Hello { role: Role::Controller, digest: [7; 32] },
             Message::TrialStart { trial: 3, initial: PlantOutputs::from_array(&std::array::from_fn(|i| i as f64 * 0.5)) },
-            Message::State { trial: 2, step: 44_999, time_ns: 44_999_000_000, outputs: PlantOutputs::from_array(&std::array::from_fn(|i| -(i as f64))) },
+            Message::State {
+                trial: 2,
+                step: 44_999,
+                time_ns: 44_999_000_000,
+                outputs: PlantOutputs::from_array(&std::array::from_fn(|i| -(i as f64))),
+                measured: PlantOutputs::from_array(&std::array::from_fn(|i| i as f64 + 0.25)),
+            },
             Message::Command { trial: 9, step: 12, rotor_speed: [100.0, 101.5, 99.0, 1e-300] },
             Message::TrialEnd { trial: 4 },
             Message::Shutdown,

@@ -11,7 +11,7 @@ fn valid() -> Vec<Vec<u8>> {
     [
         Message::Hello { role: Role::Controller, digest: [3; 32] },
         Message::TrialStart { trial: 1, initial: PlantOutputs::default() },
-        Message::State { trial: 1, step: 7, time_ns: 7_000_000, outputs: PlantOutputs::default() },
+        Message::State { trial: 1, step: 7, time_ns: 7_000_000, outputs: PlantOutputs::default(), measured: PlantOutputs::default() },
         Message::Command { trial: 1, step: 7, rotor_speed: [100.0; 4] },
         Message::TrialEnd { trial: 1 },
         Message::Shutdown,
@@ -39,7 +39,8 @@ proptest! {
         if let Ok(frame) = Message::decode(&bytes) {
             // Whatever decodes is a well-formed message: its numbers are finite.
             match frame.message {
-                Message::State { outputs, .. } | Message::TrialStart { initial: outputs, .. } => prop_assert!(outputs.is_finite()),
+                Message::State { outputs, measured, .. } => prop_assert!(outputs.is_finite() && measured.is_finite()),
+                Message::TrialStart { initial, .. } => prop_assert!(initial.is_finite()),
                 Message::Command { rotor_speed, .. } => prop_assert!(rotor_speed.iter().all(|v| v.is_finite())),
                 Message::Error { reason, .. } => prop_assert!(reason.len() <= 400),
                 _ => {}

@@ -122,3 +122,29 @@ fn a_diverging_plant_gives_the_same_verdict_everywhere() {
         assert_eq!(trace_rows(&d.join(transport).join("trace.csv")), 1, "{transport}: the samples before it are kept");
     }
 }
+
+/// Seeded sensor noise, a sensor and an actuator delay and a controller whose model is wrong:
+/// still one digest over every transport, run after run.
+#[test]
+fn noise_delays_and_a_wrong_model_are_deterministic_everywhere() {
+    let d = dir("noise");
+    let base = std::fs::read_to_string(scenario(&d, "base", 2.0, 2, 5000)).unwrap();
+    let s = d.join("noise.toml");
+    let noisy = base.replace(
+        "[learning]",
+        "[controller.model]\nmass = 1.2\n\n[sensor]\nseed = 9\nposition_noise = 1e-4\nattitude_noise = 1e-4\nvelocity_noise = 1e-3\ndelay_steps = 2\n\n[actuator]\ndelay_steps = 1\n\n[learning]",
+    );
+    std::fs::write(&s, noisy).unwrap();
+    let reference = reference_digest(&s);
+    for (transport, out) in [("direct", "direct"), ("direct", "direct-again"), ("in-process", "in-process"), ("iceoryx2", "iceoryx2")] {
+        let (o, digest) = hil(&s, transport, &d.join(out), &[]);
+        assert!(o.status.success(), "{transport}: {}", text(&o));
+        assert_eq!(digest, reference, "{transport}");
+    }
+    // The noise is really there: the measured columns differ from the true ones.
+    let t = std::fs::read_to_string(d.join("direct").join("trace.csv")).unwrap();
+    let header: Vec<&str> = t.lines().next().unwrap().split(',').collect();
+    let (x, x_m) = (header.iter().position(|c| *c == "x").unwrap(), header.iter().position(|c| *c == "x_m").unwrap());
+    let row: Vec<f64> = t.lines().nth(50).unwrap().split(',').map(|v| v.parse().unwrap()).collect();
+    assert!((row[x] - row[x_m]).abs() > 0.0 && (row[x] - row[x_m]).abs() < 1e-2, "{} vs {}", row[x], row[x_m]);
+}

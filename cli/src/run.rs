@@ -9,8 +9,8 @@ use quadhil_bridge::supervise::{run_processes, NodePrograms, Nodes};
 use quadhil_controller::learning::TrialMetrics;
 use quadhil_scenario::{Setup, TransportKind};
 use quadhil_sim::checkpoint::{Checkpoint, CheckpointFile};
-use quadhil_sim::trace::{hex, read_metrics, ChainLog, Table, TraceWriter};
-use quadhil_sim::{exit, Learner, Observer, RunError};
+use quadhil_sim::trace::{hex, read_metrics, ChainLog, Table, TraceWriter, MEASURED_SUFFIX};
+use quadhil_sim::{exit, Learner, Observer, RunError, Sample};
 use quadrotor::outputs::{PlantOutputs, COMMAND_COLUMNS};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -359,7 +359,7 @@ struct Iterations<'a> {
 }
 
 impl Observer for Iterations<'_> {
-    fn state(&mut self, _trial: u32, step: u64, time: f64, _outputs: &PlantOutputs) -> Result<(), RunError> {
+    fn state(&mut self, _trial: u32, step: u64, time: f64, _sample: &Sample) -> Result<(), RunError> {
         if step.is_multiple_of(2000) {
             self.progress.tick(time, self.last);
         }
@@ -388,7 +388,7 @@ struct Traces<'a> {
     digest: TraceWriter,
     file: Option<TraceFile>,
     decimation: u64,
-    pending: Option<(f64, PlantOutputs)>,
+    pending: Option<(f64, Sample)>,
 }
 
 impl Observer for Traces<'_> {
@@ -397,16 +397,16 @@ impl Observer for Traces<'_> {
         Ok(())
     }
 
-    fn state(&mut self, trial: u32, step: u64, time: f64, outputs: &PlantOutputs) -> Result<(), RunError> {
-        self.digest.record_state(trial, step, time, outputs).map_err(RunError::other)?;
-        self.pending = step.is_multiple_of(self.decimation).then_some((time, *outputs));
+    fn state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
+        self.digest.record_state(trial, step, time, sample).map_err(RunError::other)?;
+        self.pending = step.is_multiple_of(self.decimation).then_some((time, *sample));
         Ok(())
     }
 
     fn command(&mut self, _trial: u32, _step: u64, command: &[f64; 4]) -> Result<(), RunError> {
         self.digest.record_command(command).map_err(RunError::other)?;
-        if let (Some((time, outputs)), Some(file)) = (self.pending.take(), self.file.as_mut()) {
-            file.row(time, &outputs, command).map_err(RunError::other)?;
+        if let (Some((time, sample)), Some(file)) = (self.pending.take(), self.file.as_mut()) {
+            file.row(time, &sample, command).map_err(RunError::other)?;
         }
         Ok(())
     }
@@ -434,9 +434,9 @@ impl Observer for Both<'_, '_> {
         self.0.trial_started(trial)?;
         self.1.trial_started(trial)
     }
-    fn state(&mut self, trial: u32, step: u64, time: f64, outputs: &PlantOutputs) -> Result<(), RunError> {
-        self.0.state(trial, step, time, outputs)?;
-        self.1.state(trial, step, time, outputs)
+    fn state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
+        self.0.state(trial, step, time, sample)?;
+        self.1.state(trial, step, time, sample)
     }
     fn command(&mut self, trial: u32, step: u64, command: &[f64; 4]) -> Result<(), RunError> {
         self.0.command(trial, step, command)?;
@@ -471,7 +471,7 @@ fn direct(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool, sta
     if let Some(last) = &files.last {
         learner.stop_after(last);
     }
-    let mut outcome = quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), &mut Both(&mut traces, &mut iters));
+    let mut outcome = quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), Some(&setup.trajectory), &mut Both(&mut traces, &mut iters));
     // An interrupted or failed trial's trace stays on disk as far as it went.
     if let Err(e) = traces.finish() {
         outcome.failure.get_or_insert(e);
@@ -555,6 +555,8 @@ fn split_trace(setup: &Setup, dir: &Path) -> Result<(), String> {
     let table = Table::read(&path)?;
     let (trial_col, time_col) = (table.column("trial")?, table.column("time")?);
     let outputs = table.columns_of(PlantOutputs::columns())?;
+    let measured_names: Vec<String> = PlantOutputs::columns().map(|c| format!("{c}{MEASURED_SUFFIX}")).collect();
+    let measured = table.columns_of(measured_names.iter().map(String::as_str))?;
     let commands = table.columns_of(COMMAND_COLUMNS)?;
     let mut current: Option<(u32, TraceFile)> = None;
     for row in &table.rows {
@@ -565,10 +567,11 @@ fn split_trace(setup: &Setup, dir: &Path) -> Result<(), String> {
             }
             current = Some((trial, TraceFile::create(dir, trial, &setup.trajectory)?));
         }
-        let state = PlantOutputs::from_array(&std::array::from_fn(|k| row[outputs[k]]));
+        let truth = PlantOutputs::from_array(&std::array::from_fn(|k| row[outputs[k]]));
+        let measured = PlantOutputs::from_array(&std::array::from_fn(|k| row[measured[k]]));
         let cmd = std::array::from_fn(|k| row[commands[k]]);
         if let Some((_, f)) = current.as_mut() {
-            f.row(row[time_col], &state, &cmd)?;
+            f.row(row[time_col], &Sample { truth, measured }, &cmd)?;
         }
     }
     if let Some((_, f)) = current {

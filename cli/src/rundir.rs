@@ -6,16 +6,18 @@ use quadhil_controller::learning::{Scheme, TrialMetrics, CHANNELS};
 use quadhil_controller::trajectory::Trajectory;
 use quadhil_scenario::TransportKind;
 use quadhil_sim::trace::{metrics_header, metrics_row, read_metrics, Table};
-use quadrotor::outputs::{PlantOutputs, COMMAND_COLUMNS};
+use quadhil_sim::Sample;
+use quadrotor::outputs::COMMAND_COLUMNS;
 use serde::Serialize;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-/// The columns of traces/iteration-NNN.csv: time, position, reference, error, attitude, command.
-pub const TRACE_COLUMNS: [&str; 17] = [
-    "time", "x", "y", "z", "x_d", "y_d", "z_d", "e_x", "e_y", "e_z", "phi", "theta", "psi", COMMAND_COLUMNS[0], COMMAND_COLUMNS[1], COMMAND_COLUMNS[2],
-    COMMAND_COLUMNS[3],
+/// The columns of traces/iteration-NNN.csv: time, true position, reference, true error,
+/// measured position (`_m`, what the controller saw), attitude, command.
+pub const TRACE_COLUMNS: [&str; 20] = [
+    "time", "x", "y", "z", "x_d", "y_d", "z_d", "e_x", "e_y", "e_z", "x_m", "y_m", "z_m", "phi", "theta", "psi", COMMAND_COLUMNS[0], COMMAND_COLUMNS[1],
+    COMMAND_COLUMNS[2], COMMAND_COLUMNS[3],
 ];
 
 pub fn trace_path(dir: &Path, trial: u32) -> PathBuf {
@@ -40,15 +42,16 @@ impl TraceFile {
         Ok(TraceFile { w, trajectory: trajectory.clone() })
     }
 
-    pub fn row(&mut self, time: f64, outputs: &PlantOutputs, command: &[f64; 4]) -> Result<(), String> {
+    pub fn row(&mut self, time: f64, sample: &Sample, command: &[f64; 4]) -> Result<(), String> {
         let r = self.trajectory.sample(time);
-        let p = outputs.position;
-        let a = outputs.attitude;
+        let p = sample.truth.position;
+        let m = sample.measured.position;
+        let a = sample.truth.attitude;
         #[rustfmt::skip]
         let v = [
             time, p[0], p[1], p[2], r.position[0], r.position[1], r.position[2],
             r.position[0] - p[0], r.position[1] - p[1], r.position[2] - p[2],
-            a[0], a[1], a[2], command[0], command[1], command[2], command[3],
+            m[0], m[1], m[2], a[0], a[1], a[2], command[0], command[1], command[2], command[3],
         ];
         let text: Vec<String> = v.iter().map(|x| format!("{x:?}")).collect();
         writeln!(self.w, "{}", text.join(",")).map_err(|e| format!("trace write: {e}"))

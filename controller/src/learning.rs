@@ -75,25 +75,12 @@ impl TrialMetrics {
     }
 }
 
-/// (index, |value|) of the largest magnitude; the first NaN wins (f64::max would skip it), so a
-/// non-finite error is never reported as a small one.
-fn peak(e: &[f64]) -> (usize, f64) {
-    e.iter().enumerate().fold((0, 0.0f64), |(i, m), (j, v)| {
-        if m.is_nan() {
-            (i, m)
-        } else if v.is_nan() || v.abs() > m {
-            (j, v.abs())
-        } else {
-            (i, m)
-        }
-    })
-}
-
 pub struct LearningController {
     pub inner: InnerLoopConfig,
     pub learning: LearningConfig,
     pub trajectory: Trajectory,
     step_s: f64,
+    step_ns: u64,
     steps: usize,
     /// Learned feed-forward u_k per channel, one value per control step.
     learned: [Vec<f64>; 6],
@@ -112,6 +99,7 @@ impl LearningController {
             learning,
             trajectory,
             step_s: step_ns as f64 * 1e-9,
+            step_ns,
             steps,
             learned: std::array::from_fn(|_| zeros()),
             errors: std::array::from_fn(|_| Vec::with_capacity(steps + 1)),
@@ -147,8 +135,9 @@ impl LearningController {
         &self.errors
     }
 
+    /// Start of `step` [s]: integer nanoseconds, converted as everywhere else in the bench.
     fn time(&self, step: usize) -> f64 {
-        step as f64 * self.step_s
+        (step as u64 * self.step_ns) as f64 * 1e-9
     }
 
     /// The learned input at `step`; the final sample (step = steps) sees the last step's input,
@@ -232,24 +221,17 @@ impl LearningController {
         out
     }
 
-    /// Ends the trial with the measurement after the last step, learns, and returns the metrics.
-    pub fn end_trial(&mut self, last: &Measurement) -> TrialMetrics {
+    /// Ends the trial with the measurement after the last step and learns from its errors.
+    pub fn end_trial(&mut self, last: &Measurement) {
         self.record(self.steps, last);
-        let metrics = self.metrics();
         self.learn();
         self.trial += 1;
-        metrics
     }
 
-    fn metrics(&self) -> TrialMetrics {
-        let peak = |c: usize| peak(&self.errors[c]);
-        let max_abs = std::array::from_fn(|c| peak(c).1);
-        let max_at = std::array::from_fn(|c| self.time(peak(c).0));
-        let rms = std::array::from_fn(|c| {
-            let e = &self.errors[c];
-            (e.iter().map(|v| v * v).sum::<f64>() / e.len().max(1) as f64).sqrt()
-        });
-        TrialMetrics { trial: self.trial, max_abs, max_at, rms }
+    /// The roll and pitch (phi, theta) the attitude loop tracks at the coming step: the
+    /// position loop's command after the command filter.
+    pub fn attitude_reference(&self) -> [f64; 2] {
+        [self.filters[0].value, self.filters[1].value]
     }
 
     fn learn(&mut self) {

@@ -5,7 +5,7 @@ use crate::Overrides;
 use quadhil_controller::inner_loop::InnerLoopConfig;
 use quadhil_controller::learning::{LearningConfig, LearningController, Scheme};
 use quadhil_controller::trajectory::{Path, Trajectory};
-use quadhil_sim::{DirectPlant, Timing};
+use quadhil_sim::{DirectPlant, Instrumented, Plant, SensorModel, Timing};
 use quadrotor::model::Quadrotor;
 use std::fmt;
 use std::path::Path as FilePath;
@@ -131,6 +131,8 @@ type Check = Result<(), (String, String)>;
 pub const MAX_STEPS_PER_TRIAL: u64 = 10_000_000;
 /// Most internal RK4 steps of one trial (the plant's work): about two minutes here.
 pub const MAX_INTERNAL_STEPS_PER_TRIAL: f64 = 1e9;
+/// Longest sensor or actuator delay [steps].
+pub const MAX_DELAY_STEPS: usize = 10_000;
 /// Largest scenario file read: bigger ones are refused before reading.
 pub const MAX_FILE_BYTES: u64 = 1 << 20;
 
@@ -176,6 +178,7 @@ impl Scenario {
             Disturbance::None {} | Disturbance::PaperWind {} => {}
         }
         self.validate_controller()?;
+        self.validate_instruments()?;
         if self.learning.iterations == 0 {
             return fail("learning.iterations", "must be at least 1");
         }
@@ -220,6 +223,28 @@ impl Scenario {
         let exact = (duration_ns - duration_ns.round()).abs() <= 1e-3 && duration_ns.round() as u128 == steps as u128 * step_ns;
         if !exact {
             return fail("timing.step", format!("{} s does not divide timing.duration = {} s", t.step, t.duration));
+        }
+        Ok(())
+    }
+
+    fn validate_instruments(&self) -> Check {
+        let s = &self.sensor;
+        for (field, v) in [
+            ("sensor.position_noise", s.position_noise),
+            ("sensor.velocity_noise", s.velocity_noise),
+            ("sensor.attitude_noise", s.attitude_noise),
+            ("sensor.rate_noise", s.rate_noise),
+        ] {
+            finite(field, &[v])?;
+            if v < 0.0 {
+                return fail(field, format!("a standard deviation is >= 0, got {v}"));
+            }
+        }
+        finite("sensor.position_bias", &s.position_bias)?;
+        for (field, d) in [("sensor.delay_steps", s.delay_steps), ("actuator.delay_steps", self.actuator.delay_steps)] {
+            if d > MAX_DELAY_STEPS {
+                return fail(field, format!("{d} steps; at most {MAX_DELAY_STEPS}"));
+            }
         }
         Ok(())
     }
@@ -287,6 +312,21 @@ impl Scenario {
             return Err((field.into(), format!("a trial is {per_trial:e} internal steps of {h} s; at most {MAX_INTERNAL_STEPS_PER_TRIAL:e} (use a longer internal_step or a shorter trial)")));
         }
         Ok(model)
+    }
+
+    /// The controller's model of the vehicle: the FMU's defaults (Table 1) with
+    /// `[controller.model]` applied, checked by the FMU's own rules. Only what the control law
+    /// uses may be set: not the integrator's step, not a start state.
+    fn controller_model(&self) -> Result<quadrotor::dynamics::Params, (String, String)> {
+        let mut model = Quadrotor::default();
+        for (name, value) in &self.controller.model.0 {
+            let field = format!("controller.model.{name}");
+            if name.starts_with("initial_") || name == "internal_step" {
+                return Err((field, format!("{name} is the plant's simulation setting, not part of the controller's model of the vehicle")));
+            }
+            model.set_parameter(name, &value.values()).map_err(|e| (field, e))?;
+        }
+        Ok(model.params)
     }
 
     fn validate_controller(&self) -> Check {
@@ -398,7 +438,8 @@ impl Setup {
         scenario.validate()?;
         let plant = scenario.plant_model()?;
         let c = &scenario.controller;
-        let mut inner = InnerLoopConfig { nominal: plant.params, ..InnerLoopConfig::default() };
+        let nominal = scenario.controller_model()?;
+        let mut inner = InnerLoopConfig { nominal, ..InnerLoopConfig::default() };
         if let Some(g) = c.position_gains {
             inner.gains[..3].fill(g);
         }
@@ -447,9 +488,24 @@ impl Setup {
         Timing { step_ns: self.step_ns, steps: self.steps as u64 }
     }
 
-    /// The plant without FMI (mode `direct`).
-    pub fn direct_plant(&self) -> DirectPlant {
-        DirectPlant::new(self.plant.params, self.plant.internal_step, self.scenario.disturbance.wind())
+    /// The plant without FMI (mode `direct`), seen through the scenario's instruments.
+    pub fn direct_plant(&self) -> Instrumented<DirectPlant> {
+        self.instrumented(DirectPlant::new(self.plant.params, self.plant.internal_step, self.scenario.disturbance.wind()))
+    }
+
+    /// `plant` seen through the scenario's sensors and actuators.
+    pub fn instrumented<P: Plant>(&self, plant: P) -> Instrumented<P> {
+        let s = &self.scenario.sensor;
+        let sensor = SensorModel {
+            seed: s.seed,
+            position_noise: s.position_noise,
+            velocity_noise: s.velocity_noise,
+            attitude_noise: s.attitude_noise,
+            rate_noise: s.rate_noise,
+            position_bias: s.position_bias,
+            delay_steps: s.delay_steps,
+        };
+        Instrumented::new(plant, sensor, self.scenario.actuator.delay_steps)
     }
 
     pub fn controller(&self) -> LearningController {

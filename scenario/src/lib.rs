@@ -95,6 +95,8 @@ impl Scenario {
             plant: &self.plant,
             controller: &self.controller,
             learning: &self.learning,
+            sensor: &self.sensor,
+            actuator: &self.actuator,
         };
         let text = toml::to_string(&physics).unwrap_or_default();
         Sha256::digest(text.as_bytes()).into()
@@ -110,6 +112,10 @@ struct Physics<'a> {
     plant: &'a PlantSpec,
     controller: &'a ControllerSpec,
     learning: &'a LearningSpec,
+    #[serde(skip_serializing_if = "SensorSpec::is_ideal")]
+    sensor: &'a SensorSpec,
+    #[serde(skip_serializing_if = "ActuatorSpec::is_ideal")]
+    actuator: &'a ActuatorSpec,
 }
 
 #[cfg(test)]

@@ -25,6 +25,12 @@ pub struct Scenario {
     #[serde(default)]
     pub controller: ControllerSpec,
     pub learning: LearningSpec,
+    /// What the controller measures of the plant (default: perfect sensors).
+    #[serde(default, skip_serializing_if = "SensorSpec::is_ideal")]
+    pub sensor: SensorSpec,
+    /// How late the plant applies the controller's commands (default: at once).
+    #[serde(default, skip_serializing_if = "ActuatorSpec::is_ideal")]
+    pub actuator: ActuatorSpec,
     #[serde(default)]
     pub transport: TransportSpec,
     #[serde(default)]
@@ -118,6 +124,12 @@ impl ParamValue {
 #[serde(transparent)]
 pub struct PlantSpec(pub BTreeMap<String, ParamValue>);
 
+impl PlantSpec {
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+}
+
 /// Controller settings; anything left out keeps the defaults of docs/MODEL.md.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -146,6 +158,58 @@ pub struct ControllerSpec {
     pub learned_initial_trim: Option<bool>,
     /// Anticipation per channel [steps].
     pub shift: Option<[usize; 6]>,
+    /// The controller's own model of the vehicle, by FMU parameter name (mass, inertia, ...):
+    /// what it believes, which need not be what `[plant]` is. Left out: the FMU's defaults
+    /// (Table 1), whatever `[plant]` says.
+    #[serde(default, skip_serializing_if = "PlantSpec::is_empty")]
+    pub model: PlantSpec,
+}
+
+/// The sensors: Gaussian noise (standard deviations), a position bias and a delay. Seeded: the
+/// same scenario gives the same noise on every run and every transport (different per trial).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorSpec {
+    #[serde(default)]
+    pub seed: u64,
+    /// [m]
+    #[serde(default)]
+    pub position_noise: f64,
+    /// [m/s]
+    #[serde(default)]
+    pub velocity_noise: f64,
+    /// [rad]
+    #[serde(default)]
+    pub attitude_noise: f64,
+    /// [rad/s]
+    #[serde(default)]
+    pub rate_noise: f64,
+    /// [m], added to every position measurement
+    #[serde(default)]
+    pub position_bias: [f64; 3],
+    /// The controller measures the state of this many steps ago.
+    #[serde(default)]
+    pub delay_steps: usize,
+}
+
+impl SensorSpec {
+    pub fn is_ideal(&self) -> bool {
+        *self == SensorSpec::default()
+    }
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActuatorSpec {
+    /// A command acts this many steps after it was sent.
+    #[serde(default)]
+    pub delay_steps: usize,
+}
+
+impl ActuatorSpec {
+    pub fn is_ideal(&self) -> bool {
+        *self == ActuatorSpec::default()
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

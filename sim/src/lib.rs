@@ -4,10 +4,13 @@
 //! behind them (the dynamics, the FMU, a transport to another process) is the caller's choice.
 
 pub mod checkpoint;
+pub mod evaluate;
+pub mod instrument;
 pub mod plant;
 pub mod run;
 pub mod session;
 pub mod trace;
 
+pub use instrument::{Instrumented, Sample, SensorModel};
 pub use plant::{DirectPlant, Plant};
-pub use run::{exit, run, Controller, Learner, Observer, RunError, RunOutcome, Timing, TrialStart};
+pub use run::{exit, run, Command, Controller, Learner, Observer, RunError, RunOutcome, Timing, TrialStart};

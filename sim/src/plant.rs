@@ -1,5 +1,6 @@
 //! The plant side of a trial, and the plant without FMI: the dynamics called directly.
 
+use crate::instrument::Sample;
 use crate::run::RunError;
 use quadrotor::disturbance::Wind;
 use quadrotor::dynamics::{self, Inputs, Params, State};
@@ -9,8 +10,8 @@ use quadrotor::outputs::PlantOutputs;
 pub trait Plant {
     /// Puts the vehicle in `initial` (what it reports at step 0) for trial `trial`.
     fn start_trial(&mut self, trial: u32, initial: &PlantOutputs) -> Result<(), RunError>;
-    /// What the vehicle reports at `step` of the current trial.
-    fn outputs(&mut self, step: u64) -> Result<PlantOutputs, RunError>;
+    /// What the vehicle reports at `step` of the current trial: the truth and its measurement.
+    fn outputs(&mut self, step: u64) -> Result<Sample, RunError>;
     /// Holds `command` (rotor speeds [rad/s]) over [time, time + h) and advances.
     fn step(&mut self, step: u64, time: f64, h: f64, command: &[f64; 4]) -> Result<(), RunError>;
     /// Trial `trial` is over (after the controller's end of trial; a proxy tells its peer).
@@ -48,8 +49,8 @@ impl Plant for DirectPlant {
         Ok(())
     }
 
-    fn outputs(&mut self, _step: u64) -> Result<PlantOutputs, RunError> {
-        Ok(PlantOutputs::of(&self.params, &self.state, &self.command))
+    fn outputs(&mut self, _step: u64) -> Result<Sample, RunError> {
+        Ok(Sample::exact(PlantOutputs::of(&self.params, &self.state, &self.command)))
     }
 
     fn step(&mut self, _step: u64, time: f64, h: f64, command: &[f64; 4]) -> Result<(), RunError> {

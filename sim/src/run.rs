@@ -3,8 +3,11 @@
 //! plant's step; then the final outputs and the controller's end of trial.
 
 use crate::checkpoint::{Checkpoint, CheckpointFile};
+use crate::evaluate::Evaluator;
+use crate::instrument::Sample;
 use crate::plant::Plant;
 use quadhil_controller::learning::{LearningController, TrialMetrics};
+use quadhil_controller::trajectory::Trajectory;
 use quadrotor::outputs::PlantOutputs;
 
 /// The process exit codes of every node and of the CLI (README, "Exit codes").
@@ -89,19 +92,33 @@ pub struct TrialStart {
     pub initial: PlantOutputs,
 }
 
+/// A rotor speed command, and the roll and pitch (phi, theta) the controller's inner loop
+/// tracks at that step, if it says (the bench judges the attitude against it).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Command {
+    pub rotor_speed: [f64; 4],
+}
+
 /// A controller the runner asks for commands: the learning controller, or a proxy for one in
 /// another process. `measure` and `command` are separate so that a proxy can send the
-/// measurement, let the runner record the sample while the peer computes, then wait.
+/// measurement, let the runner record the sample while the peer computes, then wait. A
+/// controller uses `sample.measured` only; a proxy forwards the truth too, for the bench's
+/// evaluation on the other side.
 pub trait Controller {
     /// The next trial, or None: the run is over.
     fn next_trial(&mut self) -> Result<Option<TrialStart>, RunError>;
-    /// The plant's outputs at `step`.
-    fn measure(&mut self, step: u64, outputs: &PlantOutputs) -> Result<(), RunError>;
+    /// The roll and pitch (phi, theta) the controller tracks at the coming step, if it can say:
+    /// what the bench judges the true attitude against.
+    fn attitude_reference(&self) -> Option<[f64; 2]> {
+        None
+    }
+    /// The plant's sample at `step`.
+    fn measure(&mut self, step: u64, sample: &Sample) -> Result<(), RunError>;
     /// The rotor speed command for `step` (after `measure` of the same step).
-    fn command(&mut self, step: u64) -> Result<[f64; 4], RunError>;
-    /// The trial is over; `last` is the plant's outputs after the last step. The learning
-    /// controller learns and returns the trial's metrics; a proxy returns None.
-    fn end_trial(&mut self, last: &PlantOutputs) -> Result<Option<TrialMetrics>, RunError>;
+    fn command(&mut self, step: u64) -> Result<Command, RunError>;
+    /// The trial is over; `last` is the plant's sample after the last step and `metrics` the
+    /// bench's judgement of the trial (where this side has one). The learning controller learns.
+    fn end_trial(&mut self, last: &Sample, metrics: Option<&TrialMetrics>) -> Result<(), RunError>;
 }
 
 /// What the caller sees of a run as it goes: to record, print, or stop it.
@@ -109,8 +126,8 @@ pub trait Observer {
     fn trial_started(&mut self, _trial: u32) -> Result<(), RunError> {
         Ok(())
     }
-    /// The plant's outputs at `step`, before the command is known.
-    fn state(&mut self, _trial: u32, _step: u64, _time: f64, _outputs: &PlantOutputs) -> Result<(), RunError> {
+    /// The plant's sample at `step`, before the command is known.
+    fn state(&mut self, _trial: u32, _step: u64, _time: f64, _sample: &Sample) -> Result<(), RunError> {
         Ok(())
     }
     /// The command the plant holds over `step`.
@@ -151,21 +168,23 @@ impl RunOutcome {
     }
 }
 
-/// The plant's outputs, or a divergence naming the first non-finite column: a plant that
+/// The plant's sample, or a divergence naming the first non-finite column: a plant that
 /// reports NaN or infinity ends the run, whatever it is.
-fn checked(y: PlantOutputs, trial: u32, step: u64) -> Result<PlantOutputs, RunError> {
-    match y.first_non_finite() {
+fn checked(y: Sample, trial: u32, step: u64) -> Result<Sample, RunError> {
+    match y.truth.first_non_finite().or_else(|| y.measured.first_non_finite()) {
         None => Ok(y),
         Some((column, value)) => Err(RunError::diverged(format!("trial {trial}, step {step}: the plant reports {column} = {value}"))),
     }
 }
 
 /// Runs trials until the controller side has none left (or the observer stops it), then tells
-/// the plant the run is over. A failure ends the run where it happened: the outcome keeps every
+/// the plant the run is over. With a `reference`, the runner judges each trial by its true error
+/// (`RunOutcome::metrics`). A failure ends the run where it happened: the outcome keeps every
 /// completed trial and says why (`failure`).
-pub fn run(plant: &mut dyn Plant, controller: &mut dyn Controller, timing: Timing, observer: &mut dyn Observer) -> RunOutcome {
+pub fn run(plant: &mut dyn Plant, controller: &mut dyn Controller, timing: Timing, reference: Option<&Trajectory>, observer: &mut dyn Observer) -> RunOutcome {
     let mut outcome = RunOutcome::default();
-    if let Err(e) = run_trials(plant, controller, timing, observer, &mut outcome) {
+    let mut evaluator = reference.map(|r| Evaluator::new(r, timing));
+    if let Err(e) = run_trials(plant, controller, timing, evaluator.as_mut(), observer, &mut outcome) {
         outcome.failure = Some(e);
     }
     outcome
@@ -175,12 +194,16 @@ fn run_trials(
     plant: &mut dyn Plant,
     controller: &mut dyn Controller,
     timing: Timing,
+    mut evaluator: Option<&mut Evaluator>,
     observer: &mut dyn Observer,
     outcome: &mut RunOutcome,
 ) -> Result<(), RunError> {
     let h = timing.h();
     while let Some(TrialStart { trial, initial }) = controller.next_trial()? {
         plant.start_trial(trial, &initial)?;
+        if let Some(e) = evaluator.as_deref_mut() {
+            e.begin_trial();
+        }
         observer.trial_started(trial)?;
         for step in 0..timing.steps {
             if step.is_multiple_of(1000) && observer.should_stop() {
@@ -189,17 +212,24 @@ fn run_trials(
             }
             let time = timing.time(step);
             let y = checked(plant.outputs(step)?, trial, step)?;
+            if let Some(e) = evaluator.as_deref_mut() {
+                e.record(step, &y.truth, controller.attitude_reference());
+            }
             controller.measure(step, &y)?;
             observer.state(trial, step, time, &y)?;
-            let u = controller.command(step)?;
+            let u = controller.command(step)?.rotor_speed;
             observer.command(trial, step, &u)?;
             plant.step(step, time, h, &u).map_err(|e| e.at(trial, step))?;
         }
         let last = checked(plant.outputs(timing.steps)?, trial, timing.steps)?;
+        if let Some(e) = evaluator.as_deref_mut() {
+            e.record(timing.steps, &last.truth, controller.attitude_reference());
+        }
+        let metrics = evaluator.as_deref().map(|e| e.metrics(trial));
         // The plant hears first that the trial is over: it then waits while the controller
         // learns (bounded by the learning allowance, not by a message timeout).
         plant.end_trial(trial)?;
-        let metrics = controller.end_trial(&last)?;
+        controller.end_trial(&last, metrics.as_ref())?;
         observer.trial_ended(trial, metrics.as_ref())?;
         outcome.trials += 1;
         outcome.metrics.extend(metrics);
@@ -247,22 +277,29 @@ impl Controller for Learner<'_> {
         Ok(Some(TrialStart { trial, initial }))
     }
 
-    fn measure(&mut self, step: u64, outputs: &PlantOutputs) -> Result<(), RunError> {
-        self.pending = self.controller.step(step as usize, outputs).rotor_speed_command;
+    fn attitude_reference(&self) -> Option<[f64; 2]> {
+        Some(self.controller.attitude_reference())
+    }
+
+    fn measure(&mut self, step: u64, sample: &Sample) -> Result<(), RunError> {
+        // The controller sees the measurement, never the truth.
+        self.pending = self.controller.step(step as usize, &sample.measured).rotor_speed_command;
         Ok(())
     }
 
-    fn command(&mut self, _step: u64) -> Result<[f64; 4], RunError> {
-        Ok(self.pending)
+    fn command(&mut self, _step: u64) -> Result<Command, RunError> {
+        Ok(Command { rotor_speed: self.pending })
     }
 
-    fn end_trial(&mut self, last: &PlantOutputs) -> Result<Option<TrialMetrics>, RunError> {
-        let metrics = self.controller.end_trial(last);
-        self.stop_after(&metrics);
+    fn end_trial(&mut self, last: &Sample, metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
+        self.controller.end_trial(&last.measured);
+        if let Some(m) = metrics {
+            self.stop_after(m);
+        }
         if let Some(file) = &self.checkpoint {
             let c = Checkpoint { scenario_digest: file.scenario_digest, trials: self.controller.trial(), learned: self.controller.learned().clone() };
             c.write(&file.path).map_err(|e| RunError::other(format!("checkpoint: {e}")))?;
         }
-        Ok(Some(metrics))
+        Ok(())
     }
 }

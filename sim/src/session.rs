@@ -40,7 +40,8 @@ impl Session {
     /// `iterations` more trials; their metrics.
     pub fn run(&mut self, iterations: u32) -> Result<Vec<TrialMetrics>, RunError> {
         let target = self.controller.trial() + iterations;
+        let reference = self.controller.trajectory.clone();
         let mut learner = Learner::new(&mut self.controller, target, None);
-        Ok(run::run(&mut self.plant, &mut learner, self.timing, &mut ()).into_result()?.metrics)
+        Ok(run::run(&mut self.plant, &mut learner, self.timing, Some(&reference), &mut ()).into_result()?.metrics)
     }
 }

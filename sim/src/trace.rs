@@ -1,11 +1,13 @@
 //! What a run records, in files any tool can read back by column name:
-//! - the trace digest: SHA-256 over every sample's f64 bits (time, 16 outputs, 4 commands), so
-//!   runs over different transports compare bit for bit;
-//! - trace CSV (`trial,step,time`, the output record's columns, the command's), every n-th sample;
+//! - the trace digest: SHA-256 over every sample's f64 bits (time, the 16 true outputs, the 16
+//!   measured ones, the 4 commands), so runs over different transports compare bit for bit;
+//! - trace CSV (`trial,step,time`, the output record's columns, the same with `_m` for what the
+//!   sensors measured, the command's), every n-th sample;
 //! - the per-trial metrics CSV.
 //!
 //! The CSV reader here is the one every reader of these files uses.
 
+use crate::instrument::Sample;
 use quadhil_controller::learning::{TrialMetrics, CHANNELS};
 use quadrotor::outputs::{PlantOutputs, COMMAND_COLUMNS};
 use sha2::{Digest, Sha256};
@@ -33,20 +35,20 @@ impl TraceDigest {
         TraceDigest { chain, trials, open: None }
     }
 
-    pub fn add(&mut self, trial: u32, time: f64, outputs: &PlantOutputs, command: &[f64; 4]) {
-        self.add_state(trial, time, outputs);
+    pub fn add(&mut self, trial: u32, time: f64, sample: &Sample, command: &[f64; 4]) {
+        self.add_state(trial, time, sample);
         self.add_command(command);
     }
 
     /// The first part of a sample; `add_command` completes it (same bytes as `add`). A sample of
     /// a new trial closes the previous one.
-    pub fn add_state(&mut self, trial: u32, time: f64, outputs: &PlantOutputs) {
+    pub fn add_state(&mut self, trial: u32, time: f64, sample: &Sample) {
         if self.open.as_ref().is_some_and(|(t, _)| *t != trial) {
             self.end_trial();
         }
         let (_, h) = self.open.get_or_insert_with(|| (trial, Sha256::new()));
         h.update(time.to_le_bytes());
-        for v in outputs.to_array() {
+        for v in sample.truth.to_array().iter().chain(&sample.measured.to_array()) {
             h.update(v.to_le_bytes());
         }
     }
@@ -135,12 +137,21 @@ impl ChainLog {
     }
 }
 
-/// The trace CSV header: trial, step, time, the output record's columns, the command's.
+/// The suffix of a measured column: `x_m` is what the sensors reported of `x`.
+pub const MEASURED_SUFFIX: &str = "_m";
+
+/// The trace CSV header: trial, step, time, the true outputs' columns, the measured ones
+/// (`_m`), the command's.
 pub fn csv_header() -> String {
     let mut h = String::from("trial,step,time");
-    for c in PlantOutputs::columns().chain(COMMAND_COLUMNS) {
-        h.push(',');
-        h.push_str(c);
+    for c in PlantOutputs::columns() {
+        let _ = write!(h, ",{c}");
+    }
+    for c in PlantOutputs::columns() {
+        let _ = write!(h, ",{c}{MEASURED_SUFFIX}");
+    }
+    for c in COMMAND_COLUMNS {
+        let _ = write!(h, ",{c}");
     }
     h
 }
@@ -224,23 +235,23 @@ impl TraceWriter {
         }
     }
 
-    pub fn record(&mut self, trial: u32, step: u64, time: f64, outputs: &PlantOutputs, command: &[f64; 4]) -> Result<(), String> {
-        self.record_state(trial, step, time, outputs)?;
+    pub fn record(&mut self, trial: u32, step: u64, time: f64, sample: &Sample, command: &[f64; 4]) -> Result<(), String> {
+        self.record_state(trial, step, time, sample)?;
         self.record_command(command)
     }
 
     /// The state half of a sample. The plant records it after publishing the state, while the
     /// controller computes, so the digest and the CSV formatting stay off the lockstep's path.
-    pub fn record_state(&mut self, trial: u32, step: u64, time: f64, outputs: &PlantOutputs) -> Result<(), String> {
+    pub fn record_state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), String> {
         if self.awaiting_command {
             return Err(format!("trace: state of trial {trial}, step {step} recorded before the previous sample's command"));
         }
-        self.digest.add_state(trial, time, outputs);
+        self.digest.add_state(trial, time, sample);
         self.awaiting_command = true;
         self.line = match self.csv {
             Some(_) if step.is_multiple_of(self.decimation) => {
                 let mut line = format!("{trial},{step},{time:?}");
-                for v in outputs.to_array() {
+                for v in sample.truth.to_array().iter().chain(&sample.measured.to_array()) {
                     let _ = write!(line, ",{v:?}");
                 }
                 Some(line)
@@ -366,8 +377,8 @@ pub fn read_metrics(path: &Path) -> Result<Vec<TrialMetrics>, String> {
 mod tests {
     use super::*;
 
-    fn outputs(step: u64) -> PlantOutputs {
-        PlantOutputs::from_array(&std::array::from_fn(|i| step as f64 + i as f64 / 7.0))
+    fn outputs(step: u64) -> Sample {
+        Sample::exact(PlantOutputs::from_array(&std::array::from_fn(|i| step as f64 + i as f64 / 7.0)))
     }
 
     #[test]
@@ -389,13 +400,14 @@ mod tests {
         let read = |p: &Path| std::fs::read_to_string(p).map_err(|e| e.to_string());
         let text = read(&whole_path)?;
         assert_eq!(text, read(&split_path)?);
-        // Header plus steps 0, 2, 4, each with trial, step, time, 16 outputs and 4 commands.
+        // Header plus steps 0, 2, 4, each with trial, step, time, 16 true and 16 measured outputs, 4 commands.
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 4);
-        assert!(lines[1..].iter().all(|l| l.split(',').count() == 23));
+        assert!(lines[1..].iter().all(|l| l.split(',').count() == 39));
         // Read back by name.
         let t = Table::parse(&text, "whole.csv")?;
-        assert_eq!(t.rows[2][t.column("theta")?], outputs(4).attitude[1]);
+        assert_eq!(t.rows[2][t.column("theta")?], outputs(4).truth.attitude[1]);
+        assert_eq!(t.rows[2][t.column("theta_m")?], outputs(4).measured.attitude[1]);
         assert_eq!(t.rows[1][t.column("cmd1")?], 102.0);
         let _ = std::fs::remove_dir_all(&dir);
         Ok(())
@@ -405,8 +417,8 @@ mod tests {
     fn halves_out_of_order_are_an_error() -> Result<(), String> {
         let mut t = TraceWriter::new(None, 1)?;
         assert!(t.record_command(&[0.0; 4]).is_err());
-        t.record_state(0, 0, 0.0, &PlantOutputs::default())?;
-        assert!(t.record_state(0, 1, 1e-3, &PlantOutputs::default()).is_err());
+        t.record_state(0, 0, 0.0, &Sample::default())?;
+        assert!(t.record_state(0, 1, 1e-3, &Sample::default()).is_err());
         Ok(())
     }
 

@@ -19,7 +19,8 @@ fn attitude_error(step_ns: u64) -> f64 {
     let internal_step = step_ns as f64 * 1e-9;
     let mut plant = DirectPlant::new(Params::default(), internal_step, Wind::Paper);
     let timing = Timing { step_ns, steps: steps as u64 };
-    let outcome = run(&mut plant, &mut Learner::new(&mut controller, 1, None), timing, &mut ()).into_result().unwrap();
+    let reference = Trajectory::paper();
+    let outcome = run(&mut plant, &mut Learner::new(&mut controller, 1, None), timing, Some(&reference), &mut ()).into_result().unwrap();
     let m = &outcome.metrics[0];
     m.max_abs[4].max(m.max_abs[5])
 }

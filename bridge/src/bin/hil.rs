@@ -87,8 +87,8 @@ fn report(side: &str, r: Result<(), RunError>) -> u8 {
 struct Both<'a>(&'a mut TraceWriter, &'a mut MetricsLog);
 
 impl Observer for Both<'_> {
-    fn state(&mut self, trial: u32, step: u64, time: f64, outputs: &quadrotor::outputs::PlantOutputs) -> Result<(), RunError> {
-        self.0.record_state(trial, step, time, outputs).map_err(RunError::other)
+    fn state(&mut self, trial: u32, step: u64, time: f64, sample: &quadhil_sim::Sample) -> Result<(), RunError> {
+        self.0.record_state(trial, step, time, sample).map_err(RunError::other)
     }
     fn command(&mut self, _trial: u32, _step: u64, command: &[f64; 4]) -> Result<(), RunError> {
         self.0.record_command(command).map_err(RunError::other)
@@ -108,7 +108,8 @@ fn direct(args: &Args, setup: &Setup) -> u8 {
             let mut controller = setup.controller();
             let l = &setup.scenario.learning;
             let mut learner = Learner::new(&mut controller, l.iterations, l.epsilon);
-            quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), &mut Both(&mut trace, &mut log)).into_result()?;
+            quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), Some(&setup.trajectory), &mut Both(&mut trace, &mut log))
+                .into_result()?;
             std::fs::write(args.out.join("digest.txt"), format!("{}\n", trace.digest.hex())).map_err(|e| RunError::other(e.to_string()))
         })(),
     )

@@ -12,7 +12,7 @@ use quadhil_bridge::transport::{self, channel, Side, Transport};
 use quadhil_controller::learning::TrialMetrics;
 use quadhil_scenario::{Scenario, Setup, TransportKind, WaitMode};
 use quadhil_sim::trace::TraceWriter;
-use quadhil_sim::{Learner, Observer, Plant, RunError};
+use quadhil_sim::{Learner, Observer, Plant, RunError, Sample};
 use quadrotor::outputs::PlantOutputs;
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -175,10 +175,10 @@ impl Plant for Encoded {
         self.0.start_trial(trial, initial)
     }
 
-    fn outputs(&mut self, step: u64) -> Result<PlantOutputs, RunError> {
-        let outputs = self.0.outputs(step)?;
-        match Message::decode(&Message::State { trial: 0, step, time_ns: 0, outputs }.encode(1)).map(|f| f.message) {
-            Ok(Message::State { outputs, .. }) => Ok(outputs),
+    fn outputs(&mut self, step: u64) -> Result<Sample, RunError> {
+        let s = self.0.outputs(step)?;
+        match Message::decode(&Message::State { trial: 0, step, time_ns: 0, outputs: s.truth, measured: s.measured }.encode(1)).map(|f| f.message) {
+            Ok(Message::State { outputs, measured, .. }) => Ok(Sample { truth: outputs, measured }),
             other => Err(RunError::other(format!("State round trip: {other:?}"))),
         }
     }
@@ -195,8 +195,8 @@ impl Plant for Encoded {
 struct Digest(TraceWriter);
 
 impl Observer for Digest {
-    fn state(&mut self, trial: u32, step: u64, time: f64, outputs: &PlantOutputs) -> Result<(), RunError> {
-        self.0.record_state(trial, step, time, outputs).map_err(RunError::other)
+    fn state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
+        self.0.record_state(trial, step, time, sample).map_err(RunError::other)
     }
 
     fn command(&mut self, _trial: u32, _step: u64, command: &[f64; 4]) -> Result<(), RunError> {
@@ -213,7 +213,7 @@ fn compute_per_step(setup: &Setup) -> Result<f64, String> {
     let mut learner = Learner::new(&mut controller, trials, None);
     let mut digest = Digest(TraceWriter::new(None, 1)?);
     let start = Instant::now();
-    quadhil_sim::run(&mut Encoded(fmu), &mut learner, setup.timing(), &mut digest).into_result().map_err(|e| e.message)?;
+    quadhil_sim::run(&mut Encoded(fmu), &mut learner, setup.timing(), Some(&setup.trajectory), &mut digest).into_result().map_err(|e| e.message)?;
     Ok(start.elapsed().as_secs_f64() / f64::from(trials) / (setup.steps + 1) as f64 * 1e6)
 }
 

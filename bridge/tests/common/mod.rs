@@ -5,8 +5,7 @@
 
 use quadhil_scenario::Setup;
 use quadhil_sim::trace::TraceDigest;
-use quadhil_sim::{Learner, Observer, RunError};
-use quadrotor::outputs::PlantOutputs;
+use quadhil_sim::{Learner, Observer, RunError, Sample};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -44,8 +43,8 @@ pub fn scenario(dir: &Path, name: &str, seconds: f64, trials: u32, timeout_ms: u
 struct Digest(TraceDigest);
 
 impl Observer for Digest {
-    fn state(&mut self, trial: u32, _step: u64, time: f64, outputs: &PlantOutputs) -> Result<(), RunError> {
-        self.0.add_state(trial, time, outputs);
+    fn state(&mut self, trial: u32, _step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
+        self.0.add_state(trial, time, sample);
         Ok(())
     }
     fn command(&mut self, _trial: u32, _step: u64, command: &[f64; 4]) -> Result<(), RunError> {
@@ -61,7 +60,7 @@ pub fn reference_digest(path: &Path) -> String {
     let mut controller = setup.controller();
     let mut learner = Learner::new(&mut controller, setup.scenario.learning.iterations, None);
     let mut digest = Digest(TraceDigest::default());
-    quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), &mut digest).into_result().unwrap();
+    quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), Some(&setup.trajectory), &mut digest).into_result().unwrap();
     digest.0.hex()
 }
 
