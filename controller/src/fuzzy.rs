@@ -26,8 +26,13 @@ pub enum Output {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum Defuzzification {
+    /// The exact centroid of the aggregated set, in closed form (the set is piecewise linear).
     #[default]
     Centroid,
+    /// The centroid as a sum over 201 points of the universe (what the first version did; kept
+    /// to compare against).
+    SampledCentroid,
+    /// The strengths' weighted average of the set peaks.
     WeightedAverage,
 }
 
@@ -98,7 +103,100 @@ fn output_membership_with(sets: &FuzzySets, set: Output, y: f64) -> f64 {
     }
 }
 
-/// Points of the output universe [0, 1] for the centroid.
+/// The aggregated output set at `y`: the largest of the three output triangles, each clipped at
+/// its rule strength.
+fn aggregated(sets: &FuzzySets, strength: &[f64; 3], y: f64) -> f64 {
+    [Output::Ps, Output::Pm, Output::Pb].iter().map(|&o| output_membership_with(sets, o, y).min(strength[o as usize])).fold(0.0, f64::max)
+}
+
+/// The centroid of the aggregated set over [0, 1], exactly. With peaks p0 < p1 < p2, only two
+/// triangles are non-zero on each of [p0, p1] and [p1, p2] (one on the outer pieces), so the set
+/// there is the larger of two clipped lines: piecewise linear, with kinks where a line meets a
+/// clip level and where the two cross. Between kinks it is straight, and its area and first
+/// moment have closed forms. About 30 flops per segment, no allocation.
+fn exact_centroid(sets: &FuzzySets, strength: &[f64; 3]) -> f64 {
+    let [p0, p1, p2] = sets.output_peaks;
+    let [s0, s1, s2] = *strength;
+    // (from, to, [rising side of the right triangle, falling side of the left]) per segment; a
+    // side is (value 0 at, value 1 at, clip).
+    let rise = |zero: f64, one: f64, clip: f64| Side { zero, one, clip };
+    let segments = [
+        (2.0 * p0 - p1, p0, [Some(rise(2.0 * p0 - p1, p0, s0)), None]),
+        (p0, p1, [Some(rise(p0, p1, s1)), Some(rise(p1, p0, s0))]),
+        (p1, p2, [Some(rise(p1, p2, s2)), Some(rise(p2, p1, s1))]),
+        (p2, 2.0 * p2 - p1, [Some(rise(2.0 * p2 - p1, p2, s2)), None]),
+    ];
+    let (mut area, mut moment) = (0.0, 0.0);
+    for (from, to, sides) in segments {
+        let (a, b) = (from.max(0.0), to.min(1.0));
+        if b <= a {
+            continue;
+        }
+        let mu = |y: f64| sides.iter().flatten().map(|s| s.at(y)).fold(0.0, f64::max);
+        // Kinks: each side at its own clip level and at the other's, and where the sides cross.
+        let mut ys = [a, b, a, a, a, a, a];
+        let mut n = 2;
+        let mut push = |y: f64| {
+            ys[n] = y;
+            n += 1;
+        };
+        for (i, side) in sides.iter().enumerate() {
+            let Some(side) = side else { continue };
+            push(side.reaches(side.clip));
+            if let Some(other) = sides[1 - i] {
+                push(side.reaches(other.clip));
+            }
+        }
+        if let [Some(l), Some(r)] = sides {
+            push(l.crossing(&r));
+        }
+        let ys = &mut ys[..n];
+        for y in ys.iter_mut() {
+            *y = if y.is_finite() { y.clamp(a, b) } else { a };
+        }
+        ys.sort_by(f64::total_cmp);
+        for w in ys.windows(2) {
+            let (x0, x1) = (w[0], w[1]);
+            if x1 > x0 {
+                let (f0, f1) = (mu(x0), mu(x1));
+                area += (x1 - x0) * (f0 + f1) / 2.0;
+                moment += (x1 - x0) * (x0 * (2.0 * f0 + f1) + x1 * (f0 + 2.0 * f1)) / 6.0;
+            }
+        }
+    }
+    if area > 0.0 {
+        moment / area
+    } else {
+        0.0
+    }
+}
+
+/// One side of an output triangle, clipped: 0 at `zero`, 1 at `one` (either order), at most `clip`.
+#[derive(Clone, Copy)]
+struct Side {
+    zero: f64,
+    one: f64,
+    clip: f64,
+}
+
+impl Side {
+    fn at(&self, y: f64) -> f64 {
+        ((y - self.zero) / (self.one - self.zero)).clamp(0.0, 1.0).min(self.clip)
+    }
+
+    /// Where the unclipped side has `level`.
+    fn reaches(&self, level: f64) -> f64 {
+        self.zero + level * (self.one - self.zero)
+    }
+
+    /// Where the two unclipped sides cross.
+    fn crossing(&self, other: &Side) -> f64 {
+        let (m1, m2) = (1.0 / (self.one - self.zero), 1.0 / (other.one - other.zero));
+        (other.zero * m2 - self.zero * m1) / (m2 - m1)
+    }
+}
+
+/// Points of the output universe [0, 1] for the sampled centroid.
 const CENTROID_POINTS: usize = 201;
 
 /// (zeta_m, gamma_m, eta_m) in [0, 1] for normalised error `e` and error rate `de`, default sets.
@@ -135,11 +233,12 @@ pub fn infer_with(sets: &FuzzySets, e: f64, de: f64, method: Defuzzification) ->
                     0.0
                 }
             }
-            Defuzzification::Centroid => {
+            Defuzzification::Centroid => exact_centroid(sets, &strength[k]),
+            Defuzzification::SampledCentroid => {
                 let (mut num, mut den) = (0.0, 0.0);
                 for p in 0..CENTROID_POINTS {
                     let y = p as f64 / (CENTROID_POINTS - 1) as f64;
-                    let mu = outs.iter().map(|&o| output_membership_with(sets, o, y).min(strength[k][o as usize])).fold(0.0, f64::max);
+                    let mu = aggregated(sets, &strength[k], y);
                     num += mu * y;
                     den += mu;
                 }
@@ -157,6 +256,35 @@ pub fn infer_with(sets: &FuzzySets, e: f64, de: f64, method: Defuzzification) ->
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The centroid by a trapezoid sum over 2e6 intervals: exact on the linear pieces, off by
+    /// O(h^2) at each kink, about 1e-12 here.
+    fn fine_centroid(sets: &FuzzySets, strength: &[f64; 3]) -> f64 {
+        let n = 2_000_000;
+        let (mut num, mut den) = (0.0, 0.0);
+        for i in 0..=n {
+            let y = i as f64 / n as f64;
+            let w = if i == 0 || i == n { 0.5 } else { 1.0 };
+            let mu = aggregated(sets, strength, y);
+            num += w * mu * y;
+            den += w * mu;
+        }
+        num / den
+    }
+
+    #[test]
+    fn the_closed_form_centroid_is_the_centroid() {
+        let sets = [FuzzySets::default(), FuzzySets { input_scale: 1.0, output_peaks: [0.1, 0.45, 0.8] }];
+        let strengths = [[1.0, 0.0, 0.0], [0.3, 0.7, 0.2], [0.5, 0.5, 0.5], [0.0, 0.25, 1.0], [0.9, 0.1, 0.6], [0.01, 0.0, 0.02]];
+        for sets in &sets {
+            for s in &strengths {
+                let exact = exact_centroid(sets, s);
+                let fine = fine_centroid(sets, s);
+                assert!((exact - fine).abs() < 1e-9, "{s:?} {sets:?}: {exact} vs {fine}");
+            }
+        }
+        assert_eq!(exact_centroid(&FuzzySets::default(), &[0.0; 3]), 0.0);
+    }
 
     #[test]
     fn rule_table_is_table_2() {
@@ -190,9 +318,12 @@ mod tests {
         assert_eq!(w, [0.0, 1.0, 0.5]);
         let c = infer(0.0, 0.0, Defuzzification::Centroid);
         // Centroid of PS on [0, 1] is 1/6, of PM 1/2, of PB 5/6 (triangles cut at the universe).
-        assert!((c[0] - 1.0 / 6.0).abs() < 2e-3, "{c:?}");
-        assert!((c[1] - 5.0 / 6.0).abs() < 2e-3, "{c:?}");
-        assert!((c[2] - 0.5).abs() < 1e-9, "{c:?}");
+        assert!((c[0] - 1.0 / 6.0).abs() < 1e-12, "{c:?}");
+        assert!((c[1] - 5.0 / 6.0).abs() < 1e-12, "{c:?}");
+        assert!((c[2] - 0.5).abs() < 1e-12, "{c:?}");
+        // The 201-point sum is off by its own discretisation error.
+        let sampled = infer(0.0, 0.0, Defuzzification::SampledCentroid);
+        assert!((sampled[0] - 1.0 / 6.0).abs() < 2e-3 && (sampled[0] - 1.0 / 6.0).abs() > 1e-6, "{sampled:?}");
         // e = 0.5, de = 0: rules (ZO,ZO) and (ZO,PB) fire at 0.5 each.
         // zeta: PS 0.5, PM 0.5 -> weighted (0*0.5 + 0.5*0.5) / 1 = 0.25.
         // gamma: PB 0.5, PM 0.5 -> 0.75. eta: PM 0.5, PB 0.5 -> 0.75.

@@ -47,9 +47,14 @@ pub fn derivatives(e: &[f64], h: f64) -> (Vec<f64>, Vec<f64>) {
 }
 
 /// The learning step for one channel: `u` has one value per control step, `e` one more
-/// (the error after the last step). Returns u_{k+1} before the Q-filter.
-pub fn update(u: &[f64], e: &[f64], h: f64, law: &ChannelLaw, fuzzy: Option<(Defuzzification, FuzzySets)>) -> Vec<f64> {
-    let (de, dde) = derivatives(e, h);
+/// (the error after the last step), `rates` the error's rate at the same samples if it was
+/// measured (else it is differenced from `e`); dde is the difference of de. Returns u_{k+1}
+/// before the Q-filter.
+pub fn update(u: &[f64], e: &[f64], rates: Option<&[f64]>, h: f64, law: &ChannelLaw, fuzzy: Option<(Defuzzification, FuzzySets)>) -> Vec<f64> {
+    let (de, dde) = match rates.filter(|r| r.len() == e.len()) {
+        Some(r) => (r.to_vec(), derivatives(r, h).0),
+        None => derivatives(e, h),
+    };
     let peak = |x: &[f64]| x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     let (e_max, de_max) = (peak(e), peak(&de));
     let norm = |x: f64, m: f64| if m > 0.0 { x / m } else { 0.0 };
@@ -71,8 +76,10 @@ pub fn update(u: &[f64], e: &[f64], h: f64, law: &ChannelLaw, fuzzy: Option<(Def
 }
 
 /// Zero-phase low-pass: a second-order Butterworth run forward and backward (4th-order
-/// magnitude, no phase), with odd-reflected padding at both ends so the edges keep their value
-/// and slope.
+/// magnitude, no phase). The ends are padded by odd reflection about a line fitted to the
+/// first (last) samples, so the filter keeps the signal's value and slope at its edges without
+/// pinning the edge sample itself: reflecting about the raw end sample would pass its noise
+/// straight through (u(0), which sets the next trial's start attitude, took the raw noise).
 pub fn zero_phase_lowpass(x: &[f64], cutoff_hz: f64, h: f64) -> Vec<f64> {
     let n = x.len();
     if n < 4 || cutoff_hz <= 0.0 {
@@ -98,15 +105,38 @@ pub fn zero_phase_lowpass(x: &[f64], cutoff_hz: f64, h: f64) -> Vec<f64> {
         }
     };
     let pad = ((3.0 / (cutoff_hz * h)).ceil() as usize).min(n - 1);
+    // A quarter period of the cut-off: long enough to average noise down, short enough that what
+    // passes the filter is a line over it.
+    let window = ((0.25 / (cutoff_hz * h)).ceil() as usize).clamp(2, n);
+    let start = edge_value(x[..window].iter().copied());
+    let end = edge_value(x[n - window..].iter().rev().copied());
     let mut v = Vec::with_capacity(n + 2 * pad);
-    v.extend((1..=pad).rev().map(|i| 2.0 * x[0] - x[i]));
+    v.extend((1..=pad).rev().map(|i| 2.0 * start - x[i]));
     v.extend_from_slice(x);
-    v.extend((1..=pad).map(|i| 2.0 * x[n - 1] - x[n - 1 - i]));
+    v.extend((1..=pad).map(|i| 2.0 * end - x[n - 1 - i]));
     pass(&mut v);
     v.reverse();
     pass(&mut v);
     v.reverse();
     v[pad..pad + n].to_vec()
+}
+
+/// The value at the first sample of the least-squares line through `samples` (evenly spaced).
+fn edge_value(samples: impl Iterator<Item = f64>) -> f64 {
+    let (mut n, mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for (i, y) in samples.enumerate() {
+        let t = i as f64;
+        n += 1.0;
+        sx += t;
+        sy += y;
+        sxx += t * t;
+        sxy += t * y;
+    }
+    let det = n * sxx - sx * sx;
+    if det.abs() < f64::EPSILON {
+        return sy / n.max(1.0);
+    }
+    (sy * sxx - sx * sxy) / det
 }
 
 #[cfg(test)]
@@ -136,11 +166,11 @@ mod tests {
         let h = 0.1;
         let e = [0.0, 1.0, 4.0, 9.0];
         let u = [1.0, 1.0, 1.0];
-        let next = update(&u, &e, h, &law, None);
+        let next = update(&u, &e, None, h, &law, None);
         // j = 1: e = 1, de = (4 - 0) / 0.2 = 20, dde = (4 - 2 + 0) / 0.01 = 200.
         assert!((next[1] - (1.0 + 2.0 * 1.0 + 0.5 * 20.0 + 0.1 * 200.0)).abs() < 1e-9);
         // A shift of one step uses the error one step later.
-        let shifted = update(&u, &e, h, &ChannelLaw { shift: 1, ..law }, None);
+        let shifted = update(&u, &e, None, h, &ChannelLaw { shift: 1, ..law }, None);
         assert!((shifted[0] - next[1]).abs() < 1e-12);
     }
 
@@ -149,8 +179,8 @@ mod tests {
         let law = ChannelLaw { base: [1.0, 1.0, 0.0], fuzzy_max: [1.0, 1.0, 0.0], shift: 0 };
         let e: Vec<f64> = (0..20).map(|j| (j as f64 * 0.3).sin()).collect();
         let u = vec![0.0; 19];
-        let fixed = update(&u, &e, 0.1, &ChannelLaw { fuzzy_max: [0.0; 3], ..law }, None);
-        let tuned = update(&u, &e, 0.1, &law, Some((Defuzzification::Centroid, FuzzySets::default())));
+        let fixed = update(&u, &e, None, 0.1, &ChannelLaw { fuzzy_max: [0.0; 3], ..law }, None);
+        let tuned = update(&u, &e, None, 0.1, &law, Some((Defuzzification::Centroid, FuzzySets::default())));
         // Where e and de share a sign every term grows, so the step can only get bigger.
         let (de, _) = derivatives(&e, 0.1);
         for j in 0..19 {
@@ -174,5 +204,20 @@ mod tests {
         assert!(err(500..4500) < 1e-6, "slow signal changed by {}", err(500..4500));
         assert!(err(0..5000) < 1e-4, "slow signal changed at the edges by {}", err(0..5000));
         assert!(yf[500..4500].iter().all(|v| v.abs() < 1e-3));
+    }
+
+    #[test]
+    fn lowpass_filters_the_edge_samples_too() {
+        // A line plus 1e-3 of alternating noise: reflecting about the raw end sample passed all
+        // of it to the end; about the fitted line, less than a fifth is left there, and none in
+        // the middle.
+        let h = 1e-3;
+        let x: Vec<f64> = (0..3000).map(|j| 0.2 + 0.5 * j as f64 * h + if j % 2 == 0 { 1e-3 } else { -1e-3 }).collect();
+        let y = zero_phase_lowpass(&x, 20.0, h);
+        let line = |j: usize| 0.2 + 0.5 * j as f64 * h;
+        for j in [0, 1, 2, 2997, 2998, 2999] {
+            assert!((y[j] - line(j)).abs() < 2e-4, "sample {j}: {} vs {}", y[j], line(j));
+        }
+        assert!((y[1500] - line(1500)).abs() < 1e-6);
     }
 }

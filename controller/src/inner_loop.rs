@@ -115,6 +115,17 @@ impl CommandFilter {
     }
 }
 
+/// The command filter's steady state on a command ramping at rate r, sampled every `h` and held:
+/// at each sample it trails the command by `lag * r` and moves at `rate * r`. (From the exact
+/// step of [`CommandFilter::advance`]; for w h -> 0, lag -> 2 / w + h / 2 and rate -> 1.)
+pub fn ramp_steady_state(bandwidth: f64, h: f64) -> (f64, f64) {
+    let (w, d) = (bandwidth, (-bandwidth * h).exp());
+    // value_k = u_k - L, rate_k = q; one exact step must map (u_k - L, q) to (u_k + r h - L, q).
+    let q_per_l = w * w * h * d / (1.0 - (1.0 - w * h) * d);
+    let lag = h / ((1.0 - d - w * h * d) + q_per_l * h * d);
+    (lag, q_per_l * lag)
+}
+
 /// Settings of the inner loop.
 #[derive(Clone, Debug, PartialEq)]
 pub struct InnerLoopConfig {
@@ -237,6 +248,20 @@ mod tests {
         assert!((d.body_rates[1] * iy - torque.y).abs() < 1e-12);
         assert!((d.body_rates[2] * iz - torque.z).abs() < 1e-12);
         assert!((d.velocity[2] + p.gravity - 10.0 / p.mass).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_ramp_steady_state_is_a_fixed_point_of_the_filter() {
+        let (w, h, r) = (100.0, 1e-3, -0.038);
+        let (lag, rate) = ramp_steady_state(w, h);
+        // 2 / w plus half a step of hold.
+        assert!((lag - (2.0 / w + h / 2.0)).abs() < 1e-6 * lag && (rate - 1.0).abs() < 1e-3, "{lag} {rate}");
+        let mut f = CommandFilter { value: 0.3 - lag * r, rate: rate * r };
+        for k in 0..1000 {
+            let u = 0.3 + r * h * k as f64;
+            assert!((f.value - (u - lag * r)).abs() < 1e-13 && (f.rate - rate * r).abs() < 1e-13, "step {k}: {f:?} vs {}", u - lag * r);
+            f.advance(w, u, h);
+        }
     }
 
     #[test]

@@ -40,6 +40,26 @@ pub struct LearningConfig {
     /// Start each trial in the attitude and body rates that the learned input demands at t = 0
     /// (position and velocity always start on the reference).
     pub learned_initial_trim: bool,
+    /// Where the error's rate comes from: the measured velocities and Euler rates, or
+    /// differences of the (noisy) error itself.
+    pub error_rate: ErrorRate,
+    /// The rates above hold for this many updates; after them they are scaled by `later_rate`
+    /// (learn fast while the error is large, then gently so that noise does not accumulate).
+    pub fast_updates: u32,
+    pub later_rate: f64,
+}
+
+/// Where eq 18's de comes from; dde is always the difference of de.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ErrorRate {
+    /// The reference's rate minus the measured one (velocities, Euler rates from the body
+    /// rates): noise enters once, not differenced.
+    #[default]
+    Measured,
+    /// Central differences of the error: the second difference turns 1 mm of position noise
+    /// into about 2450 m/s^2 at 1 ms.
+    Differenced,
 }
 
 impl Default for LearningConfig {
@@ -55,6 +75,9 @@ impl Default for LearningConfig {
             defuzzification: Defuzzification::Centroid,
             fuzzy_sets: FuzzySets::default(),
             learned_initial_trim: true,
+            error_rate: ErrorRate::Differenced,
+            fast_updates: 0,
+            later_rate: 1.0,
         }
     }
 }
@@ -70,8 +93,14 @@ pub struct TrialMetrics {
 }
 
 impl TrialMetrics {
+    /// The largest of max |e_x|, |e_y|, |e_z|; NaN if any is (f64::max would hide it).
     pub fn max_position_error(&self) -> f64 {
-        self.max_abs[0].max(self.max_abs[1]).max(self.max_abs[2])
+        let p = &self.max_abs[..3];
+        if p.iter().any(|v| v.is_nan()) {
+            f64::NAN
+        } else {
+            p.iter().copied().fold(0.0, f64::max)
+        }
     }
 }
 
@@ -86,6 +115,8 @@ pub struct LearningController {
     learned: [Vec<f64>; 6],
     /// This trial's errors per channel, one per step plus the final sample.
     errors: [Vec<f64>; 6],
+    /// Their rates, from the measured velocities and Euler rates.
+    rates: [Vec<f64>; 6],
     filters: [CommandFilter; 2],
     trial: u32,
 }
@@ -103,6 +134,7 @@ impl LearningController {
             steps,
             learned: std::array::from_fn(|_| zeros()),
             errors: std::array::from_fn(|_| Vec::with_capacity(steps + 1)),
+            rates: std::array::from_fn(|_| Vec::with_capacity(steps + 1)),
             filters: [CommandFilter::default(); 2],
             trial: 0,
         }
@@ -174,9 +206,18 @@ impl LearningController {
         if self.learning.learned_initial_trim {
             let a0 = self.trim_attitude(0);
             let a1 = self.trim_attitude(1);
-            let rates = Vector3::new((a1[0] - a0[0]) / self.step_s, (a1[1] - a0[1]) / self.step_s, (a1[2] - a0[2]) / self.step_s);
-            let body = inner_loop::body_rate_matrix(a0[0], a0[1]) * rates;
-            s.attitude = a0;
+            let h = self.step_s;
+            let ramp = [(a1[0] - a0[0]) / h, (a1[1] - a0[1]) / h, (a1[2] - a0[2]) / h];
+            // Roll and pitch start where the command filter is in steady state on the ramp the
+            // command starts with: behind it by the filter's lag, at the filter's rate. Starting
+            // on the command with its rate made the filter brake at once (2 w times the rate),
+            // a torque pulse at t = 0 that no Q-filtered input can undo: the x floor of 1.5 um
+            // at t = 0.45 s.
+            let (lag, rate) = inner_loop::ramp_steady_state(self.inner.command_filter_bandwidth, h);
+            let attitude = [a0[0] - lag * ramp[0], a0[1] - lag * ramp[1], a0[2]];
+            let euler = Vector3::new(rate * ramp[0], rate * ramp[1], ramp[2]);
+            let body = inner_loop::body_rate_matrix(attitude[0], attitude[1]) * euler;
+            s.attitude = attitude;
             s.body_rates = [body.x, body.y, body.z];
         }
         s
@@ -184,7 +225,7 @@ impl LearningController {
 
     /// Resets the per-trial state; call before the first step of every trial.
     pub fn begin_trial(&mut self, initial: &Measurement) {
-        for e in &mut self.errors {
+        for e in self.errors.iter_mut().chain(self.rates.iter_mut()) {
             e.clear();
         }
         let rates = inner_loop::euler_rate_matrix(initial.attitude[0], initial.attitude[1]) * Vector3::from(initial.body_rates);
@@ -208,8 +249,18 @@ impl LearningController {
             self.filters[1].value - m.attitude[1],
             self.filters[0].value - m.attitude[0],
         ];
-        for (c, v) in e.into_iter().enumerate() {
-            self.errors[c].push(v);
+        let euler = inner_loop::euler_rate_matrix(m.attitude[0], m.attitude[1]) * Vector3::from(m.body_rates);
+        let de = [
+            r.velocity[0] - m.velocity[0],
+            r.velocity[1] - m.velocity[1],
+            r.velocity[2] - m.velocity[2],
+            r.yaw[1] - euler.z,
+            self.filters[1].rate - euler.y,
+            self.filters[0].rate - euler.x,
+        ];
+        for c in 0..6 {
+            self.errors[c].push(e[c]);
+            self.rates[c].push(de[c]);
         }
     }
 
@@ -243,14 +294,15 @@ impl LearningController {
         if self.errors[0].len() != self.steps + 1 {
             return; // an incomplete trial teaches nothing
         }
+        let l = &self.learning;
+        let scale = if self.trial < l.fast_updates { 1.0 } else { l.later_rate };
         for c in 0..6 {
-            let law = ChannelLaw::scaled(
-                self.inner.gains[c],
-                self.learning.base_rate[c],
-                if fuzzy.is_some() { self.learning.fuzzy_rate[c] } else { 0.0 },
-                self.learning.shift[c],
-            );
-            let next = ilc::update(&self.learned[c], &self.errors[c], self.step_s, &law, fuzzy);
+            let law = ChannelLaw::scaled(self.inner.gains[c], l.base_rate[c] * scale, if fuzzy.is_some() { l.fuzzy_rate[c] * scale } else { 0.0 }, l.shift[c]);
+            let rates = match l.error_rate {
+                ErrorRate::Measured => Some(self.rates[c].as_slice()),
+                ErrorRate::Differenced => None,
+            };
+            let next = ilc::update(&self.learned[c], &self.errors[c], rates, self.step_s, &law, fuzzy);
             self.learned[c] = match self.learning.q_filter_hz {
                 Some(hz) => ilc::zero_phase_lowpass(&next, hz, self.step_s),
                 None => next,

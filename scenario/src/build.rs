@@ -370,7 +370,20 @@ impl Scenario {
             }
         }
         // Settings the scheme never reads would be ignored: refuse them instead.
-        let learns = [("base_rate", c.base_rate.is_some()), ("q_filter_hz", c.q_filter_hz.is_some()), ("shift", c.shift.is_some())];
+        if let Some(r) = c.later_rate {
+            finite("controller.later_rate", &[r])?;
+            if !(0.0..=1.0).contains(&r) {
+                return fail("controller.later_rate", format!("scales the rates after the fast updates: in [0, 1], got {r}"));
+            }
+        }
+        let learns = [
+            ("base_rate", c.base_rate.is_some()),
+            ("q_filter_hz", c.q_filter_hz.is_some()),
+            ("shift", c.shift.is_some()),
+            ("error_rate", c.error_rate.is_some()),
+            ("fast_updates", c.fast_updates.is_some()),
+            ("later_rate", c.later_rate.is_some()),
+        ];
         let fuzzy = [("fuzzy_rate", c.fuzzy_rate.is_some()), ("defuzzification", c.defuzzification.is_some()), ("fuzzy_sets", c.fuzzy_sets.is_some())];
         let unused: Vec<&str> = match c.scheme {
             Scheme::Backstepping => learns.iter().chain(&fuzzy).filter(|(_, set)| *set).map(|(k, _)| *k).collect(),
@@ -476,6 +489,15 @@ impl Setup {
         }
         if let Some(s) = c.shift {
             learning.shift = s;
+        }
+        if let Some(r) = c.error_rate {
+            learning.error_rate = r;
+        }
+        if let Some(n) = c.fast_updates {
+            learning.fast_updates = n;
+        }
+        if let Some(r) = c.later_rate {
+            learning.later_rate = r;
         }
         let t = &scenario.timing;
         let step_ns = (t.step * 1e9).round() as u64;

@@ -158,6 +158,11 @@ pub struct ControllerSpec {
     pub learned_initial_trim: Option<bool>,
     /// Anticipation per channel [steps].
     pub shift: Option<[usize; 6]>,
+    /// Where eq 18's de comes from: "measured" (velocities, Euler rates) or "differenced".
+    pub error_rate: Option<quadhil_controller::learning::ErrorRate>,
+    /// The rates hold for this many updates, then are scaled by later_rate.
+    pub fast_updates: Option<u32>,
+    pub later_rate: Option<f64>,
     /// The controller's own model of the vehicle, by FMU parameter name (mass, inertia, ...):
     /// what it believes, which need not be what `[plant]` is. Left out: the FMU's defaults
     /// (Table 1), whatever `[plant]` says.

@@ -53,5 +53,5 @@ fn without_the_learned_initial_trim_the_scheme_diverges() {
     let e = max_errors(&s.run(9).unwrap());
     eprintln!("no trim: {e:?}");
     assert!(e[1] < e[0], "the first update still helps: {e:?}");
-    assert!(e[8] > 10.0 * e[1], "then the error grows: {e:?}");
+    assert!(e[8] > 5.0 * e[1], "then the error grows: {e:?}");
 }

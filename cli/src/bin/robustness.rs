@@ -1,0 +1,210 @@
+//! `robustness`: every learning scheme against a wrong model and noisy sensors, 300 iterations a
+//! row (docs/RESULTS.md, "Robustness"). The true error (reference minus plant) is judged.
+//!
+//! robustness [--iterations N] [--rows a,b,..] [--schemes a,b,..] [--controller 'key = value']...
+//!            [--results FILE] [--jobs N]
+
+use clap::Parser;
+use quadhil_controller::learning::{Scheme, TrialMetrics};
+use quadhil_scenario::{Overrides, Setup};
+use quadhil_sim::{Learner, RunError};
+use std::fmt::Write as _;
+use std::process::ExitCode;
+use std::time::Instant;
+
+const PAPER: &str = include_str!("../../../scenarios/paper-helix.toml");
+
+/// One row: what is wrong with the world, as scenario sections.
+struct Row {
+    name: &'static str,
+    plant: &'static str,
+    sensor: &'static str,
+}
+
+const ROWS: &[Row] = &[
+    Row { name: "nominal", plant: "", sensor: "" },
+    Row { name: "mass x0.8", plant: "mass = 0.8", sensor: "" },
+    Row { name: "mass x1.2", plant: "mass = 1.2", sensor: "" },
+    Row { name: "inertia x0.8", plant: "inertia = [3.2e-3, 3.2e-3, 6.4e-3]", sensor: "" },
+    Row { name: "inertia x1.2", plant: "inertia = [4.8e-3, 4.8e-3, 9.6e-3]", sensor: "" },
+    Row { name: "thrust_coefficient x0.9", plant: "thrust_coefficient = 2.20725e-4", sensor: "" },
+    Row { name: "noise 10 um / 0.01 mrad", plant: "", sensor: "seed = 1\nposition_noise = 1e-5\nattitude_noise = 1e-5" },
+    Row { name: "noise 0.1 mm / 0.1 mrad", plant: "", sensor: "seed = 1\nposition_noise = 1e-4\nattitude_noise = 1e-4" },
+    Row { name: "noise 1 mm / 1 mrad", plant: "", sensor: "seed = 1\nposition_noise = 1e-3\nattitude_noise = 1e-3" },
+    Row { name: "sensor delay 2 steps", plant: "", sensor: "delay_steps = 2" },
+    Row { name: "mass x1.2, noise 0.1 mm", plant: "mass = 1.2", sensor: "seed = 1\nposition_noise = 1e-4\nattitude_noise = 1e-4" },
+];
+
+#[derive(Parser)]
+#[command(about = "Every learning scheme against a wrong model and noisy sensors: the robustness table of docs/RESULTS.md")]
+struct Args {
+    #[arg(long, default_value_t = 300)]
+    iterations: u32,
+    /// Rows by name prefix, comma-separated (default: all)
+    #[arg(long, value_delimiter = ',')]
+    rows: Vec<String>,
+    #[arg(long, value_delimiter = ',', value_enum)]
+    schemes: Vec<Scheme>,
+    /// Extra [controller] settings, e.g. --controller 'later_rate = 0.3'
+    #[arg(long)]
+    controller: Vec<String>,
+    /// Print every iteration's max and RMS position error
+    #[arg(long)]
+    verbose: bool,
+    /// Write the table as Markdown here
+    #[arg(long)]
+    results: Option<String>,
+    /// Rows run side by side
+    #[arg(long, default_value_t = 2)]
+    jobs: usize,
+}
+
+/// What a row's run showed.
+struct Outcome {
+    metrics: Vec<TrialMetrics>,
+    seconds: f64,
+}
+
+fn scenario(scheme: Scheme, row: &Row, iterations: u32, extra: &[String]) -> String {
+    let scheme_name = clap::ValueEnum::to_possible_value(&scheme).map(|v| v.get_name().to_string()).unwrap_or_default();
+    let mut controller = format!("[controller]\nscheme = \"{scheme_name}\"\n");
+    for e in extra {
+        controller.push_str(e);
+        controller.push('\n');
+    }
+    let mut text = PAPER.replace("[controller]\nscheme = \"fuzzy-pid-ilc\"\n", &controller);
+    text = text.replace("iterations = 10", &format!("iterations = {iterations}")).replace("epsilon = 1e-5\n", "");
+    if !row.plant.is_empty() {
+        text = text.replace("[controller]", &format!("[plant]\n{}\n\n[controller]", row.plant));
+    }
+    if !row.sensor.is_empty() {
+        text = text.replace("[transport]", &format!("[sensor]\n{}\n\n[transport]", row.sensor));
+    }
+    text
+}
+
+fn run(text: &str) -> Result<Outcome, RunError> {
+    let setup = Setup::parse(text, "robustness.toml", &Overrides::default()).map_err(|e| RunError::other(e.to_string()))?;
+    let mut controller = setup.controller();
+    let mut learner = Learner::new(&mut controller, setup.scenario.learning.iterations, None);
+    let start = Instant::now();
+    let outcome = quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), Some(&setup.trajectory), &mut ());
+    Ok(Outcome { metrics: outcome.into_result()?.metrics, seconds: start.elapsed().as_secs_f64() })
+}
+
+fn rms_position(m: &TrialMetrics) -> f64 {
+    ((m.rms[0] * m.rms[0] + m.rms[1] * m.rms[1] + m.rms[2] * m.rms[2]) / 3.0).sqrt()
+}
+
+/// The table's columns for one run.
+struct Judged {
+    to_1mm: Option<u32>,
+    to_01mm: Option<u32>,
+    /// Smallest max position error of any iteration.
+    floor: f64,
+    /// Largest max position error over iterations 50.. (or the second half of a shorter run).
+    late_max: f64,
+    /// RMS at iteration 0 and the smallest and largest late RMS.
+    rms0: f64,
+    late_rms: (f64, f64),
+    bounded: bool,
+}
+
+fn judge(ms: &[TrialMetrics]) -> Judged {
+    let maxes: Vec<f64> = ms.iter().map(TrialMetrics::max_position_error).collect();
+    let first_below = |b: f64| ms.iter().find(|m| m.max_position_error() < b).map(|m| m.trial);
+    let late_from = if ms.len() > 100 { 50 } else { ms.len() / 2 };
+    let late: Vec<&TrialMetrics> = ms[late_from..].iter().collect();
+    let late_max = late.iter().map(|m| m.max_position_error()).fold(0.0, f64::max);
+    let late_min_max = late.iter().map(|m| m.max_position_error()).fold(f64::INFINITY, f64::min);
+    let rms: Vec<f64> = late.iter().map(|m| rms_position(m)).collect();
+    let (rmin, rmax) = (rms.iter().copied().fold(f64::INFINITY, f64::min), rms.iter().copied().fold(0.0, f64::max));
+    let finite = maxes.iter().all(|v| v.is_finite());
+    Judged {
+        to_1mm: first_below(1e-3),
+        to_01mm: first_below(1e-4),
+        floor: maxes.iter().copied().fold(f64::INFINITY, f64::min),
+        late_max,
+        rms0: ms.first().map_or(f64::NAN, rms_position),
+        late_rms: (rmin, rmax),
+        bounded: finite && rmax <= 2.0 * rmin && late_max <= 3.0 * late_min_max,
+    }
+}
+
+fn it(v: Option<u32>) -> String {
+    v.map_or("-".into(), |k| k.to_string())
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    let schemes = if args.schemes.is_empty() { vec![Scheme::PidIlc, Scheme::FuzzyPidIlc] } else { args.schemes.clone() };
+    let rows: Vec<&Row> = ROWS.iter().filter(|r| args.rows.is_empty() || args.rows.iter().any(|p| r.name.starts_with(p.as_str()))).collect();
+    let jobs: Vec<(Scheme, &Row)> = schemes.iter().flat_map(|s| rows.iter().map(move |r| (*s, *r))).collect();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results: std::sync::Mutex<Vec<Option<Result<Outcome, RunError>>>> = std::sync::Mutex::new((0..jobs.len()).map(|_| None).collect());
+    std::thread::scope(|scope| {
+        for _ in 0..args.jobs.max(1) {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                let Some((scheme, row)) = jobs.get(i) else { break };
+                let r = run(&scenario(*scheme, row, args.iterations, &args.controller));
+                if let Ok(mut all) = results.lock() {
+                    all[i] = Some(r);
+                }
+            });
+        }
+    });
+    let results = results.into_inner().unwrap_or_default();
+    let mut md = String::new();
+    let _ = writeln!(md, "| scheme | row | to 1 mm | to 0.1 mm | floor (best max) | max over 50-{} | RMS at 0 | RMS over 50-{} (min..max) | RMS ratio 0 / late | bounded | s per trial |", args.iterations - 1, args.iterations - 1);
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|");
+    let mut failed = false;
+    for ((scheme, row), result) in jobs.iter().zip(results) {
+        let name = clap::ValueEnum::to_possible_value(scheme).map(|v| v.get_name().to_string()).unwrap_or_default();
+        match result {
+            Some(Ok(o)) => {
+                if args.verbose {
+                    for m in &o.metrics {
+                        eprintln!("{name} {} {:>3}: max {:.3e} rms {:.3e}", row.name, m.trial, m.max_position_error(), rms_position(m));
+                    }
+                }
+                let j = judge(&o.metrics);
+                let line = format!(
+                    "| {name} | {} | {} | {} | {:.2e} m | {:.2e} m | {:.2e} m | {:.2e}..{:.2e} m | {:.0} | {} | {:.3} |",
+                    row.name,
+                    it(j.to_1mm),
+                    it(j.to_01mm),
+                    j.floor,
+                    j.late_max,
+                    j.rms0,
+                    j.late_rms.0,
+                    j.late_rms.1,
+                    j.rms0 / j.late_rms.1,
+                    if j.bounded { "yes" } else { "**no**" },
+                    o.seconds / o.metrics.len().max(1) as f64
+                );
+                println!("{line}");
+                let _ = writeln!(md, "{line}");
+            }
+            Some(Err(e)) => {
+                failed = true;
+                println!("| {name} | {} | failed: {e} |", row.name);
+            }
+            None => {
+                failed = true;
+                println!("| {name} | {} | did not run |", row.name);
+            }
+        }
+    }
+    if let Some(path) = &args.results {
+        if let Err(e) = std::fs::write(path, md) {
+            eprintln!("robustness: cannot write {path}: {e}");
+            return ExitCode::FAILURE;
+        }
+    }
+    if failed {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    }
+}
