@@ -46,7 +46,7 @@ fn every_shipped_scenario_passes_check() {
     let mut files: Vec<PathBuf> = std::fs::read_dir(root().join("scenarios")).unwrap().map(|e| e.unwrap().path()).collect();
     files.sort();
     let names: Vec<String> = files.iter().map(|p| p.file_stem().unwrap().to_string_lossy().into_owned()).collect();
-    for want in ["paper-helix", "paper-helix-pid", "no-wind", "hover", "figure-8", "gust", "saturation"] {
+    for want in ["paper-helix", "paper-helix-pid", "no-wind", "hover", "figure-8", "gust", "saturation", "mismatch", "noisy-sensor"] {
         assert!(names.iter().any(|n| n == want), "scenarios/{want}.toml is missing");
     }
     let o = quadhil().arg("check").args(&files).output().unwrap();
@@ -265,4 +265,34 @@ fn every_shipped_scenario_runs() {
         assert!(first.is_finite(), "{name}");
         assert!(png(&out.join("plots/path_3d.png")), "{name}");
     }
+}
+
+/// The two issue-11 scenarios as shipped: a wrong model is learned to epsilon; through 1 mm of
+/// sensor noise the true error still falls far below backstepping's, and the trace shows the
+/// measurement apart from the truth.
+#[test]
+fn the_mismatch_and_noisy_sensor_scenarios_do_what_they_say() {
+    let d = dir("issue11");
+    let out = d.join("mismatch");
+    let o = quadhil().args(["run", "--quiet"]).arg(root().join("scenarios/mismatch.toml")).arg("--out").arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["verdict"], "converged", "{summary}");
+    let errors: Vec<f64> = summary["iterations"].as_array().unwrap().iter().map(|i| i["max_position_error"].as_f64().unwrap()).collect();
+    assert!(errors[0] > 0.3, "backstepping with the wrong mass misses by decimetres: {errors:?}");
+
+    let out = d.join("noisy");
+    let o = quadhil().args(["run", "--quiet", "--iterations", "5"]).arg(root().join("scenarios/noisy-sensor.toml")).arg("--out").arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let errors: Vec<f64> = summary["iterations"].as_array().unwrap().iter().map(|i| i["max_position_error"].as_f64().unwrap()).collect();
+    assert!(errors[4] < errors[0] / 50.0, "{errors:?}");
+    let trace = std::fs::read_to_string(out.join("traces/iteration-004.csv")).unwrap();
+    let header: Vec<&str> = trace.lines().next().unwrap().split(',').collect();
+    let (x, xm) = (header.iter().position(|c| *c == "x").unwrap(), header.iter().position(|c| *c == "x_m").unwrap());
+    let apart = trace.lines().skip(2).filter(|l| {
+        let v: Vec<f64> = l.split(',').map(|c| c.parse().unwrap_or(f64::NAN)).collect();
+        (v[x] - v[xm]).abs() > 1e-5
+    });
+    assert!(apart.count() > 1000, "the measurement differs from the truth by the noise");
 }

@@ -29,9 +29,6 @@ pub enum Defuzzification {
     /// The exact centroid of the aggregated set, in closed form (the set is piecewise linear).
     #[default]
     Centroid,
-    /// The centroid as a sum over 201 points of the universe (what the first version did; kept
-    /// to compare against).
-    SampledCentroid,
     /// The strengths' weighted average of the set peaks.
     WeightedAverage,
 }
@@ -104,7 +101,9 @@ fn output_membership_with(sets: &FuzzySets, set: Output, y: f64) -> f64 {
 }
 
 /// The aggregated output set at `y`: the largest of the three output triangles, each clipped at
-/// its rule strength.
+/// its rule strength. (Only the tests sample it, for the fine numeric centroid the closed form is
+/// checked against.)
+#[cfg(test)]
 fn aggregated(sets: &FuzzySets, strength: &[f64; 3], y: f64) -> f64 {
     [Output::Ps, Output::Pm, Output::Pb].iter().map(|&o| output_membership_with(sets, o, y).min(strength[o as usize])).fold(0.0, f64::max)
 }
@@ -196,9 +195,6 @@ impl Side {
     }
 }
 
-/// Points of the output universe [0, 1] for the sampled centroid.
-const CENTROID_POINTS: usize = 201;
-
 /// (zeta_m, gamma_m, eta_m) in [0, 1] for normalised error `e` and error rate `de`, default sets.
 pub fn infer(e: f64, de: f64, method: Defuzzification) -> [f64; 3] {
     infer_with(&FuzzySets::default(), e, de, method)
@@ -234,20 +230,6 @@ pub fn infer_with(sets: &FuzzySets, e: f64, de: f64, method: Defuzzification) ->
                 }
             }
             Defuzzification::Centroid => exact_centroid(sets, &strength[k]),
-            Defuzzification::SampledCentroid => {
-                let (mut num, mut den) = (0.0, 0.0);
-                for p in 0..CENTROID_POINTS {
-                    let y = p as f64 / (CENTROID_POINTS - 1) as f64;
-                    let mu = aggregated(sets, &strength[k], y);
-                    num += mu * y;
-                    den += mu;
-                }
-                if den > 0.0 {
-                    num / den
-                } else {
-                    0.0
-                }
-            }
         };
     }
     result
@@ -321,9 +303,6 @@ mod tests {
         assert!((c[0] - 1.0 / 6.0).abs() < 1e-12, "{c:?}");
         assert!((c[1] - 5.0 / 6.0).abs() < 1e-12, "{c:?}");
         assert!((c[2] - 0.5).abs() < 1e-12, "{c:?}");
-        // The 201-point sum is off by its own discretisation error.
-        let sampled = infer(0.0, 0.0, Defuzzification::SampledCentroid);
-        assert!((sampled[0] - 1.0 / 6.0).abs() < 2e-3 && (sampled[0] - 1.0 / 6.0).abs() > 1e-6, "{sampled:?}");
         // e = 0.5, de = 0: rules (ZO,ZO) and (ZO,PB) fire at 0.5 each.
         // zeta: PS 0.5, PM 0.5 -> weighted (0*0.5 + 0.5*0.5) / 1 = 0.25.
         // gamma: PB 0.5, PM 0.5 -> 0.75. eta: PM 0.5, PB 0.5 -> 0.75.

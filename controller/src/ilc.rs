@@ -62,6 +62,7 @@ pub fn update(u: &[f64], e: &[f64], rates: Option<&[f64]>, h: f64, law: &Channel
     u.iter()
         .enumerate()
         .map(|(j, &uj)| {
+            // The last `shift` inputs act after the trial's last sample: they learn from it.
             let s = (j + law.shift).min(last);
             let mut gains = law.base;
             if let Some((method, sets)) = fuzzy.filter(|_| law.fuzzy_max.iter().any(|&g| g != 0.0)) {

@@ -142,7 +142,9 @@ impl Default for InnerLoopConfig {
         InnerLoopConfig {
             gains: [[2.0, 2.0], [2.0, 2.0], [2.0, 2.0], [8.0, 8.0], [60.0, 60.0], [60.0, 60.0]],
             max_tilt: 45f64.to_radians(),
-            command_filter_bandwidth: 200.0,
+            // 100 rad/s, not 200: at 200 the attitude loop passes position noise on as bursts of
+            // tilt (t = 41-43 s of the helix with 1 mm noise) that the learning then amplifies.
+            command_filter_bandwidth: 100.0,
             nominal: Params::default(),
         }
     }

@@ -4,6 +4,7 @@
 use crate::fuzzy::{Defuzzification, FuzzySets};
 use crate::ilc::{self, ChannelLaw};
 use crate::inner_loop::{self, CommandFilter, InnerLoopConfig, StepOutput};
+use crate::norm_optimal::{self, ChannelModel, NormOptimal};
 use crate::trajectory::Trajectory;
 use crate::Measurement;
 use nalgebra::Vector3;
@@ -22,12 +23,15 @@ pub enum Scheme {
     /// Eq 18 with the gains tuned by Table 2.
     #[default]
     FuzzyPidIlc,
+    /// Norm-optimal ILC on each channel's backstepping model (the literature's baseline).
+    NormOptimalIlc,
 }
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct LearningConfig {
     pub scheme: Scheme,
-    /// Base learning rate per channel: (zeta0, gamma0, eta0) = rate * (k1 k2 + 1, k1 + k2, 1).
+    /// Base learning rate per channel; 0 means the channel does not learn, in every scheme
+    /// (the norm-optimal scheme reads nothing else from it): (zeta0, gamma0, eta0) = rate * (k1 k2 + 1, k1 + k2, 1).
     pub base_rate: [f64; 6],
     /// Largest fuzzy increment, as a rate on the same structure.
     pub fuzzy_rate: [f64; 6],
@@ -47,6 +51,10 @@ pub struct LearningConfig {
     /// (learn fast while the error is large, then gently so that noise does not accumulate).
     pub fast_updates: u32,
     pub later_rate: f64,
+    pub norm_optimal: NormOptimal,
+    /// The delay the controller believes its measurement has [steps]: it learns from the error
+    /// against the reference that many steps back (the feedback loop is left as it is).
+    pub sensor_delay_steps: usize,
 }
 
 /// Where eq 18's de comes from; dde is always the difference of de.
@@ -68,16 +76,21 @@ impl Default for LearningConfig {
             scheme: Scheme::FuzzyPidIlc,
             // theta and phi do not learn by default: their reference comes from the x and y
             // channels, whose learned input already shapes the tilt (docs/MODEL.md, "Learning").
-            base_rate: [0.6, 0.6, 0.6, 0.6, 0.0, 0.0],
+            // 0.8 + up to 0.4 from the tuner: about 1 where it matters, the inverse of the
+            // loop (docs/MODEL.md, "Learning"); more overshoots.
+            base_rate: [0.8, 0.8, 0.8, 0.8, 0.0, 0.0],
             fuzzy_rate: [0.4, 0.4, 0.4, 0.4, 0.0, 0.0],
-            shift: [1; 6],
+            // x and y act through the attitude loop: 10 ms ahead; z and yaw act at once.
+            shift: [10, 10, 1, 1, 1, 1],
             q_filter_hz: Some(20.0),
             defuzzification: Defuzzification::Centroid,
             fuzzy_sets: FuzzySets::default(),
             learned_initial_trim: true,
-            error_rate: ErrorRate::Differenced,
+            error_rate: ErrorRate::Measured,
             fast_updates: 0,
             later_rate: 1.0,
+            norm_optimal: NormOptimal::default(),
+            sensor_delay_steps: 0,
         }
     }
 }
@@ -118,6 +131,8 @@ pub struct LearningController {
     /// Their rates, from the measured velocities and Euler rates.
     rates: [Vec<f64>; 6],
     filters: [CommandFilter; 2],
+    /// The filters of the last `sensor_delay_steps` steps, oldest first.
+    past_filters: std::collections::VecDeque<[CommandFilter; 2]>,
     trial: u32,
 }
 
@@ -136,6 +151,7 @@ impl LearningController {
             errors: std::array::from_fn(|_| Vec::with_capacity(steps + 1)),
             rates: std::array::from_fn(|_| Vec::with_capacity(steps + 1)),
             filters: [CommandFilter::default(); 2],
+            past_filters: std::collections::VecDeque::new(),
             trial: 0,
         }
     }
@@ -230,6 +246,7 @@ impl LearningController {
         }
         let rates = inner_loop::euler_rate_matrix(initial.attitude[0], initial.attitude[1]) * Vector3::from(initial.body_rates);
         self.filters = [CommandFilter { value: initial.attitude[0], rate: rates.x }, CommandFilter { value: initial.attitude[1], rate: rates.y }];
+        self.past_filters.clear();
     }
 
     fn evaluate(&self, step: usize, m: &Measurement) -> StepOutput {
@@ -238,16 +255,24 @@ impl LearningController {
     }
 
     fn record(&mut self, step: usize, m: &Measurement) {
-        let r = self.trajectory.sample(self.time(step));
+        // A measurement `delay` steps old is compared with what was asked for then; before the
+        // trial began, the vehicle was at its start.
+        let delay = self.learning.sensor_delay_steps;
+        let r = self.trajectory.sample(self.time(step.saturating_sub(delay)));
+        self.past_filters.push_back(self.filters);
+        while self.past_filters.len() > delay + 1 {
+            self.past_filters.pop_front();
+        }
+        let filters = self.past_filters.front().copied().unwrap_or(self.filters);
         let e = [
             r.position[0] - m.position[0],
             r.position[1] - m.position[1],
             r.position[2] - m.position[2],
             r.yaw[0] - m.attitude[2],
             // Against the reference the attitude loop tracks (the filtered command): the raw
-            // command from the position loop leads it by the filter's 2 / w = 10 ms by design.
-            self.filters[1].value - m.attitude[1],
-            self.filters[0].value - m.attitude[0],
+            // command from the position loop leads it by the filter's 2 / w (20 ms at 100 rad/s).
+            filters[1].value - m.attitude[1],
+            filters[0].value - m.attitude[0],
         ];
         let euler = inner_loop::euler_rate_matrix(m.attitude[0], m.attitude[1]) * Vector3::from(m.body_rates);
         let de = [
@@ -255,8 +280,8 @@ impl LearningController {
             r.velocity[1] - m.velocity[1],
             r.velocity[2] - m.velocity[2],
             r.yaw[1] - euler.z,
-            self.filters[1].rate - euler.y,
-            self.filters[0].rate - euler.x,
+            filters[1].rate - euler.y,
+            filters[0].rate - euler.x,
         ];
         for c in 0..6 {
             self.errors[c].push(e[c]);
@@ -288,7 +313,7 @@ impl LearningController {
     fn learn(&mut self) {
         let fuzzy = match self.learning.scheme {
             Scheme::Backstepping => return,
-            Scheme::PidIlc => None,
+            Scheme::PidIlc | Scheme::NormOptimalIlc => None,
             Scheme::FuzzyPidIlc => Some((self.learning.defuzzification, self.learning.fuzzy_sets)),
         };
         if self.errors[0].len() != self.steps + 1 {
@@ -297,12 +322,23 @@ impl LearningController {
         let l = &self.learning;
         let scale = if self.trial < l.fast_updates { 1.0 } else { l.later_rate };
         for c in 0..6 {
-            let law = ChannelLaw::scaled(self.inner.gains[c], l.base_rate[c] * scale, if fuzzy.is_some() { l.fuzzy_rate[c] * scale } else { 0.0 }, l.shift[c]);
+            // The error record runs `sensor_delay_steps` behind the plant: look that much further.
+            let shift = l.shift[c] + l.sensor_delay_steps;
+            let law = ChannelLaw::scaled(self.inner.gains[c], l.base_rate[c] * scale, if fuzzy.is_some() { l.fuzzy_rate[c] * scale } else { 0.0 }, shift);
             let rates = match l.error_rate {
                 ErrorRate::Measured => Some(self.rates[c].as_slice()),
                 ErrorRate::Differenced => None,
             };
-            let next = ilc::update(&self.learned[c], &self.errors[c], rates, self.step_s, &law, fuzzy);
+            let next = if l.scheme == Scheme::NormOptimalIlc {
+                if l.base_rate[c] == 0.0 {
+                    continue;
+                }
+                let model = ChannelModel::backstepping(self.inner.gains[c], self.step_s, shift);
+                let du = norm_optimal::increment(&model, &self.errors[c], &l.norm_optimal);
+                self.learned[c].iter().zip(du).map(|(u, d)| u + scale * d).collect()
+            } else {
+                ilc::update(&self.learned[c], &self.errors[c], rates, self.step_s, &law, fuzzy)
+            };
             self.learned[c] = match self.learning.q_filter_hz {
                 Some(hz) => ilc::zero_phase_lowpass(&next, hz, self.step_s),
                 None => next,

@@ -7,6 +7,7 @@ pub mod fuzzy;
 pub mod ilc;
 pub mod inner_loop;
 pub mod learning;
+pub mod norm_optimal;
 pub mod trajectory;
 
 /// What the controller sees of the vehicle: the outputs a real one reports (position, velocity,

@@ -380,15 +380,27 @@ impl Scenario {
             ("base_rate", c.base_rate.is_some()),
             ("q_filter_hz", c.q_filter_hz.is_some()),
             ("shift", c.shift.is_some()),
-            ("error_rate", c.error_rate.is_some()),
             ("fast_updates", c.fast_updates.is_some()),
             ("later_rate", c.later_rate.is_some()),
+            ("sensor_delay_steps", c.sensor_delay_steps.is_some()),
         ];
+        if let Some(w) = c.norm_optimal_weight {
+            positive("controller.norm_optimal_weight", w)?;
+        }
+        if let Some(d) = c.sensor_delay_steps {
+            if d > MAX_DELAY_STEPS {
+                return fail("controller.sensor_delay_steps", format!("{d} steps; at most {MAX_DELAY_STEPS}"));
+            }
+        }
         let fuzzy = [("fuzzy_rate", c.fuzzy_rate.is_some()), ("defuzzification", c.defuzzification.is_some()), ("fuzzy_sets", c.fuzzy_sets.is_some())];
+        let pid_type = [("error_rate", c.error_rate.is_some())];
+        let norm_optimal = [("norm_optimal_weight", c.norm_optimal_weight.is_some())];
+        let set = |keys: &[(&'static str, bool)]| -> Vec<&'static str> { keys.iter().filter(|(_, set)| *set).map(|(k, _)| *k).collect() };
         let unused: Vec<&str> = match c.scheme {
-            Scheme::Backstepping => learns.iter().chain(&fuzzy).filter(|(_, set)| *set).map(|(k, _)| *k).collect(),
-            Scheme::PidIlc => fuzzy.iter().filter(|(_, set)| *set).map(|(k, _)| *k).collect(),
-            Scheme::FuzzyPidIlc => vec![],
+            Scheme::Backstepping => [set(&learns), set(&fuzzy), set(&pid_type), set(&norm_optimal)].concat(),
+            Scheme::PidIlc => [set(&fuzzy), set(&norm_optimal)].concat(),
+            Scheme::FuzzyPidIlc => set(&norm_optimal),
+            Scheme::NormOptimalIlc => [set(&fuzzy), set(&pid_type)].concat(),
         };
         if let Some(k) = unused.first() {
             return fail(&format!("controller.{k}"), format!("has no effect with scheme = \"{}\"", serde_name(&c.scheme)));
@@ -496,8 +508,14 @@ impl Setup {
         if let Some(n) = c.fast_updates {
             learning.fast_updates = n;
         }
+        if let Some(w) = c.norm_optimal_weight {
+            learning.norm_optimal.weight = w;
+        }
         if let Some(r) = c.later_rate {
             learning.later_rate = r;
+        }
+        if let Some(d) = c.sensor_delay_steps {
+            learning.sensor_delay_steps = d;
         }
         let t = &scenario.timing;
         let step_ns = (t.step * 1e9).round() as u64;

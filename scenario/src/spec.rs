@@ -163,6 +163,12 @@ pub struct ControllerSpec {
     /// The rates hold for this many updates, then are scaled by later_rate.
     pub fast_updates: Option<u32>,
     pub later_rate: Option<f64>,
+    /// Norm-optimal scheme: the input-change weight r relative to each channel's squared
+    /// steady-state gain (slow errors shrink by weight / (1 + weight) per trial).
+    pub norm_optimal_weight: Option<f64>,
+    /// The sensor delay the controller believes in [steps] (the [sensor] section says what it
+    /// is): it learns from the error against the reference that many steps back.
+    pub sensor_delay_steps: Option<usize>,
     /// The controller's own model of the vehicle, by FMU parameter name (mass, inertia, ...):
     /// what it believes, which need not be what `[plant]` is. Left out: the FMU's defaults
     /// (Table 1), whatever `[plant]` says.

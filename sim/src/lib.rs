@@ -7,6 +7,7 @@ pub mod checkpoint;
 pub mod evaluate;
 pub mod instrument;
 pub mod plant;
+pub mod report;
 pub mod run;
 pub mod session;
 pub mod trace;

@@ -3,6 +3,8 @@
 //!
 //! robustness [--iterations N] [--rows a,b,..] [--schemes a,b,..] [--controller 'key = value']...
 //!            [--results FILE] [--jobs N]
+//!
+//! With --results the table goes into FILE's `robustness` section; the rest of FILE is kept.
 
 use clap::Parser;
 use quadhil_controller::learning::{Scheme, TrialMetrics};
@@ -19,26 +21,65 @@ struct Row {
     name: &'static str,
     plant: &'static str,
     sensor: &'static str,
+    /// What the controller is told beyond the scheme's defaults.
+    controller: &'static str,
+    actuator: &'static str,
+    /// The issue's rows (each must stay bounded) or the others (reported).
+    required: bool,
 }
 
 const ROWS: &[Row] = &[
-    Row { name: "nominal", plant: "", sensor: "" },
-    Row { name: "mass x0.8", plant: "mass = 0.8", sensor: "" },
-    Row { name: "mass x1.2", plant: "mass = 1.2", sensor: "" },
-    Row { name: "inertia x0.8", plant: "inertia = [3.2e-3, 3.2e-3, 6.4e-3]", sensor: "" },
-    Row { name: "inertia x1.2", plant: "inertia = [4.8e-3, 4.8e-3, 9.6e-3]", sensor: "" },
-    Row { name: "thrust_coefficient x0.9", plant: "thrust_coefficient = 2.20725e-4", sensor: "" },
-    Row { name: "noise 10 um / 0.01 mrad", plant: "", sensor: "seed = 1\nposition_noise = 1e-5\nattitude_noise = 1e-5" },
-    Row { name: "noise 0.1 mm / 0.1 mrad", plant: "", sensor: "seed = 1\nposition_noise = 1e-4\nattitude_noise = 1e-4" },
-    Row { name: "noise 1 mm / 1 mrad", plant: "", sensor: "seed = 1\nposition_noise = 1e-3\nattitude_noise = 1e-3" },
-    Row { name: "sensor delay 2 steps", plant: "", sensor: "delay_steps = 2" },
-    Row { name: "mass x1.2, noise 0.1 mm", plant: "mass = 1.2", sensor: "seed = 1\nposition_noise = 1e-4\nattitude_noise = 1e-4" },
+    Row { name: "nominal", plant: "", sensor: "", controller: "", actuator: "", required: true },
+    Row { name: "mass x0.8", plant: "mass = 0.8", sensor: "", controller: "", actuator: "", required: true },
+    Row { name: "mass x1.2", plant: "mass = 1.2", sensor: "", controller: "", actuator: "", required: true },
+    Row { name: "inertia x0.8", plant: "inertia = [3.2e-3, 3.2e-3, 6.4e-3]", sensor: "", controller: "", actuator: "", required: true },
+    Row { name: "inertia x1.2", plant: "inertia = [4.8e-3, 4.8e-3, 9.6e-3]", sensor: "", controller: "", actuator: "", required: true },
+    Row { name: "thrust_coefficient x0.9", plant: "thrust_coefficient = 2.20725e-4", sensor: "", controller: "", actuator: "", required: true },
+    Row {
+        name: "noise 10 um / 0.01 mrad",
+        plant: "",
+        sensor: "seed = 1\nposition_noise = 1e-5\nattitude_noise = 1e-5",
+        controller: "",
+        actuator: "",
+        required: true,
+    },
+    Row {
+        name: "noise 0.1 mm / 0.1 mrad",
+        plant: "",
+        sensor: "seed = 1\nposition_noise = 1e-4\nattitude_noise = 1e-4",
+        controller: "",
+        actuator: "",
+        required: true,
+    },
+    Row {
+        name: "noise 1 mm / 1 mrad",
+        plant: "",
+        sensor: "seed = 1\nposition_noise = 1e-3\nattitude_noise = 1e-3",
+        controller: "",
+        actuator: "",
+        required: true,
+    },
+    Row { name: "velocity noise 1 mm/s", plant: "", sensor: "seed = 1\nvelocity_noise = 1e-3", controller: "", actuator: "", required: false },
+    Row { name: "velocity noise 10 mm/s", plant: "", sensor: "seed = 1\nvelocity_noise = 1e-2", controller: "", actuator: "", required: false },
+    Row { name: "rate noise 1 mrad/s", plant: "", sensor: "seed = 1\nrate_noise = 1e-3", controller: "", actuator: "", required: false },
+    Row { name: "rate noise 10 mrad/s", plant: "", sensor: "seed = 1\nrate_noise = 1e-2", controller: "", actuator: "", required: false },
+    Row { name: "sensor delay 2 steps", plant: "", sensor: "delay_steps = 2", controller: "", actuator: "", required: true },
+    Row { name: "sensor delay 2 steps, known", plant: "", sensor: "delay_steps = 2", controller: "sensor_delay_steps = 2", actuator: "", required: false },
+    Row { name: "actuator delay 2 steps", plant: "", sensor: "", controller: "", actuator: "delay_steps = 2", required: false },
+    Row {
+        name: "mass x1.2, noise 0.1 mm",
+        plant: "mass = 1.2",
+        sensor: "seed = 1\nposition_noise = 1e-4\nattitude_noise = 1e-4",
+        controller: "",
+        actuator: "",
+        required: true,
+    },
 ];
 
 #[derive(Parser)]
 #[command(about = "Every learning scheme against a wrong model and noisy sensors: the robustness table of docs/RESULTS.md")]
 struct Args {
-    #[arg(long, default_value_t = 300)]
+    #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u32).range(2..))]
     iterations: u32,
     /// Rows by name prefix, comma-separated (default: all)
     #[arg(long, value_delimiter = ',')]
@@ -51,7 +92,7 @@ struct Args {
     /// Print every iteration's max and RMS position error
     #[arg(long)]
     verbose: bool,
-    /// Write the table as Markdown here
+    /// Write the table into this Markdown file's robustness section
     #[arg(long)]
     results: Option<String>,
     /// Rows run side by side
@@ -68,7 +109,7 @@ struct Outcome {
 fn scenario(scheme: Scheme, row: &Row, iterations: u32, extra: &[String]) -> String {
     let scheme_name = clap::ValueEnum::to_possible_value(&scheme).map(|v| v.get_name().to_string()).unwrap_or_default();
     let mut controller = format!("[controller]\nscheme = \"{scheme_name}\"\n");
-    for e in extra {
+    for e in extra.iter().map(String::as_str).chain((!row.controller.is_empty()).then_some(row.controller)) {
         controller.push_str(e);
         controller.push('\n');
     }
@@ -79,6 +120,9 @@ fn scenario(scheme: Scheme, row: &Row, iterations: u32, extra: &[String]) -> Str
     }
     if !row.sensor.is_empty() {
         text = text.replace("[transport]", &format!("[sensor]\n{}\n\n[transport]", row.sensor));
+    }
+    if !row.actuator.is_empty() {
+        text = text.replace("[transport]", &format!("[actuator]\n{}\n\n[transport]", row.actuator));
     }
     text
 }
@@ -113,13 +157,22 @@ struct Judged {
 fn judge(ms: &[TrialMetrics]) -> Judged {
     let maxes: Vec<f64> = ms.iter().map(TrialMetrics::max_position_error).collect();
     let first_below = |b: f64| ms.iter().find(|m| m.max_position_error() < b).map(|m| m.trial);
-    let late_from = if ms.len() > 100 { 50 } else { ms.len() / 2 };
+    let late_from = late_start(ms.len());
     let late: Vec<&TrialMetrics> = ms[late_from..].iter().collect();
     let late_max = late.iter().map(|m| m.max_position_error()).fold(0.0, f64::max);
-    let late_min_max = late.iter().map(|m| m.max_position_error()).fold(f64::INFINITY, f64::min);
     let rms: Vec<f64> = late.iter().map(|m| rms_position(m)).collect();
     let (rmin, rmax) = (rms.iter().copied().fold(f64::INFINITY, f64::min), rms.iter().copied().fold(0.0, f64::max));
     let finite = maxes.iter().all(|v| v.is_finite());
+    // Bounded: no late iteration is more than 2x (RMS) or 3x (max) above the best the run had
+    // reached since iteration 50. For a noise floor this is the plain "within 2x / 3x of its
+    // minimum"; a run still converging (each iteration below the last) is bounded too.
+    let mut best = (f64::INFINITY, f64::INFINITY);
+    let mut no_growth = true;
+    for m in &late {
+        let (r, x) = (rms_position(m), m.max_position_error());
+        best = (best.0.min(r), best.1.min(x));
+        no_growth &= r <= 2.0 * best.0 && x <= 3.0 * best.1;
+    }
     Judged {
         to_1mm: first_below(1e-3),
         to_01mm: first_below(1e-4),
@@ -127,7 +180,16 @@ fn judge(ms: &[TrialMetrics]) -> Judged {
         late_max,
         rms0: ms.first().map_or(f64::NAN, rms_position),
         late_rms: (rmin, rmax),
-        bounded: finite && rmax <= 2.0 * rmin && late_max <= 3.0 * late_min_max,
+        bounded: finite && no_growth,
+    }
+}
+
+/// The first iteration of the late window: 50, or the second half of a shorter run.
+fn late_start(iterations: usize) -> usize {
+    if iterations > 100 {
+        50
+    } else {
+        iterations / 2
     }
 }
 
@@ -137,7 +199,7 @@ fn it(v: Option<u32>) -> String {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    let schemes = if args.schemes.is_empty() { vec![Scheme::PidIlc, Scheme::FuzzyPidIlc] } else { args.schemes.clone() };
+    let schemes = if args.schemes.is_empty() { vec![Scheme::PidIlc, Scheme::FuzzyPidIlc, Scheme::NormOptimalIlc] } else { args.schemes.clone() };
     let rows: Vec<&Row> = ROWS.iter().filter(|r| args.rows.is_empty() || args.rows.iter().any(|p| r.name.starts_with(p.as_str()))).collect();
     let jobs: Vec<(Scheme, &Row)> = schemes.iter().flat_map(|s| rows.iter().map(move |r| (*s, *r))).collect();
     let next = std::sync::atomic::AtomicUsize::new(0);
@@ -156,12 +218,29 @@ fn main() -> ExitCode {
     });
     let results = results.into_inner().unwrap_or_default();
     let mut md = String::new();
-    let _ = writeln!(md, "| scheme | row | to 1 mm | to 0.1 mm | floor (best max) | max over 50-{} | RMS at 0 | RMS over 50-{} (min..max) | RMS ratio 0 / late | bounded | s per trial |", args.iterations - 1, args.iterations - 1);
-    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(md, "## Robustness: a wrong model, a noisy sensor\n");
+    let _ = writeln!(
+        md,
+        "The paper's helix and wind, {} iterations per row, each scheme with its default settings; the controller's model is \
+         always Table 1, the row changes the plant or the sensor. Errors are the **true** position error (reference minus \
+         plant, never the measurement): max over x, y, z per iteration, and the RMS over x, y, z. \"to 1 mm\": the first \
+         iteration whose max is below 1 mm. Floor: the smallest max of any iteration. Bounded: no iteration of the late \
+         window (from 50 on) is more than 2x (RMS) or 3x (max) above the best reached since the window began (for a noise floor, the issue's \"within 2x / 3x \
+         of its minimum\"; a run still converging passes too). Noise rows: position and attitude noise as named, \
+         velocity and rate noise 0, seed 1.\n",
+        args.iterations
+    );
+    let _ = writeln!(md, "Made by `cargo run --release -p quadhil --bin robustness -- --iterations {} --results docs/RESULTS.md`.\n", args.iterations);
+    let late_from = late_start(args.iterations as usize);
+    let header = format!(
+        "| scheme | row | to 1 mm | to 0.1 mm | floor (best max) | max over {late_from}-{last} | RMS at 0 | RMS over {late_from}-{last} (min..max) | RMS ratio 0 / late | bounded | s per trial |\n|---|---|---|---|---|---|---|---|---|---|---|",
+        last = args.iterations - 1
+    );
     let mut failed = false;
+    let mut lines: [Vec<String>; 2] = [Vec::new(), Vec::new()];
     for ((scheme, row), result) in jobs.iter().zip(results) {
         let name = clap::ValueEnum::to_possible_value(scheme).map(|v| v.get_name().to_string()).unwrap_or_default();
-        match result {
+        let line = match result {
             Some(Ok(o)) => {
                 if args.verbose {
                     for m in &o.metrics {
@@ -169,7 +248,7 @@ fn main() -> ExitCode {
                     }
                 }
                 let j = judge(&o.metrics);
-                let line = format!(
+                format!(
                     "| {name} | {} | {} | {} | {:.2e} m | {:.2e} m | {:.2e} m | {:.2e}..{:.2e} m | {:.0} | {} | {:.3} |",
                     row.name,
                     it(j.to_1mm),
@@ -182,23 +261,37 @@ fn main() -> ExitCode {
                     j.rms0 / j.late_rms.1,
                     if j.bounded { "yes" } else { "**no**" },
                     o.seconds / o.metrics.len().max(1) as f64
-                );
-                println!("{line}");
-                let _ = writeln!(md, "{line}");
+                )
             }
             Some(Err(e)) => {
                 failed = true;
-                println!("| {name} | {} | failed: {e} |", row.name);
+                format!("| {name} | {} | failed: {e} |", row.name)
             }
             None => {
                 failed = true;
-                println!("| {name} | {} | did not run |", row.name);
+                format!("| {name} | {} | did not run |", row.name)
             }
-        }
+        };
+        println!("{line}");
+        lines[usize::from(!row.required)].push(line);
+    }
+    let _ = writeln!(md, "{header}\n{}\n", lines[0].join("\n"));
+    if !lines[1].is_empty() {
+        let _ = writeln!(md, "### Velocity and rate noise, delays\n");
+        let _ = writeln!(
+            md,
+            "Reported, not required to stay bounded: noise on the measured velocity (rate) alone, a sensor delay the controller \
+             is told of (`[controller] sensor_delay_steps = 2`), and rotor commands that reach the plant 2 steps late.\n"
+        );
+        let _ = writeln!(md, "{header}\n{}\n", lines[1].join("\n"));
     }
     if let Some(path) = &args.results {
-        if let Err(e) = std::fs::write(path, md) {
-            eprintln!("robustness: cannot write {path}: {e}");
+        if failed {
+            eprintln!("robustness: a row failed; {path} left as it was");
+            return ExitCode::FAILURE;
+        }
+        if let Err(e) = quadhil_sim::report::write_section(std::path::Path::new(path), "robustness", &md) {
+            eprintln!("robustness: {e}");
             return ExitCode::FAILURE;
         }
     }

@@ -1,10 +1,10 @@
 //! Runs the paper's scenario in one process (45 s helix, 1 ms step, the paper's wind) and prints
 //! the per-iteration error table.
 //!
-//! paper-loop [--iterations N] [--scheme backstepping|pid-ilc|fuzzy-pid-ilc] [--results FILE]
+//! paper-loop [--iterations N] [--scheme backstepping|pid-ilc|fuzzy-pid-ilc|norm-optimal-ilc] [--results FILE]
 //!
-//! With --results it runs all three schemes and writes the comparison as Markdown to FILE
-//! (this is how docs/RESULTS.md is made).
+//! With --results it runs every scheme and writes the comparison as Markdown into FILE's
+//! `paper-loop` section (this is how docs/RESULTS.md's first part is made).
 
 use clap::Parser;
 use quadhil_controller::learning::{Scheme, TrialMetrics, CHANNELS};
@@ -15,13 +15,13 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 #[derive(clap::Parser)]
-#[command(about = "The paper's scenario in one process; with --results, the three-scheme comparison of docs/RESULTS.md")]
+#[command(about = "The paper's scenario in one process; with --results, the comparison of every scheme in docs/RESULTS.md")]
 struct Args {
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
     iterations: u32,
     #[arg(long, value_enum, default_value_t = Scheme::FuzzyPidIlc)]
     scheme: Scheme,
-    /// Run all three schemes and write the comparison as Markdown here
+    /// Run every scheme and write the comparison into this Markdown file's paper-loop section
     #[arg(long)]
     results: Option<String>,
 }
@@ -55,7 +55,7 @@ fn first_below(ms: &[TrialMetrics], bound: f64) -> String {
 
 fn markdown(runs: &[(Scheme, Vec<TrialMetrics>, f64)], iterations: u32) -> String {
     let mut md = String::new();
-    let _ = writeln!(md, "# Results: the paper's scenario, in process\n");
+    let _ = writeln!(md, "## The paper's scenario, in process\n");
     let _ = writeln!(md, "45 s helix P_d = [t/2 cos(t/2), t/2 sin(t/2), t/10], psi_d = 0, 1 ms step, the paper's wind");
     let _ = writeln!(md, "d_f = [0.1 sin(0.1 pi t), 0.15 cos(0.1 pi t), 0.12 cos(0.1 pi t)] N, Table 1 vehicle with the");
     let _ = writeln!(md, "coefficients of docs/MODEL.md, default controller settings. Errors in metres (x, y, z) and");
@@ -63,7 +63,7 @@ fn markdown(runs: &[(Scheme, Vec<TrialMetrics>, f64)], iterations: u32) -> Strin
     let _ = writeln!(md, "position loop's command after the command filter. Iteration 0 is backstepping alone (nothing");
     let _ = writeln!(md, "learned yet).\n");
     let _ = writeln!(md, "Made by `cargo run --release -p quadhil-sim --bin paper-loop -- --iterations {iterations} --results docs/RESULTS.md`.\n");
-    let _ = writeln!(md, "## Summary\n");
+    let _ = writeln!(md, "### Summary\n");
     let _ =
         writeln!(md, "| scheme | iterations | max position error at 0 | first below 1 mm | below 0.1 mm | below 10 um | best | last | wall time per trial |");
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|");
@@ -85,7 +85,7 @@ fn markdown(runs: &[(Scheme, Vec<TrialMetrics>, f64)], iterations: u32) -> Strin
         );
     }
     for (s, ms, _) in runs {
-        let _ = writeln!(md, "\n## {}\n", name(*s));
+        let _ = writeln!(md, "\n### {}\n", name(*s));
         let header: Vec<String> = CHANNELS.iter().map(|c| format!("max abs e_{c} | rms e_{c}")).collect();
         let _ = writeln!(md, "| iter | {} |", header.join(" | "));
         let _ = writeln!(md, "|---|{}", "---|".repeat(12));
@@ -108,12 +108,14 @@ fn main() -> ExitCode {
             return Ok(String::new());
         };
         let mut runs = Vec::new();
-        for (scheme, n) in [(Scheme::Backstepping, 1), (Scheme::PidIlc, args.iterations), (Scheme::FuzzyPidIlc, args.iterations)] {
+        for (scheme, n) in
+            [(Scheme::Backstepping, 1), (Scheme::PidIlc, args.iterations), (Scheme::FuzzyPidIlc, args.iterations), (Scheme::NormOptimalIlc, args.iterations)]
+        {
             eprintln!("running {} for {n} iterations", name(scheme));
             let (ms, secs) = run(scheme, n, false)?;
             runs.push((scheme, ms, secs));
         }
-        std::fs::write(&path, markdown(&runs, args.iterations)).map_err(|e| RunError::other(format!("cannot write {path}: {e}")))?;
+        quadhil_sim::report::write_section(std::path::Path::new(&path), "paper-loop", &markdown(&runs, args.iterations)).map_err(RunError::other)?;
         Ok(format!("wrote {path}"))
     })();
     match result {

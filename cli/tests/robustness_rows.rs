@@ -1,0 +1,98 @@
+//! The headline rows of docs/RESULTS.md's robustness table, pinned with short runs of the same
+//! `robustness` binary that writes the table (the table itself runs 300 iterations a row).
+
+// A test that cannot find its row fails with the table in its message.
+#![allow(clippy::panic)]
+
+use std::process::Command;
+
+/// One parsed row of the table.
+#[derive(Debug)]
+struct Row {
+    scheme: String,
+    name: String,
+    to_1mm: Option<u32>,
+    to_01mm: Option<u32>,
+    floor: f64,
+    ratio: f64,
+    bounded: bool,
+}
+
+fn metres(cell: &str) -> f64 {
+    cell.trim_end_matches(" m").parse().unwrap_or(f64::NAN)
+}
+
+fn table(args: &[&str]) -> Vec<Row> {
+    let out = Command::new(env!("CARGO_BIN_EXE_robustness")).args(args).output().unwrap_or_else(|e| panic!("robustness: {e}"));
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(out.status.success(), "robustness {args:?} failed:\n{text}\n{}", String::from_utf8_lossy(&out.stderr));
+    text.lines()
+        .filter(|l| l.starts_with("| ") && !l.starts_with("| scheme"))
+        .map(|l| {
+            let c: Vec<&str> = l.trim_matches('|').split('|').map(str::trim).collect();
+            assert!(c.len() >= 11, "short row: {l}");
+            Row {
+                scheme: c[0].to_string(),
+                name: c[1].to_string(),
+                to_1mm: c[2].parse().ok(),
+                to_01mm: c[3].parse().ok(),
+                floor: metres(c[4]),
+                ratio: c[8].parse().unwrap_or(f64::NAN),
+                bounded: c[9] == "yes",
+            }
+        })
+        .collect()
+}
+
+fn find<'a>(rows: &'a [Row], scheme: &str, name: &str) -> &'a Row {
+    rows.iter().find(|r| r.scheme == scheme && r.name == name).unwrap_or_else(|| panic!("no row {scheme} / {name} in {rows:?}"))
+}
+
+/// Issue 11's target for the defaults: fuzzy PID-ILC below 1 mm by iteration 2, below 0.1 mm by
+/// 3, a floor of at most 1 um (the x start-up transient fixed).
+#[test]
+fn the_default_fuzzy_scheme_meets_its_nominal_target() {
+    let rows = table(&["--rows", "nominal", "--schemes", "fuzzy-pid-ilc", "--iterations", "10"]);
+    let r = find(&rows, "fuzzy-pid-ilc", "nominal");
+    assert!(r.to_1mm.is_some_and(|k| k <= 2) && r.to_01mm.is_some_and(|k| k <= 3), "{r:?}");
+    assert!(r.floor <= 1e-6, "{r:?}");
+}
+
+/// A controller whose model is 20 % too light learns what its model gets wrong, with and
+/// without 0.1 mm of noise.
+#[test]
+fn a_wrong_mass_is_learned_by_every_scheme() {
+    let rows = table(&["--rows", "mass x1.2", "--iterations", "8"]);
+    for name in ["mass x1.2", "mass x1.2, noise 0.1 mm"] {
+        let pid = find(&rows, "pid-ilc", name);
+        let fuzzy = find(&rows, "fuzzy-pid-ilc", name);
+        assert!(pid.to_01mm.is_some_and(|k| k <= 6), "{pid:?}");
+        assert!(fuzzy.to_01mm.is_some_and(|k| k <= 4), "{fuzzy:?}");
+        assert!(fuzzy.to_01mm <= pid.to_01mm, "the tuner learns faster at the same base rate: {fuzzy:?} vs {pid:?}");
+        let optimal = find(&rows, "norm-optimal-ilc", name);
+        assert!(optimal.floor < 1e-2 && optimal.ratio > 100.0, "{optimal:?}");
+    }
+}
+
+/// 1 mm / 1 mrad of sensor noise: every scheme stays bounded and ends at least 100x below
+/// backstepping alone (RMS true error).
+#[test]
+fn one_millimetre_of_noise_is_survived_by_every_scheme() {
+    let rows = table(&["--rows", "noise 1 mm", "--iterations", "30"]);
+    for scheme in ["pid-ilc", "fuzzy-pid-ilc", "norm-optimal-ilc"] {
+        let r = find(&rows, scheme, "noise 1 mm / 1 mrad");
+        assert!(r.bounded, "{r:?}");
+        assert!(r.ratio >= 100.0, "{r:?}");
+    }
+}
+
+/// A sensor 2 steps late: a controller that does not know learns to track the delayed
+/// measurement (the true error stays at the speed times the delay); told, it learns the truth.
+#[test]
+fn a_sensor_delay_is_learned_only_when_the_controller_knows_it() {
+    let rows = table(&["--rows", "sensor delay", "--schemes", "pid-ilc", "--iterations", "8"]);
+    let unaware = find(&rows, "pid-ilc", "sensor delay 2 steps");
+    assert!(unaware.ratio < 5.0 && unaware.to_1mm.is_none(), "{unaware:?}");
+    let known = find(&rows, "pid-ilc", "sensor delay 2 steps, known");
+    assert!(known.to_01mm.is_some_and(|k| k <= 5), "{known:?}");
+}
