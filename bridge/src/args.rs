@@ -20,3 +20,18 @@ impl TransportArgs {
         Setup::load(path, &self.overrides)
     }
 }
+
+/// Whose controller flies the plant in a cross-process run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ControllerKind {
+    /// Our learning controller node, started by the launcher
+    #[default]
+    Quadhil,
+    /// Any controller that speaks docs/PROTOCOL.md, started by you: only the plant node is
+    /// started, and it serves the first conforming controller that says Hello
+    External,
+}
+
+/// How long a plant node started for an external controller waits for it to say Hello.
+pub const EXTERNAL_WAIT: std::time::Duration = std::time::Duration::from_secs(300);

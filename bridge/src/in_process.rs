@@ -35,7 +35,7 @@ pub fn run(
                 Ok(f) => setup.instrumented(f),
                 Err(e) => return failed(e),
             };
-            let mut report = serve_plant(setup, &mut fmu, &mut plant_end, &mut trace, plant_opts);
+            let mut report = serve_plant(setup, &mut fmu, &mut plant_end, &mut trace, plant_opts, None);
             // Whatever happened, what was recorded stays on disk.
             if let Err(e) = trace.flush() {
                 report.failure.get_or_insert(RunError::other(e));

@@ -7,6 +7,8 @@ pub mod in_process;
 pub mod lockstep;
 pub mod log_sink;
 pub mod node;
+pub mod pacing;
 pub mod protocol;
 pub mod supervise;
+pub mod telemetry;
 pub mod transport;

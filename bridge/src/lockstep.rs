@@ -6,7 +6,9 @@
 //! counted), a message from the future is a protocol error, and a peer silent past the timeout
 //! ends the run with an error naming the peer, trial and step.
 
-use crate::protocol::{Frame, Message, Role};
+use crate::pacing::{DeadlineReport, Pacer, Pacing, Policy};
+use crate::protocol::{Frame, Message, Role, RunTerms};
+use crate::telemetry::Telemetry;
 use crate::transport::Transport;
 use quadhil_controller::learning::TrialMetrics;
 use quadhil_scenario::Setup;
@@ -15,6 +17,8 @@ use quadhil_sim::trace::TraceWriter;
 use quadhil_sim::{exit, Command, Controller, Learner, Observer, Plant, RunError, RunOutcome, Sample, Timing, TrialStart};
 use quadrotor::disturbance::XorShift;
 use quadrotor::outputs::PlantOutputs;
+use std::cell::Cell;
+use std::rc::Rc;
 use std::time::{Duration, Instant};
 
 fn silent(peer: &str, trial: u32, step: u64, timeout: Duration) -> RunError {
@@ -98,6 +102,13 @@ pub struct NodeOptions {
     pub timeout: Duration,
     pub chaos: Option<Chaos>,
     pub fault: Option<Fault>,
+    /// Plant: serve a controller that does not know the scenario (zero digest in its Hello:
+    /// one not built with our crates, docs/PROTOCOL.md).
+    pub any_controller: bool,
+    /// Plant: pace the steps by the wall clock.
+    pub pacing: Option<Pacing>,
+    /// Plant: how long to wait for a controller to say Hello (default: `timeout`).
+    pub first_contact: Option<Duration>,
 }
 
 /// What the plant side did: trials completed, samples recorded, the trace digest so far, stale
@@ -110,6 +121,12 @@ pub struct PlantReport {
     pub dropped: u64,
     pub foreign: u64,
     pub failure: Option<RunError>,
+    /// The plant's own judgement of each trial against the scenario's trajectory (position and
+    /// yaw; it does not know the attitude a controller tracks): what a run with a controller
+    /// of another team is judged by.
+    pub metrics: Vec<TrialMetrics>,
+    /// A paced run's deadlines.
+    pub deadlines: Option<DeadlineReport>,
 }
 
 /// How long a node that reports an error keeps its endpoint open: shared-memory samples of a
@@ -171,12 +188,16 @@ impl<'t> Link<'t> {
     /// the session) is told that a run is under way. An Error from the peer ends the run with
     /// its reason.
     fn recv(&mut self, trial: u32, step: u64, timeout: Duration) -> Result<Message, RunError> {
-        let deadline = Instant::now() + timeout;
+        self.poll(Instant::now() + timeout)?.ok_or_else(|| silent(self.peer(), trial, step, timeout))
+    }
+
+    /// The next message of this run before `deadline`, or None.
+    fn poll(&mut self, deadline: Instant) -> Result<Option<Message>, RunError> {
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
             let bytes = match self.t.recv(left) {
                 Ok(Some(b)) => b,
-                Ok(None) => return Err(silent(self.peer(), trial, step, timeout)),
+                Ok(None) => return Ok(None),
                 Err(e) => return Err(RunError::other(format!("receiving from the {} over {}: {e}", self.peer(), self.t.name()))),
             };
             match Message::decode(&bytes) {
@@ -188,7 +209,7 @@ impl<'t> Link<'t> {
                         let at = if reason.starts_with("trial ") { String::new() } else { format!(" at trial {k}, step {j}") };
                         return Err(RunError { code, message: format!("the {} stopped{at}: {reason}", self.peer()) });
                     }
-                    return Ok(message);
+                    return Ok(Some(message));
                 }
                 Ok(Frame { nonce, message: Message::Hello { role: Role::Controller, .. } }) if self.me == Role::Plant => {
                     self.foreign += 1;
@@ -217,18 +238,40 @@ fn new_nonce() -> u64 {
     h.finish().max(1)
 }
 
+/// Whether the peer's terms fit ours: the same scenario digest and timing, where the peer
+/// states them (zeros: any). A zero digest is taken only when `any` says so.
+fn check_terms(peer: &str, theirs: &RunTerms, ours: &RunTerms, any: bool) -> Result<(), RunError> {
+    let refused = |message: String| Err(RunError { code: exit::REFUSED, message });
+    if theirs.any_scenario() {
+        if !any {
+            return refused(format!(
+                "the {peer} does not name a scenario (zero digest: a controller of another team?); start the plant with --any-controller to serve it"
+            ));
+        }
+    } else if theirs.digest != ours.digest {
+        return refused(format!("the {peer} runs a different scenario (digest {} vs ours {})", hex(&theirs.digest), hex(&ours.digest)));
+    }
+    if (theirs.step_ns != 0 && theirs.step_ns != ours.step_ns) || (theirs.steps != 0 && theirs.steps != ours.steps) {
+        return refused(format!(
+            "the {peer} wants steps of {} ns, {} per trial; this scenario has {} ns, {}",
+            theirs.step_ns, theirs.steps, ours.step_ns, ours.steps
+        ));
+    }
+    Ok(())
+}
+
 /// Opens the run: the controller chooses the nonce and says Hello first; the plant answers the
-/// first controller that does. Both compare scenario digests.
-fn handshake<'t>(t: &'t mut dyn Transport, me: Role, digest: [u8; 32], timeout: Duration) -> Result<Link<'t>, RunError> {
+/// first controller that does, with its own terms. Each checks the other's (`check_terms`).
+fn handshake<'t>(t: &'t mut dyn Transport, me: Role, terms: RunTerms, any: bool, timeout: Duration) -> Result<Link<'t>, RunError> {
     let peer = if me == Role::Plant { "controller" } else { "plant" };
     t.wait_for_peer(timeout).map_err(|e| RunError { code: exit::PEER, message: format!("the {peer} did not appear over {}: {e}", t.name()) })?;
     let mut link = Link { t, me, nonce: 0, foreign: 0, peer_knows: false };
-    let hello = Message::Hello { role: me, digest };
+    let hello = Message::Hello { role: me, terms };
     let theirs = if me == Role::Controller {
         link.nonce = new_nonce();
         link.send(&hello)?;
         match link.recv(0, 0, timeout)? {
-            Message::Hello { role: Role::Plant, digest } => digest,
+            Message::Hello { role: Role::Plant, terms } => terms,
             other => return Err(link.fail(0, 0, protocol(format!("expected Hello from the plant, got {}", other.name())))),
         }
     } else {
@@ -240,9 +283,9 @@ fn handshake<'t>(t: &'t mut dyn Transport, me: Role, digest: [u8; 32], timeout: 
             let bytes = link.t.recv(left).map_err(|e| RunError::other(format!("receiving from the controller: {e}")))?;
             let Some(bytes) = bytes else { return Err(silent(peer, 0, 0, timeout)) };
             match Message::decode(&bytes) {
-                Ok(Frame { nonce, message: Message::Hello { role: Role::Controller, digest } }) if nonce != 0 => {
+                Ok(Frame { nonce, message: Message::Hello { role: Role::Controller, terms } }) if nonce != 0 => {
                     link.nonce = nonce;
-                    break digest;
+                    break terms;
                 }
                 Ok(Frame { nonce, message }) if nonce != 0 => {
                     return Err(RunError {
@@ -254,8 +297,7 @@ fn handshake<'t>(t: &'t mut dyn Transport, me: Role, digest: [u8; 32], timeout: 
             }
         }
     };
-    if theirs != digest {
-        let e = RunError { code: exit::REFUSED, message: format!("the {peer} runs a different scenario (digest {} vs ours {})", hex(&theirs), hex(&digest)) };
+    if let Err(e) = check_terms(peer, &theirs, &terms, any) {
         return Err(link.fail(0, 0, e));
     }
     if me == Role::Plant {
@@ -280,6 +322,14 @@ pub struct RemoteController<'t> {
     /// Where the run stands, for error reports.
     step: u64,
     rng: Option<(Chaos, XorShift)>,
+    pacer: Option<Pacer>,
+    /// Free-run: the newest command received this trial (its step; None: the trial's start
+    /// rotor speeds) and when a command last arrived.
+    held: (Option<u64>, [f64; 4]),
+    heard: Instant,
+    /// What the observer records of the step just commanded: the step the applied command was
+    /// computed for (-1: the trial's start rotor speeds), and the late steps so far.
+    applied: Rc<Cell<(i64, u64)>>,
 }
 
 impl RemoteController<'_> {
@@ -301,6 +351,74 @@ impl RemoteController<'_> {
             self.opts.timeout + LEARNING_ALLOWANCE_PER_STEP * u32::try_from(self.timing.steps).unwrap_or(u32::MAX)
         }
     }
+
+    fn applied(&self, step: Option<u64>) {
+        let late = self.pacer.as_ref().map_or(0, Pacer::late);
+        self.applied.set((step.map_or(-1, |s| s as i64), late));
+    }
+
+    /// Waits (lockstep) for the command of `step`.
+    fn await_command(&mut self, step: u64) -> Result<[f64; 4], RunError> {
+        let trial = self.trial;
+        loop {
+            match self.link.recv(trial, step, self.opts.timeout)? {
+                Message::Command { trial: k, step: j, rotor_speed } if k == trial && j == step => return Ok(rotor_speed),
+                other => self.unexpected(other, step)?,
+            }
+        }
+    }
+
+    /// Free-run: the command of `step` if it comes by its deadline, else the newest one held.
+    fn command_by_deadline(&mut self, step: u64) -> Result<([f64; 4], Option<u64>), RunError> {
+        let trial = self.trial;
+        let deadline = self.pacer.as_ref().map_or_else(Instant::now, |p| p.deadline(step));
+        loop {
+            let Some(message) = self.link.poll(deadline)? else {
+                if self.heard.elapsed() > self.opts.timeout {
+                    return Err(silent("controller", trial, step, self.opts.timeout));
+                }
+                if let Some(p) = self.pacer.as_mut() {
+                    p.missed();
+                }
+                return Ok((self.held.1, self.held.0));
+            };
+            match message {
+                Message::Command { trial: k, step: j, rotor_speed } if k == trial && j == step => {
+                    self.heard = Instant::now();
+                    if let Some(p) = self.pacer.as_mut() {
+                        p.answered(step, self.heard);
+                    }
+                    return Ok((rotor_speed, Some(step)));
+                }
+                // A command that missed its deadline: the newest one is held from now on.
+                Message::Command { trial: k, step: j, rotor_speed } if k == trial && j < step => {
+                    let now = Instant::now();
+                    self.heard = now;
+                    if let Some(p) = self.pacer.as_mut() {
+                        p.arrived_late(j, now);
+                    }
+                    if self.held.0.is_none_or(|h| j > h) {
+                        self.held = (Some(j), rotor_speed);
+                    }
+                }
+                other => self.unexpected(other, step)?,
+            }
+        }
+    }
+
+    /// Drops a stale message; anything else while a command is awaited breaks the protocol.
+    fn unexpected(&mut self, m: Message, step: u64) -> Result<(), RunError> {
+        let trial = self.trial;
+        match m {
+            Message::Command { trial: k, step: j, .. } if self.is_stale(k, j) => self.dropped += 1,
+            Message::Command { trial: k, step: j, .. } => {
+                return Err(self.fail(protocol(format!("command for trial {k}, step {j} while waiting for trial {trial}, step {step}"))))
+            }
+            Message::TrialStart { trial: k, .. } | Message::TrialEnd { trial: k } if k < trial => self.dropped += 1,
+            other => return Err(self.fail(protocol(format!("expected Command {step} of trial {trial}, got {}", other.name())))),
+        }
+        Ok(())
+    }
 }
 
 impl Controller for RemoteController<'_> {
@@ -315,10 +433,17 @@ impl Controller for RemoteController<'_> {
                     self.trial = trial;
                     self.step = 0;
                     self.next += 1;
+                    self.held = (None, initial.rotor_speed);
+                    self.heard = Instant::now();
+                    if let Some(p) = self.pacer.as_mut() {
+                        p.begin_trial();
+                    }
                     return Ok(Some(TrialStart { trial, initial }));
                 }
                 Message::Shutdown => return Ok(None),
                 Message::TrialEnd { trial } | Message::TrialStart { trial, .. } | Message::Command { trial, .. } if trial < self.next => self.dropped += 1,
+                // A controller may repeat its Hello until it hears the plant's (PROTOCOL.md).
+                Message::Hello { role: Role::Controller, .. } if self.trial == self.next => self.dropped += 1,
                 other => return Err(self.fail(protocol(format!("expected TrialStart {}, got {}", self.next, other.name())))),
             }
         }
@@ -326,23 +451,25 @@ impl Controller for RemoteController<'_> {
 
     fn measure(&mut self, step: u64, sample: &Sample) -> Result<(), RunError> {
         self.step = step;
+        if let Some(p) = self.pacer.as_mut() {
+            p.start_step(step);
+        }
         let time_ns = step * self.timing.step_ns;
         self.link.send(&Message::State { trial: self.trial, step, time_ns, outputs: sample.truth, measured: sample.measured })
     }
 
     fn command(&mut self, step: u64) -> Result<Command, RunError> {
-        let trial = self.trial;
-        let rotor_speed = loop {
-            match self.link.recv(trial, step, self.opts.timeout)? {
-                Message::Command { trial: k, step: j, rotor_speed } if k == trial && j == step => break rotor_speed,
-                Message::Command { trial: k, step: j, .. } if self.is_stale(k, j) => self.dropped += 1,
-                Message::Command { trial: k, step: j, .. } => {
-                    return Err(self.fail(protocol(format!("command for trial {k}, step {j} while waiting for trial {trial}, step {step}"))))
-                }
-                Message::TrialStart { trial: k, .. } | Message::TrialEnd { trial: k } if k < trial => self.dropped += 1,
-                other => return Err(self.fail(protocol(format!("expected Command {step} of trial {trial}, got {}", other.name())))),
+        let free_run = self.pacer.as_ref().is_some_and(|p| p.pacing.policy == Policy::FreeRun);
+        let (rotor_speed, applied) = if free_run {
+            self.command_by_deadline(step)?
+        } else {
+            let u = self.await_command(step)?;
+            if let Some(p) = self.pacer.as_mut() {
+                p.answered(step, Instant::now());
             }
+            (u, Some(step))
         };
+        self.applied(applied);
         if let Some((chaos, rng)) = self.rng.as_mut() {
             chaos.sleep(rng);
         }
@@ -363,22 +490,54 @@ impl Controller for RemoteController<'_> {
     }
 }
 
-/// The plant side: serves the lockstep to one controller with `plant`, recording into `trace`,
-/// until the controller says Shutdown. Any failure is told to the peer before it is returned.
-pub fn serve_plant(setup: &Setup, plant: &mut dyn Plant, t: &mut dyn Transport, trace: &mut TraceWriter, opts: &NodeOptions) -> PlantReport {
-    let link = match handshake(t, Role::Plant, setup.scenario.digest(), opts.timeout) {
+/// The plant side: serves the lockstep to one controller with `plant`, recording into `trace`
+/// and publishing `telemetry` if given, until the controller says Shutdown. Any failure is told
+/// to the peer before it is returned.
+pub fn serve_plant(
+    setup: &Setup,
+    plant: &mut dyn Plant,
+    t: &mut dyn Transport,
+    trace: &mut TraceWriter,
+    opts: &NodeOptions,
+    mut telemetry: Option<&mut Telemetry>,
+) -> PlantReport {
+    let timing = setup.timing();
+    let terms = RunTerms { digest: setup.scenario.digest(), step_ns: timing.step_ns, steps: timing.steps };
+    let link = match handshake(t, Role::Plant, terms, opts.any_controller, opts.first_contact.unwrap_or(opts.timeout)) {
         Ok(link) => link,
-        Err(e) => return PlantReport { failure: Some(e), ..PlantReport::default() },
+        Err(e) => {
+            if let Some(tm) = telemetry.as_deref_mut() {
+                tm.finish(Some(&e));
+            }
+            return PlantReport { failure: Some(e), ..PlantReport::default() };
+        }
     };
     let rng = opts.chaos.map(|c| (c, c.rng()));
     // A resumed trace continues after its complete trials: the controller starts there too.
     let next = trace.digest.trials();
-    let mut remote = RemoteController { link, opts: opts.clone(), timing: setup.timing(), next, trial: next, dropped: 0, step: 0, rng };
-    let mut recorder = Recorder(trace);
-    let outcome = quadhil_sim::run(plant, &mut remote, setup.timing(), None, &mut recorder);
+    let applied = Rc::new(Cell::new((0, 0)));
+    let mut remote = RemoteController {
+        link,
+        opts: opts.clone(),
+        timing,
+        next,
+        trial: next,
+        dropped: 0,
+        step: 0,
+        rng,
+        pacer: opts.pacing.map(|p| Pacer::new(p, timing.step_ns)),
+        held: (None, [0.0; 4]),
+        heard: Instant::now(),
+        applied: applied.clone(),
+    };
+    let mut recorder = Recorder { trace, applied, telemetry: telemetry.as_deref_mut() };
+    let outcome = quadhil_sim::run(plant, &mut remote, timing, Some(&setup.trajectory), &mut recorder);
     if let Some(e) = &outcome.failure {
         let (trial, step) = (remote.trial, remote.step);
         remote.link.tell(trial, step, e);
+    }
+    if let Some(tm) = telemetry {
+        tm.finish(outcome.failure.as_ref());
     }
     PlantReport {
         trials: outcome.trials,
@@ -387,24 +546,45 @@ pub fn serve_plant(setup: &Setup, plant: &mut dyn Plant, t: &mut dyn Transport, 
         dropped: remote.dropped,
         foreign: remote.link.foreign,
         failure: outcome.failure,
+        metrics: outcome.metrics,
+        deadlines: remote.pacer.as_ref().map(Pacer::report),
     }
 }
 
 /// The plant node's observer: every sample into the trace (digest and CSV), the state half
-/// while the controller computes, flushed at the end of each trial.
-struct Recorder<'a>(&'a mut TraceWriter);
+/// while the controller computes, flushed at the end of each trial; and the telemetry.
+struct Recorder<'a> {
+    trace: &'a mut TraceWriter,
+    applied: Rc<Cell<(i64, u64)>>,
+    telemetry: Option<&'a mut Telemetry>,
+}
 
 impl Observer for Recorder<'_> {
+    fn trial_started(&mut self, trial: u32) -> Result<(), RunError> {
+        if let Some(t) = self.telemetry.as_deref_mut() {
+            t.trial_started(trial);
+        }
+        Ok(())
+    }
+
     fn state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
-        self.0.record_state(trial, step, time, sample).map_err(RunError::other)
+        self.trace.record_state(trial, step, time, sample).map_err(RunError::other)?;
+        if let Some(t) = self.telemetry.as_deref_mut() {
+            t.sample(trial, step, &sample.truth, self.applied.get().1);
+        }
+        Ok(())
     }
 
     fn command(&mut self, _trial: u32, _step: u64, command: &[f64; 4]) -> Result<(), RunError> {
-        self.0.record_command(command).map_err(RunError::other)
+        self.trace.record_applied(self.applied.get().0);
+        self.trace.record_command(command).map_err(RunError::other)
     }
 
-    fn trial_ended(&mut self, _trial: u32, _metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
-        self.0.end_trial().map_err(RunError::other)
+    fn trial_ended(&mut self, trial: u32, _metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
+        if let Some(t) = self.telemetry.as_deref_mut() {
+            t.trial_ended(trial);
+        }
+        self.trace.end_trial().map_err(RunError::other)
     }
 }
 
@@ -516,7 +696,9 @@ pub fn drive_plant(setup: &Setup, t: &mut dyn Transport, opts: &NodeOptions, fil
             return failed(RunError::other(format!("checkpoint: {e}")));
         }
     }
-    let link = match handshake(t, Role::Controller, setup.scenario.digest(), opts.timeout) {
+    let timing = setup.timing();
+    let terms = RunTerms { digest: setup.scenario.digest(), step_ns: timing.step_ns, steps: timing.steps };
+    let link = match handshake(t, Role::Controller, terms, false, opts.timeout) {
         Ok(link) => link,
         Err(e) => return failed(e),
     };

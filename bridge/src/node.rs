@@ -5,6 +5,8 @@
 use crate::args::TransportArgs;
 use crate::fmu_host::{fmu_path, FmuPlant, FmuVariables};
 use crate::lockstep::{drive_plant, serve_plant, Chaos, Fault, LearningFiles, NodeOptions, PlantReport};
+use crate::pacing::{PacingArgs, Policy};
+use crate::telemetry::Telemetry;
 use crate::transport::{self, Side};
 use quadhil_controller::learning::TrialMetrics;
 use quadhil_sim::checkpoint::{Checkpoint, CheckpointFile};
@@ -47,6 +49,25 @@ pub struct PlantNodeArgs {
     pub slow_us: Option<u64>,
     #[arg(long)]
     pub chaos_seed: Option<u64>,
+    /// Serve a controller that does not name the scenario (a zero digest in its Hello: one
+    /// written by another team against docs/PROTOCOL.md)
+    #[arg(long)]
+    pub any_controller: bool,
+    /// Write the plant's own judgement of each trial (true error against the scenario's
+    /// trajectory) as metrics CSV here
+    #[arg(long)]
+    pub metrics: Option<PathBuf>,
+    /// Write a paced run's deadline statistics (JSON) here
+    #[arg(long)]
+    pub deadlines: Option<PathBuf>,
+    /// How long to wait for a controller to say Hello [ms] (default: the scenario's timeout)
+    #[arg(long)]
+    pub wait_ms: Option<u64>,
+    /// Telemetry period in simulated milliseconds (zenoh transports; 0 = no telemetry)
+    #[arg(long, default_value_t = 20)]
+    pub telemetry_ms: u64,
+    #[command(flatten)]
+    pub pacing: PacingArgs,
     #[command(flatten)]
     pub transport: TransportArgs,
 }
@@ -91,6 +112,13 @@ pub fn plant_main(args: &PlantNodeArgs) -> ExitCode {
         }
     };
     let scenario = &setup.scenario;
+    let pacing = match args.pacing.pacing() {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("plant-node: {e}");
+            return ExitCode::from(2);
+        }
+    };
     let result = (|| -> Result<_, RunError> {
         let fmu_path = fmu_path(args.fmu.as_deref()).map_err(RunError::other)?;
         let fmu = FmuPlant::load(&fmu_path, &FmuVariables::default(), &setup.fmu_parameters(), scenario.disturbance.wind()).map_err(RunError::other)?;
@@ -103,6 +131,9 @@ pub fn plant_main(args: &PlantNodeArgs) -> ExitCode {
             _ => TraceWriter::new(args.trace.as_deref(), scenario.output.decimation),
         }
         .map_err(RunError::other)?;
+        if pacing.is_some_and(|p| p.policy == Policy::FreeRun) {
+            trace = trace.with_command_steps();
+        }
         if let Some(log) = &args.chain_log {
             trace.log_chain(ChainLog::new(log));
         }
@@ -111,15 +142,25 @@ pub fn plant_main(args: &PlantNodeArgs) -> ExitCode {
             timeout: Duration::from_millis(scenario.transport.timeout_ms),
             chaos: Chaos::new(Some(args.chaos_seed.unwrap_or(7)), args.slow_us),
             fault: None,
+            any_controller: args.any_controller,
+            pacing,
+            first_contact: args.wait_ms.map(Duration::from_millis),
         };
-        let mut report = serve_plant(&setup, &mut fmu, transport.as_mut(), &mut trace, &opts);
+        // Telemetry is best effort: a run never fails for want of it.
+        let mut telemetry = transport.zenoh().filter(|_| args.telemetry_ms > 0).and_then(|session| {
+            let period = Duration::from_millis(args.telemetry_ms);
+            Telemetry::declare(&session, &args.transport.session, &scenario.name, &setup.trajectory, setup.timing(), period)
+                .map_err(|e| eprintln!("plant-node: no telemetry: {e}"))
+                .ok()
+        });
+        let mut report = serve_plant(&setup, &mut fmu, transport.as_mut(), &mut trace, &opts, telemetry.as_mut());
         // Whatever happened, what was recorded stays on disk.
         if let Err(e) = trace.flush() {
             report.failure.get_or_insert(RunError::other(e));
         }
         Ok(report)
     })();
-    let report = match result {
+    let mut report = match result {
         Ok(r) => r,
         Err(e) => PlantReport { failure: Some(e), ..PlantReport::default() },
     };
@@ -127,6 +168,10 @@ pub fn plant_main(args: &PlantNodeArgs) -> ExitCode {
         "plant: {} trials, {} samples, {} stale and {} foreign messages dropped, trace digest {}",
         report.trials, report.samples, report.dropped, report.foreign, report.digest
     );
+    if let Err(e) = write_plant_files(args, &report) {
+        eprintln!("plant-node: {e}");
+        report.failure.get_or_insert(RunError::other(e));
+    }
     match report.failure {
         None => {
             if let Some(p) = &args.digest_file {
@@ -146,6 +191,36 @@ pub fn plant_main(args: &PlantNodeArgs) -> ExitCode {
             ExitCode::from(e.code)
         }
     }
+}
+
+/// The plant's judgement of its trials (--metrics) and a paced run's deadlines (--deadlines),
+/// written whatever happened: what completed is kept.
+fn write_plant_files(args: &PlantNodeArgs, report: &PlantReport) -> Result<(), String> {
+    if let Some(p) = &args.metrics {
+        let mut text = format!("{}\n", metrics_header());
+        for m in &report.metrics {
+            text.push_str(&metrics_row(m));
+            text.push('\n');
+        }
+        std::fs::write(p, text).map_err(|e| format!("cannot write {}: {e}", p.display()))?;
+    }
+    if let (Some(p), Some(d)) = (&args.deadlines, &report.deadlines) {
+        let json = serde_json::to_string_pretty(d).map_err(|e| format!("deadlines: {e}"))?;
+        std::fs::write(p, json + "\n").map_err(|e| format!("cannot write {}: {e}", p.display()))?;
+        println!(
+            "plant: paced at {}x ({}): {} of {} steps late, lateness p50 {} us, p99 {} us, max {} us; step start error p50 {} us, p99 {} us",
+            d.factor,
+            d.policy,
+            d.late,
+            d.steps,
+            d.lateness_ns.p50 / 1000,
+            d.lateness_ns.p99 / 1000,
+            d.lateness_ns.max / 1000,
+            d.start_error_ns.p50 / 1000,
+            d.start_error_ns.p99 / 1000
+        );
+    }
+    Ok(())
 }
 
 /// The controller's learning files: write the checkpoint to `checkpoint`, resume from `resume`.
@@ -219,6 +294,7 @@ pub fn controller_main(args: &ControllerNodeArgs) -> ExitCode {
             timeout: Duration::from_millis(setup.scenario.transport.timeout_ms),
             chaos: Chaos::new(args.chaos_seed, args.chaos_max_us),
             fault: args.fault,
+            ..NodeOptions::default()
         };
         let files = learning_files(&setup, args.checkpoint.as_deref(), args.resume.as_deref()).map_err(RunError::other)?;
         let report = drive_plant(&setup, transport.as_mut(), &opts, &files, &mut log);

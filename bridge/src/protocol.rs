@@ -1,9 +1,10 @@
-//! The lockstep messages and their fixed little-endian layout, protocol version 2
+//! The lockstep messages and their fixed little-endian layout, protocol version 3
 //! (docs/PROTOCOL.md is the specification; this is its one implementation).
 //!
 //! Header (32 bytes): magic "QH", version u8, kind u8, trial u32, step u64, time_ns u64,
 //! nonce u64 (the run's, chosen by the controller in its Hello). Payload by kind:
-//! Hello = role u8 + scenario digest [32]; TrialStart = 16 f64 (start state); State = 16 f64
+//! Hello = role u8 + scenario digest [32] + step_ns u64 + steps u64 (all zero from a controller
+//! that takes whatever the plant runs); TrialStart = 16 f64 (start state); State = 16 f64
 //! true outputs + 16 f64 measured outputs (what the sensors report: all a controller may use;
 //! the truth is for the bench's evaluation); Command = 4 f64 (rotor speed commands); TrialEnd,
 //! Shutdown = none; Error = exit code u8 + u16 length + UTF-8 reason (at most 400 bytes). Each 16
@@ -12,7 +13,7 @@
 
 use quadrotor::outputs::PlantOutputs;
 
-pub const VERSION: u8 = 2;
+pub const VERSION: u8 = 3;
 const MAGIC: [u8; 2] = *b"QH";
 pub const HEADER: usize = 32;
 const STATE_LEN: usize = PlantOutputs::LEN;
@@ -27,11 +28,33 @@ pub enum Role {
     Controller = 2,
 }
 
+/// What a Hello says of the run: the scenario's digest and its trial timing. A controller that
+/// does not know the scenario (one not built with our crates) sends zeros; the plant answers
+/// with its own, so the controller learns the step and the trial length from it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct RunTerms {
+    pub digest: [u8; 32],
+    /// Step length [ns] (0: any).
+    pub step_ns: u64,
+    /// Steps per trial (0: any).
+    pub steps: u64,
+}
+
+impl RunTerms {
+    /// Whether this side takes any scenario (a foreign controller's zero digest).
+    pub fn any_scenario(&self) -> bool {
+        self.digest == [0; 32]
+    }
+}
+
+/// Payload bytes of a Hello.
+const HELLO_LEN: usize = 1 + 32 + 8 + 8;
+
 #[derive(Clone, Debug, PartialEq)]
 pub enum Message {
     Hello {
         role: Role,
-        digest: [u8; 32],
+        terms: RunTerms,
     },
     TrialStart {
         trial: u32,
@@ -122,9 +145,11 @@ impl Message {
         out.extend_from_slice(&nonce.to_le_bytes());
         let floats = |out: &mut Vec<u8>, v: &[f64]| v.iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes()));
         match self {
-            Message::Hello { role, digest } => {
+            Message::Hello { role, terms } => {
                 out.push(*role as u8);
-                out.extend_from_slice(digest);
+                out.extend_from_slice(&terms.digest);
+                out.extend_from_slice(&terms.step_ns.to_le_bytes());
+                out.extend_from_slice(&terms.steps.to_le_bytes());
             }
             Message::TrialStart { initial, .. } => floats(&mut out, &initial.to_array()),
             Message::State { outputs, measured, .. } => {
@@ -192,7 +217,7 @@ impl Message {
         }
         let message = match kind {
             1 => {
-                want(33, "Hello")?;
+                want(HELLO_LEN, "Hello")?;
                 let role = match body[0] {
                     1 => Role::Plant,
                     2 => Role::Controller,
@@ -200,7 +225,8 @@ impl Message {
                 };
                 let mut digest = [0u8; 32];
                 digest.copy_from_slice(&body[1..33]);
-                Message::Hello { role, digest }
+                let terms = RunTerms { digest, step_ns: u64_at(HEADER + 33), steps: u64_at(HEADER + 41) };
+                Message::Hello { role, terms }
             }
             2 => {
                 want(STATE_LEN * 8, "TrialStart")?;
@@ -242,7 +268,7 @@ mod tests {
 
     fn all() -> Vec<Message> {
         vec![
-            Message::Hello { role: Role::Controller, digest: [7; 32] },
+            Message::Hello { role: Role::Controller, terms: RunTerms { digest: [7; 32], step_ns: 1_000_000, steps: 45_000 } },
             Message::TrialStart { trial: 3, initial: PlantOutputs::from_array(&std::array::from_fn(|i| i as f64 * 0.5)) },
             Message::State {
                 trial: 2,
@@ -276,11 +302,11 @@ mod tests {
         bad[0] = b'X';
         assert!(Message::decode(&bad).unwrap_err().contains("magic"));
         let mut bad = good.clone();
-        bad[2] = 1;
+        bad[2] = 2;
         let e = Message::decode(&bad).unwrap_err();
-        assert!(e.contains("protocol version 1 but this node speaks 2"), "{e}");
-        // Even a message too short for version 2's header names the version.
-        assert!(Message::decode(&bad[..24]).unwrap_err().contains("version 1"));
+        assert!(e.contains("protocol version 2 but this node speaks 3"), "{e}");
+        // Even a message too short for this version's header names the version.
+        assert!(Message::decode(&bad[..24]).unwrap_err().contains("version 2"));
         let mut bad = good.clone();
         bad[3] = 42;
         assert!(Message::decode(&bad).unwrap_err().contains("kind"));

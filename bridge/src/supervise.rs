@@ -129,6 +129,8 @@ pub struct Nodes<'a> {
     pub out: &'a Path,
     pub plant_extra: Vec<String>,
     pub controller_extra: Vec<String>,
+    /// Start only the plant node, for a controller someone else starts (`--controller external`).
+    pub external_controller: bool,
 }
 
 /// Runs a plant node and a controller node as child processes and waits for both; returns the
@@ -150,7 +152,10 @@ pub fn run_processes(nodes: &Nodes<'_>) -> Result<u8, String> {
     for stale in ["digest.txt", "plant.error", "controller.error"] {
         let _ = std::fs::remove_file(nodes.out.join(stale));
     }
-    let children = vec![spawn("plant", &plant_exe, &plant_args)?, spawn("controller", &controller_exe, &controller_args)?];
+    let mut children = vec![spawn("plant", &plant_exe, &plant_args)?];
+    if !nodes.external_controller {
+        children.push(spawn("controller", &controller_exe, &controller_args)?);
+    }
     let results = supervise(children, nodes.timeout * 3 + Duration::from_secs(2), Duration::from_secs(24 * 3600));
     let mut code = 0u8;
     for r in results {

@@ -3,6 +3,7 @@
 mod plots;
 mod run;
 mod rundir;
+mod watch;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -44,6 +45,9 @@ enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Watch a running session live: trial, step, current and max error, steps/s, late steps
+    /// (from the plant's telemetry over zenoh)
+    Watch(watch::WatchArgs),
     /// (internal) the plant node that `run --transport iceoryx2|zenoh` starts; also `plant-node`
     #[command(hide = true)]
     PlantNode(quadhil_bridge::node::PlantNodeArgs),
@@ -69,6 +73,7 @@ fn main() -> ExitCode {
             let out = out.unwrap_or_else(|| run_a.join("compare"));
             report(plots::compare(&run_a, &run_b, &out).map(|files| format!("wrote {} plots in {}", files.len(), out.display())))
         }
+        Cmd::Watch(args) => watch::watch(&args),
         Cmd::PlantNode(args) => quadhil_bridge::node::plant_main(&args),
         Cmd::ControllerNode(args) => quadhil_bridge::node::controller_main(&args),
         Cmd::BuildFmu { out } => report(

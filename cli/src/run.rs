@@ -2,9 +2,10 @@
 
 use crate::plots;
 use crate::rundir::{IterationsFile, Summary, TraceFile};
-use quadhil_bridge::args::TransportArgs;
+use quadhil_bridge::args::{ControllerKind, TransportArgs, EXTERNAL_WAIT};
 use quadhil_bridge::fmu_host::fmu_path;
 use quadhil_bridge::lockstep::{LearningFiles, NodeOptions};
+use quadhil_bridge::pacing::{DeadlineReport, PacingArgs};
 use quadhil_bridge::supervise::{run_processes, NodePrograms, Nodes};
 use quadhil_controller::learning::TrialMetrics;
 use quadhil_scenario::{Setup, TransportKind};
@@ -27,8 +28,22 @@ pub struct RunArgs {
     pub out: Option<PathBuf>,
     #[command(flatten)]
     pub show: Show,
+    /// Whose controller flies the plant (external: only the plant node is started; needs
+    /// --transport zenoh or iceoryx2)
+    #[arg(long, value_enum, default_value_t)]
+    pub controller: ControllerKind,
+    #[command(flatten)]
+    pub pacing: PacingArgs,
     #[command(flatten)]
     pub transport: TransportArgs,
+}
+
+/// How a run's nodes are launched: the session, the plant's pacing, whose controller.
+#[derive(Clone, Debug, Default)]
+pub struct Launch {
+    pub session: String,
+    pub pacing: PacingArgs,
+    pub controller: ControllerKind,
 }
 
 /// How a run reports as it goes.
@@ -140,6 +155,20 @@ pub fn run(args: &RunArgs) -> ExitCode {
         }
     };
     let scenario = &setup.scenario;
+    let cross_process = matches!(scenario.transport.kind, TransportKind::Iceoryx2 | TransportKind::Zenoh);
+    let refuse = |e: String| {
+        eprintln!("quadhil: {e}");
+        ExitCode::from(exit::INPUT)
+    };
+    if let Err(e) = args.pacing.pacing() {
+        return refuse(e);
+    }
+    if args.pacing.real_time.is_some() && scenario.transport.kind == TransportKind::Direct {
+        return refuse("--real-time paces a plant node: use --transport in-process, iceoryx2 or zenoh".into());
+    }
+    if args.controller == ControllerKind::External && !cross_process {
+        return refuse("--controller external needs a transport another process can reach: --transport zenoh or iceoryx2".into());
+    }
     let dir = args.out.clone().unwrap_or_else(|| Path::new(&scenario.output.dir).join(format!("{}-{}", scenario.name, timestamp())));
     if let Err(e) = std::fs::create_dir_all(&dir).and_then(|()| std::fs::write(dir.join("scenario.toml"), scenario.to_toml())) {
         eprintln!("quadhil: cannot write {}: {e}", dir.display());
@@ -151,7 +180,8 @@ pub fn run(args: &RunArgs) -> ExitCode {
         eprintln!("quadhil: {e}");
         return ExitCode::FAILURE;
     }
-    go(&setup, &dir, args.show, &args.transport.session, start)
+    let launch = Launch { session: args.transport.session.clone(), pacing: args.pacing.clone(), controller: args.controller };
+    go(&setup, &dir, args.show, &launch, start)
 }
 
 /// `quadhil resume RUN`: continues an interrupted or failed run after its last complete trial,
@@ -174,7 +204,7 @@ pub fn resume(args: &ResumeArgs) -> ExitCode {
                     setup.scenario.learning.iterations
                 );
             }
-            go(&setup, &args.run, args.show, &args.session, start)
+            go(&setup, &args.run, args.show, &Launch { session: args.session.clone(), ..Launch::default() }, start)
         }
         Err((code, e)) => {
             eprintln!("quadhil: cannot resume {}: {e}", args.run.display());
@@ -246,12 +276,12 @@ fn truncate_run(dir: &Path, start: &Start) -> Result<(), String> {
 }
 
 /// Runs (or continues) the scenario into `dir` and reports.
-fn go(setup: &Setup, dir: &Path, show: Show, session: &str, start: Start) -> ExitCode {
+fn go(setup: &Setup, dir: &Path, show: Show, launch: &Launch, start: Start) -> ExitCode {
     let scenario = &setup.scenario;
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
     let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
-    match execute(setup, dir, show, session, &stop, start) {
+    match execute(setup, dir, show, launch, &stop, start) {
         Ok((summary, failure)) => {
             if show.json {
                 println!(
@@ -294,7 +324,7 @@ fn go(setup: &Setup, dir: &Path, show: Show, session: &str, start: Start) -> Exi
 
 /// Runs the scenario into `dir` (its scenario.toml is written); the summary is written whatever
 /// happened, and the failure (a divergence, a node's error) comes back with it.
-fn execute(setup: &Setup, dir: &Path, show: Show, session: &str, stop: &AtomicBool, start: Start) -> Result<(Summary, Option<RunError>), String> {
+fn execute(setup: &Setup, dir: &Path, show: Show, launch: &Launch, stop: &AtomicBool, start: Start) -> Result<(Summary, Option<RunError>), String> {
     let scenario = &setup.scenario;
     let began = Instant::now();
     let progress = Progress::new(show, scenario.learning.iterations, start.trials);
@@ -303,19 +333,21 @@ fn execute(setup: &Setup, dir: &Path, show: Show, session: &str, stop: &AtomicBo
         || start.trials >= scenario.learning.iterations;
     let outcome = if done {
         // The earlier run had finished its learning: nothing is left but the summary.
-        Outcome { metrics: vec![], digest: hex(&start.chain), interrupted: false, failure: None }
+        Outcome { metrics: vec![], digest: hex(&start.chain), interrupted: false, failure: None, deadlines: None }
     } else {
         match scenario.transport.kind {
             TransportKind::Direct => direct(setup, dir, &progress, stop, &start)?,
-            TransportKind::InProcess => in_process(setup, dir, &progress, stop, &start)?,
-            TransportKind::Iceoryx2 | TransportKind::Zenoh => across_processes(setup, session, dir, &progress, &start)?,
+            TransportKind::InProcess => in_process(setup, dir, &progress, stop, &start, launch)?,
+            TransportKind::Iceoryx2 | TransportKind::Zenoh => across_processes(setup, launch, dir, &progress, &start)?,
         }
     };
     progress.finish();
     metrics.extend(outcome.metrics);
     let complete = !outcome.interrupted && outcome.failure.is_none();
     let digest = complete.then_some(outcome.digest);
-    let summary = Summary::new(scenario, &metrics, began.elapsed().as_secs_f64(), digest, outcome.interrupted, outcome.failure.as_ref());
+    let mut summary = Summary::new(scenario, &metrics, began.elapsed().as_secs_f64(), digest, outcome.interrupted, outcome.failure.as_ref());
+    summary.controller = launch.controller;
+    summary.deadlines = outcome.deadlines;
     summary.write(dir)?;
     if !metrics.is_empty() {
         // A plotting failure must not cost the results: say so, and `quadhil plot` can redo them.
@@ -348,6 +380,8 @@ struct Outcome {
     digest: String,
     interrupted: bool,
     failure: Option<RunError>,
+    /// A paced run's deadlines.
+    deadlines: Option<DeadlineReport>,
 }
 
 /// The controller's side of a run in this process: iterations.csv, progress, Ctrl-C.
@@ -476,30 +510,53 @@ fn direct(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool, sta
     if let Err(e) = traces.finish() {
         outcome.failure.get_or_insert(e);
     }
-    Ok(Outcome { metrics: outcome.metrics, digest: traces.digest.digest.hex(), interrupted: outcome.interrupted, failure: outcome.failure })
+    Ok(Outcome { metrics: outcome.metrics, digest: traces.digest.digest.hex(), interrupted: outcome.interrupted, failure: outcome.failure, deadlines: None })
 }
 
 /// Mode in-process: the FMU in a plant thread, the controller here, the lockstep over channels.
-fn in_process(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool, start: &Start) -> Result<Outcome, String> {
+fn in_process(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool, start: &Start, launch: &Launch) -> Result<Outcome, String> {
     quadhil_bridge::log_sink::install("quadhil");
     let fmu = fmu_path(None)?;
-    let opts = NodeOptions { timeout: Duration::from_millis(setup.scenario.transport.timeout_ms), chaos: None, fault: None };
+    let opts = NodeOptions { timeout: Duration::from_millis(setup.scenario.transport.timeout_ms), ..NodeOptions::default() };
+    let plant_opts = NodeOptions { pacing: launch.pacing.pacing()?, ..opts.clone() };
     let mut iters = iterations(dir, progress, stop)?;
-    let trace = plant_trace(setup, dir, Some(&dir.join("trace.csv")), start)?;
-    let outcome = quadhil_bridge::in_process::run(setup, &fmu, trace, &opts, &opts, &learning_files(setup, dir, start), &mut iters);
+    let mut trace = plant_trace(setup, dir, Some(&dir.join("trace.csv")), start)?;
+    if plant_opts.pacing.is_some_and(|p| p.policy == quadhil_bridge::pacing::Policy::FreeRun) {
+        trace = trace.with_command_steps();
+    }
+    let outcome = quadhil_bridge::in_process::run(setup, &fmu, trace, &plant_opts, &opts, &learning_files(setup, dir, start), &mut iters);
     split_trace(setup, dir)?;
     let controller = outcome.controller.outcome;
     // When the controller was interrupted the plant gave up waiting: that is no failure of its own.
     let plant_failure = outcome.plant.failure.filter(|_| !controller.interrupted);
     let failure = first_cause(controller.failure, plant_failure);
-    Ok(Outcome { metrics: controller.metrics, digest: outcome.plant.digest, interrupted: controller.interrupted, failure })
+    let deadlines = outcome.plant.deadlines;
+    if let Some(d) = &deadlines {
+        write_deadlines(dir, d)?;
+    }
+    Ok(Outcome { metrics: controller.metrics, digest: outcome.plant.digest, interrupted: controller.interrupted, failure, deadlines })
 }
 
 /// Plant node and controller node as two processes; their files become the run directory's.
-fn across_processes(setup: &Setup, session: &str, dir: &Path, progress: &Progress, start: &Start) -> Result<Outcome, String> {
-    let session = if session == "default" { format!("run-{}", std::process::id()) } else { session.to_string() };
+fn across_processes(setup: &Setup, launch: &Launch, dir: &Path, progress: &Progress, start: &Start) -> Result<Outcome, String> {
+    let session = if launch.session == "default" { format!("run-{}", std::process::id()) } else { launch.session.clone() };
     let path = |f: &str| dir.join(f).display().to_string();
-    let mut plant_extra = vec!["--chain-log".to_string(), path(CHAIN)];
+    let external = launch.controller == ControllerKind::External;
+    let _ = std::fs::remove_file(dir.join(DEADLINES));
+    let mut plant_extra = vec!["--chain-log".to_string(), path(CHAIN), "--deadlines".into(), path(DEADLINES)];
+    plant_extra.extend(launch.pacing.to_args());
+    if external {
+        // The plant judges the trials itself: the controller is not ours to ask.
+        plant_extra.extend(["--any-controller".into(), "--metrics".into(), path("metrics.csv")]);
+        plant_extra.extend(["--wait-ms".into(), EXTERNAL_WAIT.as_millis().to_string()]);
+        let t = &setup.scenario.transport;
+        let at = match (t.kind, t.zenoh.mode) {
+            (TransportKind::Zenoh, quadhil_scenario::ZenohMode::Peer) => format!("zenoh, the plant listening on {}", t.zenoh.endpoint),
+            (TransportKind::Zenoh, quadhil_scenario::ZenohMode::Client) => format!("zenoh via the router {}", t.zenoh.router),
+            _ => "iceoryx2".into(),
+        };
+        eprintln!("quadhil: the plant waits up to {} s for a controller on session {session:?} over {at} (docs/PROTOCOL.md)", EXTERNAL_WAIT.as_secs());
+    }
     let mut controller_extra = vec!["--checkpoint".to_string(), path(LEARNING)];
     if start.trials > 0 {
         plant_extra.extend(["--resume-trials".into(), start.trials.to_string(), "--resume-chain".into(), hex(&start.chain)]);
@@ -516,6 +573,7 @@ fn across_processes(setup: &Setup, session: &str, dir: &Path, progress: &Progres
         out: dir,
         plant_extra,
         controller_extra,
+        external_controller: external,
     };
     let code = run_processes(&nodes)?;
     let metrics_file = dir.join("metrics.csv");
@@ -532,7 +590,22 @@ fn across_processes(setup: &Setup, session: &str, dir: &Path, progress: &Progres
         first_cause(said("controller"), said("plant"))
             .unwrap_or_else(|| RunError { code, message: format!("the plant and controller nodes failed (worst exit code {code}; their messages are above)") })
     });
-    Ok(Outcome { metrics, digest, interrupted: false, failure })
+    let deadlines = read_deadlines(dir);
+    Ok(Outcome { metrics, digest, interrupted: false, failure, deadlines })
+}
+
+/// A paced run's deadline statistics, next to its summary.
+const DEADLINES: &str = "deadlines.json";
+
+fn write_deadlines(dir: &Path, d: &DeadlineReport) -> Result<(), String> {
+    let json = serde_json::to_string_pretty(d).map_err(|e| e.to_string())?;
+    std::fs::write(dir.join(DEADLINES), json + "\n").map_err(|e| format!("{DEADLINES}: {e}"))
+}
+
+/// What the plant node wrote of its deadlines (none when unpaced, or when it did not live to).
+fn read_deadlines(dir: &Path) -> Option<DeadlineReport> {
+    let text = std::fs::read_to_string(dir.join(DEADLINES)).ok()?;
+    serde_json::from_str(&text).ok()
 }
 
 /// Of the two sides' failures, the one that says what happened: a divergence (or a refusal)

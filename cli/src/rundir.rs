@@ -157,6 +157,12 @@ pub struct Summary {
     /// SHA-256 of every sample; only for a run that completed (null otherwise).
     pub trace_digest: Option<String>,
     pub channels: [&'static str; 6],
+    /// Whose controller flew: ours (`scheme` is its law) or an external one (`scheme` is not
+    /// what flew; the metrics are the plant's own judgement against the scenario's trajectory).
+    pub controller: quadhil_bridge::args::ControllerKind,
+    /// A paced run's deadline statistics (`bit_identical` says whether the digest still
+    /// stands for the scenario: false under free-run).
+    pub deadlines: Option<quadhil_bridge::pacing::DeadlineReport>,
 }
 
 impl Summary {
@@ -211,6 +217,8 @@ impl Summary {
             wall_time_s: wall,
             trace_digest: digest,
             channels: CHANNELS,
+            controller: quadhil_bridge::args::ControllerKind::Quadhil,
+            deadlines: None,
         }
     }
 

@@ -166,7 +166,17 @@ pub struct TraceWriter {
     awaiting_command: bool,
     /// Its CSV line so far, when the sample is one of the decimated ones.
     line: Option<String>,
+    /// Whether the CSV has the `command_step` column (a free-running plant's trace: which
+    /// step's command was applied), its header is still to be written, and this sample's value.
+    command_steps: bool,
+    header_due: bool,
+    applied: i64,
 }
+
+/// The trace column a free-running plant adds: the step the applied command was computed for
+/// (the sample's own step when it came in time, an earlier one when it was late, -1 for the
+/// trial's start rotor speeds). Not part of the digest: the command values are.
+pub const COMMAND_STEP_COLUMN: &str = "command_step";
 
 impl TraceWriter {
     pub fn new(path: Option<&Path>, decimation: u32) -> Result<Self, String> {
@@ -176,9 +186,7 @@ impl TraceWriter {
                     std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
                 }
                 let f = File::create(p).map_err(|e| format!("cannot create trace {}: {e}", p.display()))?;
-                let mut w = BufWriter::new(f);
-                writeln!(w, "{}", csv_header()).map_err(|e| format!("trace {}: {e}", p.display()))?;
-                Some(w)
+                Some(BufWriter::new(f))
             }
             None => None,
         };
@@ -190,7 +198,30 @@ impl TraceWriter {
             samples: 0,
             awaiting_command: false,
             line: None,
+            command_steps: false,
+            header_due: true,
+            applied: 0,
         })
+    }
+
+    /// Adds the [`COMMAND_STEP_COLUMN`] to a new trace (before anything is recorded).
+    pub fn with_command_steps(mut self) -> Self {
+        self.command_steps = self.header_due;
+        self
+    }
+
+    /// The step the coming command was computed for (only written with `with_command_steps`).
+    pub fn record_applied(&mut self, step: i64) {
+        self.applied = step;
+    }
+
+    fn write_header(&mut self) -> Result<(), String> {
+        if let (true, Some(w)) = (self.header_due, self.csv.as_mut()) {
+            let extra = if self.command_steps { format!(",{COMMAND_STEP_COLUMN}") } else { String::new() };
+            writeln!(w, "{}{extra}", csv_header()).map_err(|e| format!("trace header: {e}"))?;
+        }
+        self.header_due = false;
+        Ok(())
     }
 
     /// A trace that continues a run after `trials` complete trials: the CSV is appended to (a
@@ -217,6 +248,9 @@ impl TraceWriter {
             samples: 0,
             awaiting_command: false,
             line: None,
+            command_steps: false,
+            header_due: false,
+            applied: 0,
         })
     }
 
@@ -269,16 +303,23 @@ impl TraceWriter {
         self.awaiting_command = false;
         self.digest.add_command(command);
         self.samples += 1;
-        if let (Some(w), Some(mut line)) = (self.csv.as_mut(), self.line.take()) {
+        if let Some(mut line) = self.line.take() {
             for v in command {
                 let _ = write!(line, ",{v:?}");
             }
-            writeln!(w, "{line}").map_err(|e| format!("trace write: {e}"))?;
+            if self.command_steps {
+                let _ = write!(line, ",{}", self.applied);
+            }
+            self.write_header()?;
+            if let Some(w) = self.csv.as_mut() {
+                writeln!(w, "{line}").map_err(|e| format!("trace write: {e}"))?;
+            }
         }
         Ok(())
     }
 
     pub fn flush(&mut self) -> Result<(), String> {
+        self.write_header()?;
         match self.csv.as_mut() {
             Some(w) => w.flush().map_err(|e| format!("trace flush: {e}")),
             None => Ok(()),

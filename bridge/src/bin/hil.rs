@@ -3,10 +3,11 @@
 //! two threads of this process; direct runs the dynamics in this thread (no FMU).
 
 use clap::Parser;
-use quadhil_bridge::args::TransportArgs;
+use quadhil_bridge::args::{ControllerKind, TransportArgs, EXTERNAL_WAIT};
 use quadhil_bridge::fmu_host::fmu_path;
 use quadhil_bridge::lockstep::{Chaos, Fault, NodeOptions};
 use quadhil_bridge::node::MetricsLog;
+use quadhil_bridge::pacing::PacingArgs;
 use quadhil_bridge::supervise::{run_processes, NodePrograms, Nodes};
 use quadhil_scenario::{Setup, TransportKind};
 use quadhil_sim::trace::TraceWriter;
@@ -37,6 +38,11 @@ struct Args {
     /// Controller fault: silent-at:STEP, wrong-step-at:STEP or duplicate-at:STEP
     #[arg(long)]
     fault: Option<Fault>,
+    /// Whose controller flies the plant (external: only the plant node is started)
+    #[arg(long, value_enum, default_value_t)]
+    controller: ControllerKind,
+    #[command(flatten)]
+    pacing: PacingArgs,
     #[command(flatten)]
     transport: TransportArgs,
 }
@@ -56,8 +62,26 @@ fn main() -> ExitCode {
         eprintln!("hil: cannot write {}: {e}", resolved.display());
         return ExitCode::FAILURE;
     }
-    let start = Instant::now();
+    let _ = std::fs::remove_file(args.out.join("deadlines.json"));
     let kind = setup.scenario.transport.kind;
+    let pacing = match args.pacing.pacing() {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("hil: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let refuse = |what: &str| {
+        eprintln!("hil: {what} needs a plant node in another process or thread: --transport in-process, iceoryx2 or zenoh");
+        ExitCode::from(2)
+    };
+    if kind == TransportKind::Direct && pacing.is_some() {
+        return refuse("--real-time");
+    }
+    if args.controller == ControllerKind::External && matches!(kind, TransportKind::Direct | TransportKind::InProcess) {
+        return refuse("--controller external");
+    }
+    let start = Instant::now();
     let code = match kind {
         TransportKind::Direct => direct(&args, &setup),
         TransportKind::InProcess => in_process(&args, &setup),
@@ -117,8 +141,9 @@ fn direct(args: &Args, setup: &Setup) -> u8 {
 
 fn in_process(args: &Args, setup: &Setup) -> u8 {
     let timeout = Duration::from_millis(setup.scenario.transport.timeout_ms);
-    let controller_opts = NodeOptions { timeout, chaos: Chaos::new(args.chaos_seed, args.chaos_max_us), fault: args.fault };
-    let plant_opts = NodeOptions { timeout, chaos: Chaos::new(args.chaos_seed, args.slow_us), fault: None };
+    let controller_opts = NodeOptions { timeout, chaos: Chaos::new(args.chaos_seed, args.chaos_max_us), fault: args.fault, ..NodeOptions::default() };
+    let plant_opts =
+        NodeOptions { timeout, chaos: Chaos::new(args.chaos_seed, args.slow_us), pacing: args.pacing.pacing().ok().flatten(), ..NodeOptions::default() };
     let fmu = match fmu_path(args.fmu.as_deref()) {
         Ok(f) => f,
         Err(e) => return report("plant", Err(RunError::other(e))),
@@ -128,11 +153,19 @@ fn in_process(args: &Args, setup: &Setup) -> u8 {
         Err(e) => return report("controller", Err(RunError::other(e))),
     };
     let _ = std::fs::remove_file(args.out.join("digest.txt"));
+    let free_run = plant_opts.pacing.is_some_and(|p| p.policy == quadhil_bridge::pacing::Policy::FreeRun);
     let trace = match TraceWriter::new(Some(&args.out.join("trace.csv")), setup.scenario.output.decimation) {
+        Ok(t) if free_run => t.with_command_steps(),
         Ok(t) => t,
         Err(e) => return report("plant", Err(RunError::other(e))),
     };
     let outcome = quadhil_bridge::in_process::run(setup, &fmu, trace, &plant_opts, &controller_opts, &Default::default(), &mut log);
+    if let Some(d) = &outcome.plant.deadlines {
+        let path = args.out.join("deadlines.json");
+        if let Err(e) = serde_json::to_string_pretty(d).map_err(|e| e.to_string()).and_then(|j| std::fs::write(&path, j + "\n").map_err(|e| e.to_string())) {
+            eprintln!("hil: cannot write {}: {e}", path.display());
+        }
+    }
     let controller = report("controller", outcome.controller.outcome.into_result().map(|_| ()));
     let plant = report(
         "plant",
@@ -145,7 +178,13 @@ fn in_process(args: &Args, setup: &Setup) -> u8 {
 }
 
 fn processes(args: &Args, setup: &Setup, resolved: &std::path::Path) -> u8 {
-    let mut plant_extra = Vec::new();
+    let mut plant_extra = args.pacing.to_args();
+    plant_extra.extend(["--deadlines".into(), args.out.join("deadlines.json").display().to_string()]);
+    let external = args.controller == ControllerKind::External;
+    if external {
+        plant_extra.extend(["--any-controller".into(), "--wait-ms".into(), EXTERNAL_WAIT.as_millis().to_string()]);
+        plant_extra.extend(["--metrics".into(), args.out.join("metrics.csv").display().to_string()]);
+    }
     let mut controller_extra = Vec::new();
     if let Some(us) = args.slow_us {
         plant_extra.extend(["--slow-us".into(), us.to_string()]);
@@ -176,6 +215,7 @@ fn processes(args: &Args, setup: &Setup, resolved: &std::path::Path) -> u8 {
         out: &args.out,
         plant_extra,
         controller_extra,
+        external_controller: external,
     };
     run_processes(&nodes).unwrap_or_else(|e| {
         eprintln!("hil: {e}");

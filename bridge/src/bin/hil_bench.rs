@@ -141,7 +141,7 @@ fn lockstep(setup: &Setup, case: &Case) -> Result<Vec<f64>, String> {
     let session = format!("bench-lockstep-{}-{}", std::process::id(), setup.scenario.learning.iterations);
     let endpoint = free_endpoint();
     let setup = Setup::from_scenario(configure(&setup.scenario, case, &endpoint)).map_err(|(f, m)| format!("{f}: {m}"))?;
-    let opts = NodeOptions { timeout: Duration::from_secs(10), chaos: None, fault: None };
+    let opts = NodeOptions { timeout: Duration::from_secs(10), chaos: None, fault: None, ..NodeOptions::default() };
     let mut marks = Marks(vec![Instant::now()]);
     if case.kind == TransportKind::InProcess {
         let fmu = fmu_path(None)?;

@@ -17,6 +17,11 @@ pub trait Transport {
     /// The next message, or None if none arrived within `timeout`.
     fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, String>;
     fn name(&self) -> String;
+    /// The zenoh session under this transport, if there is one: the plant's telemetry is
+    /// published on it.
+    fn zenoh(&self) -> Option<::zenoh::Session> {
+        None
+    }
 }
 
 /// Which way a node faces.

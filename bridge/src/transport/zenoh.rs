@@ -23,7 +23,7 @@ pub struct ZenohTransport {
     // Field order matters for drop: ports before the session.
     publisher: Publisher<'static>,
     subscriber: Subscriber<FifoChannelHandler<Sample>>,
-    _session: Session,
+    session: Session,
     name: String,
 }
 
@@ -91,7 +91,7 @@ impl ZenohTransport {
             Endpoints::Peer { endpoint } => format!("zenoh peer {endpoint}"),
             Endpoints::Client { router } => format!("zenoh client via {router}"),
         };
-        Ok(ZenohTransport { publisher, subscriber, _session: session, name })
+        Ok(ZenohTransport { publisher, subscriber, session, name })
     }
 }
 
@@ -124,5 +124,9 @@ impl Transport for ZenohTransport {
 
     fn name(&self) -> String {
         self.name.clone()
+    }
+
+    fn zenoh(&self) -> Option<Session> {
+        Some(self.session.clone())
     }
 }
