@@ -46,7 +46,7 @@ class Controller:
     """PID on position (an integral against steady wind), PD on attitude, and the inverse of
     the rotor layout of eq 6 (rotor 1 on +x, 2 on -y, 3 on -x, 4 on +y)."""
 
-    KP, KD, KI = 4.0, 4.0, 1.0
+    KP, KD, KI = 6.0, 4.5, 3.0
     KP_ATT, KD_ATT = 400.0, 32.0
     KP_YAW, KD_YAW = 100.0, 20.0
 
