@@ -37,8 +37,9 @@ fn serve(setup: &Setup, any: bool, fly: impl FnOnce(&mut dyn Transport) + Send) 
     })
 }
 
-fn setup() -> Setup {
-    let d = dir("foreign");
+fn setup(tag: &str) -> Setup {
+    // One directory per test: tests run in parallel.
+    let d = dir(tag);
     Setup::load(&scenario(&d, "foreign", 0.2, 1, 5000), &Default::default()).unwrap()
 }
 
@@ -48,7 +49,7 @@ fn hello(t: &mut dyn Transport, terms: RunTerms) {
 
 #[test]
 fn a_zero_digest_is_served_only_with_any_controller() {
-    let setup = setup();
+    let setup = setup("foreign-zero");
     let timing = setup.timing();
     let refused = serve(&setup, false, |t| {
         hello(t, RunTerms::default());
@@ -86,7 +87,7 @@ fn a_zero_digest_is_served_only_with_any_controller() {
 
 #[test]
 fn other_timing_is_refused() {
-    let setup = setup();
+    let setup = setup("foreign-timing");
     let report = serve(&setup, true, |t| {
         hello(t, RunTerms { digest: [0; 32], step_ns: 2_000_000, steps: 0 });
         match recv(t) {
