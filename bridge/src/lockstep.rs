@@ -127,6 +127,8 @@ pub struct PlantReport {
     pub metrics: Vec<TrialMetrics>,
     /// A paced run's deadlines.
     pub deadlines: Option<DeadlineReport>,
+    /// Times the plant re-sent its last message on a quiet link.
+    pub resent: u64,
 }
 
 /// How long a node that reports an error keeps its endpoint open: shared-memory samples of a
@@ -145,6 +147,19 @@ struct Link<'t> {
     foreign: u64,
     /// The peer already knows why the run stopped (it said so, or we told it).
     peer_knows: bool,
+    /// The last message sent, re-sent when the link has been quiet for `resend_after` while
+    /// we wait: a message lost in a router outage is sent again once the link is back, and the
+    /// copies the peer already had are dropped as stale. Never changes what either side computes.
+    last_sent: Option<Vec<u8>>,
+    resend_after: Duration,
+    /// Times the last message was re-sent.
+    pub resent: u64,
+}
+
+/// How long a link may be quiet before the last message is re-sent: a tenth of the timeout,
+/// between 50 ms and 500 ms (so a healthy run never resends, an outage costs one period).
+fn resend_period(timeout: Duration) -> Duration {
+    (timeout / 10).clamp(Duration::from_millis(50), Duration::from_millis(500))
 }
 
 impl<'t> Link<'t> {
@@ -159,7 +174,10 @@ impl<'t> Link<'t> {
     /// A failed send means the peer's end is gone (shared memory or connection torn down).
     fn send(&mut self, m: &Message) -> Result<(), RunError> {
         let (trial, step) = m.position();
-        self.t.send(&m.encode(self.nonce)).map_err(|e| RunError {
+        let bytes = m.encode(self.nonce);
+        let sent = self.t.send(&bytes);
+        self.last_sent = Some(bytes);
+        sent.map_err(|e| RunError {
             code: exit::PEER,
             message: format!("peer gone: cannot send {} at trial {trial}, step {step} over {}: {e}", m.name(), self.t.name()),
         })
@@ -191,13 +209,23 @@ impl<'t> Link<'t> {
         self.poll(Instant::now() + timeout)?.ok_or_else(|| silent(self.peer(), trial, step, timeout))
     }
 
-    /// The next message of this run before `deadline`, or None.
+    /// The next message of this run before `deadline`, or None. Every `resend_after` of
+    /// silence the last message goes out again.
     fn poll(&mut self, deadline: Instant) -> Result<Option<Message>, RunError> {
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
-            let bytes = match self.t.recv(left) {
+            let bytes = match self.t.recv(left.min(self.resend_after)) {
                 Ok(Some(b)) => b,
-                Ok(None) => return Ok(None),
+                Ok(None) if Instant::now() >= deadline => return Ok(None),
+                Ok(None) => {
+                    if let Some(last) = &self.last_sent {
+                        // Best effort: while the link is down the send may fail; the deadline decides.
+                        if self.t.send(last).is_ok() {
+                            self.resent += 1;
+                        }
+                    }
+                    continue;
+                }
                 Err(e) => return Err(RunError::other(format!("receiving from the {} over {}: {e}", self.peer(), self.t.name()))),
             };
             match Message::decode(&bytes) {
@@ -265,7 +293,7 @@ fn check_terms(peer: &str, theirs: &RunTerms, ours: &RunTerms, any: bool) -> Res
 fn handshake<'t>(t: &'t mut dyn Transport, me: Role, terms: RunTerms, any: bool, timeout: Duration) -> Result<Link<'t>, RunError> {
     let peer = if me == Role::Plant { "controller" } else { "plant" };
     t.wait_for_peer(timeout).map_err(|e| RunError { code: exit::PEER, message: format!("the {peer} did not appear over {}: {e}", t.name()) })?;
-    let mut link = Link { t, me, nonce: 0, foreign: 0, peer_knows: false };
+    let mut link = Link { t, me, nonce: 0, foreign: 0, peer_knows: false, last_sent: None, resend_after: resend_period(timeout), resent: 0 };
     let hello = Message::Hello { role: me, terms };
     let theirs = if me == Role::Controller {
         link.nonce = new_nonce();
@@ -330,6 +358,9 @@ pub struct RemoteController<'t> {
     /// What the observer records of the step just commanded: the step the applied command was
     /// computed for (-1: the trial's start rotor speeds), and the late steps so far.
     applied: Rc<Cell<(i64, u64)>>,
+    /// A TrialStart or Shutdown that arrived while a TrialEnd was awaited (the TrialEnd was
+    /// lost, e.g. in a router outage): it implies the TrialEnd and is the next trial's answer.
+    pending: Option<Message>,
 }
 
 impl RemoteController<'_> {
@@ -427,7 +458,10 @@ impl Controller for RemoteController<'_> {
         let deadline = Instant::now() + wait;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
-            let message = self.link.recv(self.next, 0, left).map_err(|e| if e.code == exit::PEER { silent("controller", self.next, 0, wait) } else { e })?;
+            let message = match self.pending.take() {
+                Some(m) => m,
+                None => self.link.recv(self.next, 0, left).map_err(|e| if e.code == exit::PEER { silent("controller", self.next, 0, wait) } else { e })?,
+            };
             match message {
                 Message::TrialStart { trial, initial } if trial == self.next => {
                     self.trial = trial;
@@ -479,9 +513,15 @@ impl Controller for RemoteController<'_> {
     fn end_trial(&mut self, last: &Sample, _metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
         let (trial, steps) = (self.trial, self.timing.steps);
         self.measure(steps, last)?;
+        // Long enough for the controller's learning: if its TrialEnd was lost it is learning now.
+        let wait = self.opts.timeout + LEARNING_ALLOWANCE_PER_STEP * u32::try_from(steps).unwrap_or(u32::MAX);
         loop {
-            match self.link.recv(trial, steps, self.opts.timeout)? {
+            match self.link.recv(trial, steps, wait)? {
                 Message::TrialEnd { trial: k } if k == trial => return Ok(()),
+                m @ (Message::TrialStart { .. } | Message::Shutdown) if m.position().0 == trial + 1 || matches!(m, Message::Shutdown) => {
+                    self.pending = Some(m);
+                    return Ok(());
+                }
                 Message::Command { trial: k, step: j, .. } if self.is_stale(k, j) => self.dropped += 1,
                 Message::TrialStart { trial: k, .. } | Message::TrialEnd { trial: k } if k < trial => self.dropped += 1,
                 other => return Err(self.fail(protocol(format!("expected TrialEnd {trial}, got {}", other.name())))),
@@ -529,6 +569,7 @@ pub fn serve_plant(
         held: (None, [0.0; 4]),
         heard: Instant::now(),
         applied: applied.clone(),
+        pending: None,
     };
     let mut recorder = Recorder { trace, applied, telemetry: telemetry.as_deref_mut() };
     let outcome = quadhil_sim::run(plant, &mut remote, timing, Some(&setup.trajectory), &mut recorder);
@@ -545,6 +586,7 @@ pub fn serve_plant(
         digest: trace.digest.hex(),
         dropped: remote.dropped,
         foreign: remote.link.foreign,
+        resent: remote.link.resent,
         failure: outcome.failure,
         metrics: outcome.metrics,
         deadlines: remote.pacer.as_ref().map(Pacer::report),
@@ -633,6 +675,8 @@ impl Plant for RemotePlant<'_> {
             match self.link.recv(trial, step, self.opts.timeout)? {
                 Message::State { trial: k, step: j, outputs, measured, .. } if k == trial && j == step => return Ok(Sample { truth: outputs, measured }),
                 Message::State { trial: k, step: j, .. } if k < trial || (k == trial && j < step) => {}
+                // The plant re-sends its Hello while it waits on a quiet link.
+                Message::Hello { role: Role::Plant, .. } => {}
                 Message::State { trial: k, step: j, .. } => {
                     return Err(self.fail(protocol(format!("state for trial {k}, step {j} while waiting for trial {trial}, step {step}"))))
                 }
@@ -681,12 +725,14 @@ pub struct LearningFiles {
 pub struct ControllerReport {
     pub outcome: RunOutcome,
     pub foreign: u64,
+    /// Times the controller re-sent its last message on a quiet link.
+    pub resent: u64,
 }
 
 /// The controller side: runs the scenario's learning over the transport; `observer` sees each
 /// trial's metrics as it completes. Any failure is told to the peer.
 pub fn drive_plant(setup: &Setup, t: &mut dyn Transport, opts: &NodeOptions, files: &LearningFiles, observer: &mut dyn Observer) -> ControllerReport {
-    let failed = |e: RunError| ControllerReport { outcome: RunOutcome { failure: Some(e), ..RunOutcome::default() }, foreign: 0 };
+    let failed = |e: RunError| ControllerReport { outcome: RunOutcome { failure: Some(e), ..RunOutcome::default() }, foreign: 0, resent: 0 };
     let mut controller = setup.controller();
     if let Some(from) = &files.resume {
         if from.scenario_digest != setup.scenario.digest() {
@@ -714,5 +760,5 @@ pub fn drive_plant(setup: &Setup, t: &mut dyn Transport, opts: &NodeOptions, fil
         let (trial, step) = (remote.trial, remote.expected);
         remote.link.tell(trial, step, e);
     }
-    ControllerReport { outcome, foreign: remote.link.foreign }
+    ControllerReport { outcome, foreign: remote.link.foreign, resent: remote.link.resent }
 }

@@ -165,8 +165,8 @@ pub fn plant_main(args: &PlantNodeArgs) -> ExitCode {
         Err(e) => PlantReport { failure: Some(e), ..PlantReport::default() },
     };
     println!(
-        "plant: {} trials, {} samples, {} stale and {} foreign messages dropped, trace digest {}",
-        report.trials, report.samples, report.dropped, report.foreign, report.digest
+        "plant: {} trials, {} samples, {} stale and {} foreign messages dropped, {} re-sent, trace digest {}",
+        report.trials, report.samples, report.dropped, report.foreign, report.resent, report.digest
     );
     if let Err(e) = write_plant_files(args, &report) {
         eprintln!("plant-node: {e}");
@@ -298,7 +298,7 @@ pub fn controller_main(args: &ControllerNodeArgs) -> ExitCode {
         };
         let files = learning_files(&setup, args.checkpoint.as_deref(), args.resume.as_deref()).map_err(RunError::other)?;
         let report = drive_plant(&setup, transport.as_mut(), &opts, &files, &mut log);
-        println!("controller: {} trials, {} foreign messages dropped", report.outcome.trials, report.foreign);
+        println!("controller: {} trials, {} foreign messages dropped, {} re-sent", report.outcome.trials, report.foreign, report.resent);
         report.outcome.into_result()
     })();
     match result {
