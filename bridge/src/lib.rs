@@ -4,6 +4,7 @@
 pub mod args;
 pub mod fmu_host;
 pub mod in_process;
+pub mod lab;
 pub mod lockstep;
 pub mod log_sink;
 pub mod node;

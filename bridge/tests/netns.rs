@@ -7,53 +7,8 @@
 mod common;
 use common::*;
 use std::process::{Command, Stdio};
+
 use std::time::Duration;
-
-/// Two namespaces "a" and "b" with 10.213.N.1 and 10.213.N.2; removed on drop.
-struct Hosts {
-    a: String,
-    b: String,
-    subnet: u32,
-}
-
-fn ip(args: &[&str]) {
-    let s = Command::new("ip").args(args).status().unwrap();
-    assert!(s.success(), "ip {}", args.join(" "));
-}
-
-impl Hosts {
-    fn new() -> Hosts {
-        let subnet = 100 + std::process::id() % 100;
-        let h = Hosts { a: format!("qh-a-{}", std::process::id()), b: format!("qh-b-{}", std::process::id()), subnet };
-        let (va, vb) = (format!("qha{}", std::process::id() % 10000), format!("qhb{}", std::process::id() % 10000));
-        ip(&["netns", "add", &h.a]);
-        ip(&["netns", "add", &h.b]);
-        ip(&["link", "add", &va, "netns", &h.a, "type", "veth", "peer", "name", &vb, "netns", &h.b]);
-        for (ns, dev, host) in [(&h.a, &va, 1), (&h.b, &vb, 2)] {
-            ip(&["-n", ns, "addr", "add", &format!("10.213.{subnet}.{host}/24"), "dev", dev]);
-            ip(&["-n", ns, "link", "set", dev, "up"]);
-            ip(&["-n", ns, "link", "set", "lo", "up"]);
-        }
-        h
-    }
-
-    fn addr(&self, host: u32) -> String {
-        format!("10.213.{}.{host}", self.subnet)
-    }
-
-    fn on(&self, ns: &str, exe: &str) -> Command {
-        let mut c = Command::new("ip");
-        c.args(["netns", "exec", ns, exe]);
-        c
-    }
-}
-
-impl Drop for Hosts {
-    fn drop(&mut self) {
-        let _ = Command::new("ip").args(["netns", "del", &self.a]).status();
-        let _ = Command::new("ip").args(["netns", "del", &self.b]).status();
-    }
-}
 
 fn node_args(c: &mut Command, scenario: &std::path::Path, session: &str, extra: &[&str]) {
     c.arg("--scenario").arg(scenario).args(["--transport", "zenoh", "--session", session]).args(extra);

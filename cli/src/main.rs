@@ -1,5 +1,6 @@
 //! `quadhil`: run scenario files end to end, check them, plot and compare runs.
 
+mod lab;
 mod plots;
 mod run;
 mod rundir;
@@ -54,6 +55,9 @@ enum Cmd {
     /// (internal) the controller node that `run --transport iceoryx2|zenoh` starts
     #[command(hide = true)]
     ControllerNode(quadhil_bridge::node::ControllerNodeArgs),
+    /// Make a throw-away CA, certificates, passwords and filled zenoh configs for a secure lab
+    /// (deploy/*.json5: TLS, authentication, access control)
+    LabCerts(lab::LabArgs),
     /// Package quadrotor.fmu from the libquadrotor.so of this build
     BuildFmu {
         #[arg(long, default_value = "target/fmu/quadrotor.fmu")]
@@ -74,6 +78,7 @@ fn main() -> ExitCode {
             report(plots::compare(&run_a, &run_b, &out).map(|files| format!("wrote {} plots in {}", files.len(), out.display())))
         }
         Cmd::Watch(args) => watch::watch(&args),
+        Cmd::LabCerts(args) => lab::lab_certs(&args),
         Cmd::PlantNode(args) => quadhil_bridge::node::plant_main(&args),
         Cmd::ControllerNode(args) => quadhil_bridge::node::controller_main(&args),
         Cmd::BuildFmu { out } => report(
