@@ -1,5 +1,6 @@
 //! `quadhil`: run scenario files end to end, check them, plot and compare runs.
 
+mod fleet;
 mod lab;
 mod plots;
 mod run;

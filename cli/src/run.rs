@@ -34,6 +34,13 @@ pub struct RunArgs {
     pub controller: ControllerKind,
     #[command(flatten)]
     pub pacing: PacingArgs,
+    /// Fly a fleet: N plant/controller pairs at once, each its own run in vehicles/vK/ on
+    /// session <session>/vK (zenoh through one router, or peer to peer on ports + K)
+    #[arg(long, value_name = "N")]
+    pub vehicles: Option<u32>,
+    /// With --vehicles: vehicle K's sensor and gust seeds are the scenario's + K x this
+    #[arg(long, default_value_t = 1, requires = "vehicles")]
+    pub seed_stride: u64,
     #[command(flatten)]
     pub transport: TransportArgs,
 }
@@ -166,6 +173,12 @@ pub fn run(args: &RunArgs) -> ExitCode {
     if args.pacing.real_time.is_some() && scenario.transport.kind == TransportKind::Direct {
         return refuse("--real-time paces a plant node: use --transport in-process, iceoryx2 or zenoh".into());
     }
+    if args.vehicles.is_some() && !cross_process {
+        return refuse("--vehicles runs plant and controller nodes: use --transport zenoh (or iceoryx2)".into());
+    }
+    if args.vehicles.is_some_and(|n| !(1..=crate::fleet::MAX_VEHICLES).contains(&n)) {
+        return refuse(format!("--vehicles: want 1 to {}", crate::fleet::MAX_VEHICLES));
+    }
     if args.controller == ControllerKind::External && !cross_process {
         return refuse("--controller external needs a transport another process can reach: --transport zenoh or iceoryx2".into());
     }
@@ -181,7 +194,18 @@ pub fn run(args: &RunArgs) -> ExitCode {
         return ExitCode::FAILURE;
     }
     let launch = Launch { session: args.transport.session.clone(), pacing: args.pacing.clone(), controller: args.controller };
+    if let Some(n) = args.vehicles {
+        return crate::fleet::run_fleet(&setup, &dir, n, args.seed_stride, &launch);
+    }
     go(&setup, &dir, args.show, &launch, start)
+}
+
+/// One fresh run of `setup` into `dir` (its scenario.toml written), as `quadhil run` does it
+/// after its checks: what each vehicle of a fleet is.
+pub fn execute_fresh(setup: &Setup, dir: &Path, show: Show, launch: &Launch, stop: &AtomicBool) -> Result<(Summary, Option<RunError>), String> {
+    let start = Start::fresh();
+    truncate_run(dir, &start)?;
+    execute(setup, dir, show, launch, stop, start)
 }
 
 /// `quadhil resume RUN`: continues an interrupted or failed run after its last complete trial,
