@@ -111,6 +111,16 @@ pub struct NodeOptions {
     pub first_contact: Option<Duration>,
 }
 
+/// What one side's link saw besides the run's own messages: stale copies of the run dropped,
+/// foreign messages (other nonces, undecodable bytes) dropped, and its own re-sends on a quiet
+/// link. Never fatal, never used: reported at the end of each node and in summary.json.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct LinkCounts {
+    pub stale: u64,
+    pub foreign: u64,
+    pub resent: u64,
+}
+
 /// What the plant side did: trials completed, samples recorded, the trace digest so far, stale
 /// messages of the run and foreign messages (other nonces, garbage) dropped, and the failure.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -129,6 +139,12 @@ pub struct PlantReport {
     pub deadlines: Option<DeadlineReport>,
     /// Times the plant re-sent its last message on a quiet link.
     pub resent: u64,
+}
+
+impl PlantReport {
+    pub fn link(&self) -> LinkCounts {
+        LinkCounts { stale: self.dropped, foreign: self.foreign, resent: self.resent }
+    }
 }
 
 /// How long a node that reports an error keeps its endpoint open: shared-memory samples of a
@@ -637,6 +653,8 @@ pub struct RemotePlant<'t> {
     trial: u32,
     expected: u64,
     rng: Option<(Chaos, XorShift)>,
+    /// Stale messages of this run dropped (States already had, repeated Hellos).
+    dropped: u64,
 }
 
 impl RemotePlant<'_> {
@@ -674,9 +692,9 @@ impl Plant for RemotePlant<'_> {
         loop {
             match self.link.recv(trial, step, self.opts.timeout)? {
                 Message::State { trial: k, step: j, outputs, measured, .. } if k == trial && j == step => return Ok(Sample { truth: outputs, measured }),
-                Message::State { trial: k, step: j, .. } if k < trial || (k == trial && j < step) => {}
+                Message::State { trial: k, step: j, .. } if k < trial || (k == trial && j < step) => self.dropped += 1,
                 // The plant re-sends its Hello while it waits on a quiet link.
-                Message::Hello { role: Role::Plant, .. } => {}
+                Message::Hello { role: Role::Plant, .. } => self.dropped += 1,
                 Message::State { trial: k, step: j, .. } => {
                     return Err(self.fail(protocol(format!("state for trial {k}, step {j} while waiting for trial {trial}, step {step}"))))
                 }
@@ -727,12 +745,20 @@ pub struct ControllerReport {
     pub foreign: u64,
     /// Times the controller re-sent its last message on a quiet link.
     pub resent: u64,
+    /// Stale messages of the run dropped.
+    pub stale: u64,
+}
+
+impl ControllerReport {
+    pub fn link(&self) -> LinkCounts {
+        LinkCounts { stale: self.stale, foreign: self.foreign, resent: self.resent }
+    }
 }
 
 /// The controller side: runs the scenario's learning over the transport; `observer` sees each
 /// trial's metrics as it completes. Any failure is told to the peer.
 pub fn drive_plant(setup: &Setup, t: &mut dyn Transport, opts: &NodeOptions, files: &LearningFiles, observer: &mut dyn Observer) -> ControllerReport {
-    let failed = |e: RunError| ControllerReport { outcome: RunOutcome { failure: Some(e), ..RunOutcome::default() }, foreign: 0, resent: 0 };
+    let failed = |e: RunError| ControllerReport { outcome: RunOutcome { failure: Some(e), ..RunOutcome::default() }, foreign: 0, resent: 0, stale: 0 };
     let mut controller = setup.controller();
     if let Some(from) = &files.resume {
         if from.scenario_digest != setup.scenario.digest() {
@@ -754,11 +780,11 @@ pub fn drive_plant(setup: &Setup, t: &mut dyn Transport, opts: &NodeOptions, fil
     if let Some(last) = &files.last {
         learner.stop_after(last);
     }
-    let mut remote = RemotePlant { link, opts: opts.clone(), trial: 0, expected: 0, rng: opts.chaos.map(|c| (c, c.rng())) };
+    let mut remote = RemotePlant { link, opts: opts.clone(), trial: 0, expected: 0, rng: opts.chaos.map(|c| (c, c.rng())), dropped: 0 };
     let outcome = quadhil_sim::run(&mut remote, &mut learner, setup.timing(), Some(&setup.trajectory), observer);
     if let Some(e) = &outcome.failure {
         let (trial, step) = (remote.trial, remote.expected);
         remote.link.tell(trial, step, e);
     }
-    ControllerReport { outcome, foreign: remote.link.foreign, resent: remote.link.resent }
+    ControllerReport { outcome, foreign: remote.link.foreign, resent: remote.link.resent, stale: remote.dropped }
 }

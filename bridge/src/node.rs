@@ -60,6 +60,9 @@ pub struct PlantNodeArgs {
     /// Write a paced run's deadline statistics (JSON) here
     #[arg(long)]
     pub deadlines: Option<PathBuf>,
+    /// Write the link's counts (stale, foreign, re-sent messages; JSON) here
+    #[arg(long)]
+    pub link_report: Option<PathBuf>,
     /// How long to wait for a controller to say Hello [ms] (default: the scenario's timeout)
     #[arg(long)]
     pub wait_ms: Option<u64>,
@@ -98,6 +101,9 @@ pub struct ControllerNodeArgs {
     /// Continue from this checkpoint (its trials are done)
     #[arg(long)]
     pub resume: Option<PathBuf>,
+    /// Write the link's counts (stale, foreign, re-sent messages; JSON) here
+    #[arg(long)]
+    pub link_report: Option<PathBuf>,
     #[command(flatten)]
     pub transport: TransportArgs,
 }
@@ -196,6 +202,7 @@ pub fn plant_main(args: &PlantNodeArgs) -> ExitCode {
 /// The plant's judgement of its trials (--metrics) and a paced run's deadlines (--deadlines),
 /// written whatever happened: what completed is kept.
 fn write_plant_files(args: &PlantNodeArgs, report: &PlantReport) -> Result<(), String> {
+    write_link(args.link_report.as_deref(), &report.link())?;
     if let Some(p) = &args.metrics {
         let mut text = format!("{}\n", metrics_header());
         for m in &report.metrics {
@@ -221,6 +228,22 @@ fn write_plant_files(args: &PlantNodeArgs, report: &PlantReport) -> Result<(), S
         );
     }
     Ok(())
+}
+
+/// A node's link counts as JSON, for the launcher's summary.
+fn write_link(path: Option<&std::path::Path>, counts: &crate::lockstep::LinkCounts) -> Result<(), String> {
+    match path {
+        Some(p) => {
+            let json = serde_json::to_string(counts).map_err(|e| e.to_string())?;
+            std::fs::write(p, json + "\n").map_err(|e| format!("cannot write {}: {e}", p.display()))
+        }
+        None => Ok(()),
+    }
+}
+
+/// Reads back what `write_link` wrote (None when the node did not live to write it).
+pub fn read_link(path: &std::path::Path) -> Option<crate::lockstep::LinkCounts> {
+    serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()
 }
 
 /// The controller's learning files: write the checkpoint to `checkpoint`, resume from `resume`.
@@ -298,7 +321,13 @@ pub fn controller_main(args: &ControllerNodeArgs) -> ExitCode {
         };
         let files = learning_files(&setup, args.checkpoint.as_deref(), args.resume.as_deref()).map_err(RunError::other)?;
         let report = drive_plant(&setup, transport.as_mut(), &opts, &files, &mut log);
-        println!("controller: {} trials, {} foreign messages dropped, {} re-sent", report.outcome.trials, report.foreign, report.resent);
+        println!(
+            "controller: {} trials, {} stale and {} foreign messages dropped, {} re-sent",
+            report.outcome.trials, report.stale, report.foreign, report.resent
+        );
+        if let Err(e) = write_link(args.link_report.as_deref(), &report.link()) {
+            eprintln!("controller-node: {e}");
+        }
         report.outcome.into_result()
     })();
     match result {

@@ -357,7 +357,7 @@ fn execute(setup: &Setup, dir: &Path, show: Show, launch: &Launch, stop: &Atomic
         || start.trials >= scenario.learning.iterations;
     let outcome = if done {
         // The earlier run had finished its learning: nothing is left but the summary.
-        Outcome { metrics: vec![], digest: hex(&start.chain), interrupted: false, failure: None, deadlines: None }
+        Outcome { metrics: vec![], digest: hex(&start.chain), interrupted: false, failure: None, deadlines: None, link: None }
     } else {
         match scenario.transport.kind {
             TransportKind::Direct => direct(setup, dir, &progress, stop, &start)?,
@@ -372,6 +372,7 @@ fn execute(setup: &Setup, dir: &Path, show: Show, launch: &Launch, stop: &Atomic
     let mut summary = Summary::new(scenario, &metrics, began.elapsed().as_secs_f64(), digest, outcome.interrupted, outcome.failure.as_ref());
     summary.controller = launch.controller;
     summary.deadlines = outcome.deadlines;
+    summary.link = outcome.link;
     summary.write(dir)?;
     if !metrics.is_empty() {
         // A plotting failure must not cost the results: say so, and `quadhil plot` can redo them.
@@ -406,6 +407,7 @@ struct Outcome {
     failure: Option<RunError>,
     /// A paced run's deadlines.
     deadlines: Option<DeadlineReport>,
+    link: Option<crate::rundir::LinkSummary>,
 }
 
 /// The controller's side of a run in this process: iterations.csv, progress, Ctrl-C.
@@ -534,7 +536,14 @@ fn direct(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool, sta
     if let Err(e) = traces.finish() {
         outcome.failure.get_or_insert(e);
     }
-    Ok(Outcome { metrics: outcome.metrics, digest: traces.digest.digest.hex(), interrupted: outcome.interrupted, failure: outcome.failure, deadlines: None })
+    Ok(Outcome {
+        metrics: outcome.metrics,
+        digest: traces.digest.digest.hex(),
+        interrupted: outcome.interrupted,
+        failure: outcome.failure,
+        deadlines: None,
+        link: None,
+    })
 }
 
 /// Mode in-process: the FMU in a plant thread, the controller here, the lockstep over channels.
@@ -550,6 +559,7 @@ fn in_process(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool,
     }
     let outcome = quadhil_bridge::in_process::run(setup, &fmu, trace, &plant_opts, &opts, &learning_files(setup, dir, start), &mut iters);
     split_trace(setup, dir)?;
+    let link = Some(crate::rundir::LinkSummary { plant: Some(outcome.plant.link()), controller: Some(outcome.controller.link()) });
     let controller = outcome.controller.outcome;
     // When the controller was interrupted the plant gave up waiting: that is no failure of its own.
     let plant_failure = outcome.plant.failure.filter(|_| !controller.interrupted);
@@ -558,7 +568,7 @@ fn in_process(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool,
     if let Some(d) = &deadlines {
         write_deadlines(dir, d)?;
     }
-    Ok(Outcome { metrics: controller.metrics, digest: outcome.plant.digest, interrupted: controller.interrupted, failure, deadlines })
+    Ok(Outcome { metrics: controller.metrics, digest: outcome.plant.digest, interrupted: controller.interrupted, failure, deadlines, link })
 }
 
 /// Plant node and controller node as two processes; their files become the run directory's.
@@ -567,7 +577,10 @@ fn across_processes(setup: &Setup, launch: &Launch, dir: &Path, progress: &Progr
     let path = |f: &str| dir.join(f).display().to_string();
     let external = launch.controller == ControllerKind::External;
     let _ = std::fs::remove_file(dir.join(DEADLINES));
-    let mut plant_extra = vec!["--chain-log".to_string(), path(CHAIN), "--deadlines".into(), path(DEADLINES)];
+    for stale in ["plant-link.json", "controller-link.json"] {
+        let _ = std::fs::remove_file(dir.join(stale));
+    }
+    let mut plant_extra = vec!["--chain-log".to_string(), path(CHAIN), "--deadlines".into(), path(DEADLINES), "--link-report".into(), path("plant-link.json")];
     plant_extra.extend(launch.pacing.to_args());
     if external {
         // The plant judges the trials itself: the controller is not ours to ask.
@@ -581,7 +594,7 @@ fn across_processes(setup: &Setup, launch: &Launch, dir: &Path, progress: &Progr
         };
         eprintln!("quadhil: the plant waits up to {} s for a controller on session {session:?} over {at} (docs/PROTOCOL.md)", EXTERNAL_WAIT.as_secs());
     }
-    let mut controller_extra = vec!["--checkpoint".to_string(), path(LEARNING)];
+    let mut controller_extra = vec!["--checkpoint".to_string(), path(LEARNING), "--link-report".into(), path("controller-link.json")];
     if start.trials > 0 {
         plant_extra.extend(["--resume-trials".into(), start.trials.to_string(), "--resume-chain".into(), hex(&start.chain)]);
         controller_extra.extend(["--resume".into(), path(LEARNING)]);
@@ -615,7 +628,9 @@ fn across_processes(setup: &Setup, launch: &Launch, dir: &Path, progress: &Progr
             .unwrap_or_else(|| RunError { code, message: format!("the plant and controller nodes failed (worst exit code {code}; their messages are above)") })
     });
     let deadlines = read_deadlines(dir);
-    Ok(Outcome { metrics, digest, interrupted: false, failure, deadlines })
+    let read_link = |f: &str| quadhil_bridge::node::read_link(&dir.join(f));
+    let link = Some(crate::rundir::LinkSummary { plant: read_link("plant-link.json"), controller: read_link("controller-link.json") });
+    Ok(Outcome { metrics, digest, interrupted: false, failure, deadlines, link })
 }
 
 /// A paced run's deadline statistics, next to its summary.

@@ -163,6 +163,15 @@ pub struct Summary {
     /// A paced run's deadline statistics (`bit_identical` says whether the digest still
     /// stands for the scenario: false under free-run).
     pub deadlines: Option<quadhil_bridge::pacing::DeadlineReport>,
+    /// What each side's link dropped and re-sent (runs with a plant node): messages of
+    /// strangers or other runs are counted here, never used.
+    pub link: Option<LinkSummary>,
+}
+
+#[derive(Serialize)]
+pub struct LinkSummary {
+    pub plant: Option<quadhil_bridge::lockstep::LinkCounts>,
+    pub controller: Option<quadhil_bridge::lockstep::LinkCounts>,
 }
 
 impl Summary {
@@ -219,6 +228,7 @@ impl Summary {
             channels: CHANNELS,
             controller: quadhil_bridge::args::ControllerKind::Quadhil,
             deadlines: None,
+            link: None,
         }
     }
 

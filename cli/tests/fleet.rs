@@ -51,6 +51,11 @@ fn check_fleet(d: &Path, out: &Path, n: usize) {
     for v in vehicles {
         let k = v["vehicle"].as_u64().unwrap();
         let digest = v["trace_digest"].as_str().unwrap().to_string();
+        // Vehicles share a router, never messages: no foreign message reached either node.
+        let own = json(&out.join(format!("vehicles/v{k}/summary.json")));
+        for side in ["plant", "controller"] {
+            assert_eq!(own["link"][side]["foreign"], 0, "vehicle {k}'s {side} saw another's messages: {}", own["link"]);
+        }
         // The same vehicle alone, in one thread.
         let alone = d.join(format!("alone-{k}"));
         quadhil().args(["run", "-q", "--transport", "direct", "--out"]).arg(&alone).arg(out.join(format!("vehicles/v{k}/scenario.toml"))).assert().success();
