@@ -2,25 +2,14 @@
 // Test helpers: a failed unwrap here is a failed test.
 #![allow(clippy::unwrap_used)]
 
-use assert_cmd::Command;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn quadhil() -> Command {
-    let mut c = Command::cargo_bin("quadhil").unwrap();
-    c.current_dir(root()).timeout(Duration::from_secs(300));
-    c
-}
+mod common;
+use common::{quadhil, root};
 
 fn dir(name: &str) -> PathBuf {
-    let d = root().join("target").join("test-runs").join(format!("cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    common::fresh_dir("cli", name)
 }
 
 const PAPER: &str = include_str!("../../scenarios/paper-helix.toml");
