@@ -8,7 +8,8 @@
 //!     the command and state keys never reach the nodes (foreign count 0 on both);
 //! (c) in plain peer mode, where nothing stops them, a stranger's forged and garbage messages
 //!     reach the plant and are dropped and counted, and the digest is the clean run's;
-//! (d) over TLS the digest is the plain run's.
+//! (d) over TLS the digest is the plain run's, through the router and peer to peer (mutual TLS,
+//!     where a client without a certificate is refused too).
 //! Every run asserts the digest and the counts. On one host always (when zenohd is installed);
 //! across two network namespaces with QUADHIL_NETNS=1 (root), as netns.rs.
 // Test helpers: a failed unwrap here is a failed test.
@@ -179,6 +180,26 @@ fn lab(hosts: Option<&Hosts>, tag: &str) {
     let dropped = foreign(&text(&open.plant), "plant") + foreign(&text(&open.controller), "controller");
     assert!(dropped > 0, "the stranger's messages never arrived: the test proves nothing\n{}\n{}", text(&open.plant), text(&a));
     eprintln!("{tag}: stranger's messages dropped and counted: {dropped}; attacker: {}", text(&a).lines().find(|l| l.contains("puts")).unwrap_or(""));
+
+    // Peer to peer over mutual TLS: the plant listens with its certificate and asks for the
+    // controller's; the digest is the plain one, and a client without a certificate is refused.
+    let peer_tls = format!("tls/{addr}:{}", if hosts.is_some() { 7462 } else { free_port() });
+    let session = common::session("peer-tls");
+    let plant_cfg = lab.join("plant.json5");
+    let mut plant = plant_at.cmd(Path::new(PLANT));
+    plant.arg("--scenario").arg(&s).args(["--transport", "zenoh", "--session", &session, "--zenoh-mode", "peer", "--zenoh-endpoint", &peer_tls]);
+    plant.arg("--zenoh-config").arg(&plant_cfg).arg("--digest-file").arg(d.join("peer-tls.digest"));
+    let plant = plant.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let o = wait(attack(far, &peer_tls, Some(&ca_only), "none", 0.5), Duration::from_secs(60));
+    assert!(text(&o).contains("open failed"), "a client without a certificate reached the plant\n{}", text(&o));
+    let mut controller = far.cmd(Path::new(CONTROLLER));
+    controller.arg("--scenario").arg(&s).args(["--transport", "zenoh", "--session", &session, "--zenoh-mode", "peer", "--zenoh-endpoint", &peer_tls]);
+    controller.arg("--zenoh-config").arg(lab.join("controller.json5"));
+    let c = run(controller, Duration::from_secs(120));
+    let p = wait(plant, Duration::from_secs(120));
+    assert!(p.status.success() && c.status.success(), "{}\n{}", text(&p), text(&c));
+    assert_eq!(std::fs::read_to_string(d.join("peer-tls.digest")).unwrap().trim(), reference, "mutual TLS peer to peer changed the trace");
 }
 
 #[test]
