@@ -71,6 +71,9 @@ pub const TELEMETRY_VERSION: u32 = 1;
 /// Default telemetry period: 20 ms of simulated time (50 Hz at real time).
 pub const DEFAULT_PERIOD: Duration = Duration::from_millis(20);
 
+/// The largest telemetry sample or status reply a watcher reads.
+pub const MAX_STATUS_BYTES: usize = 64 * 1024;
+
 pub fn telemetry_key(session: &str) -> String {
     format!("quadhil/{session}/telemetry")
 }
@@ -212,7 +215,7 @@ impl Watcher {
     pub fn status(&self, timeout: Duration) -> Result<Option<Status>, String> {
         let replies = self.session.get(status_key(&self.name)).timeout(timeout).wait().map_err(|e| format!("status query: {e}"))?;
         while let Ok(reply) = replies.recv() {
-            if let Ok(sample) = reply.result() {
+            if let Ok(sample) = reply.result().map_err(|_| ()).and_then(|s| if s.payload().len() <= MAX_STATUS_BYTES { Ok(s) } else { Err(()) }) {
                 if let Ok(s) = serde_json::from_slice::<Status>(&sample.payload().to_bytes()) {
                     return Ok(Some(s));
                 }
@@ -227,11 +230,13 @@ impl Watcher {
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
             match self.subscriber.recv_timeout(left) {
-                Ok(Some(sample)) => {
+                // A stranger's oversized sample is skipped unread (a Status is well under 1 KB).
+                Ok(Some(sample)) if sample.payload().len() <= MAX_STATUS_BYTES => {
                     if let Ok(s) = serde_json::from_slice::<Status>(&sample.payload().to_bytes()) {
                         return Ok(Some(s));
                     }
                 }
+                Ok(Some(_)) => {}
                 Ok(None) => return Ok(None),
                 Err(e) => return Err(format!("zenoh receive: {e}")),
             }
