@@ -69,6 +69,10 @@ pub struct PlantNodeArgs {
     /// Telemetry period in simulated milliseconds (zenoh transports; 0 = no telemetry)
     #[arg(long, default_value_t = 20)]
     pub telemetry_ms: u64,
+    /// Publish telemetry on a zenoh session of its own, listening here (e.g. tcp/0.0.0.0:7450):
+    /// for iceoryx2 runs, or to keep watchers off the lockstep's session
+    #[arg(long, value_name = "ENDPOINT")]
+    pub telemetry_listen: Option<String>,
     #[command(flatten)]
     pub pacing: PacingArgs,
     #[command(flatten)]
@@ -153,7 +157,11 @@ pub fn plant_main(args: &PlantNodeArgs) -> ExitCode {
             first_contact: args.wait_ms.map(Duration::from_millis),
         };
         // Telemetry is best effort: a run never fails for want of it.
-        let mut telemetry = transport.zenoh().filter(|_| args.telemetry_ms > 0).and_then(|session| {
+        let own = match &args.telemetry_listen {
+            Some(endpoint) => Some(crate::telemetry::listen(endpoint, scenario.transport.zenoh.config_file.as_deref()).map_err(RunError::other)?),
+            None => None,
+        };
+        let mut telemetry = own.or_else(|| transport.zenoh()).filter(|_| args.telemetry_ms > 0).and_then(|session| {
             let period = Duration::from_millis(args.telemetry_ms);
             Telemetry::declare(&session, &args.transport.session, &scenario.name, &setup.trajectory, setup.timing(), period)
                 .map_err(|e| eprintln!("plant-node: no telemetry: {e}"))

@@ -82,6 +82,24 @@ pub fn status_key(session: &str) -> String {
     format!("quadhil/{session}/status")
 }
 
+/// A zenoh peer session of its own for telemetry, listening on `endpoint` (scouting off),
+/// starting from the zenoh config file `base` if given (TLS, credentials).
+pub fn listen(endpoint: &str, base: Option<&str>) -> Result<zenoh::Session, String> {
+    let mut c = match base {
+        Some(path) => zenoh::Config::from_file(path).map_err(|e| format!("zenoh config file {path}: {e}"))?,
+        None => zenoh::Config::default(),
+    };
+    for (key, value) in [
+        ("mode", r#""peer""#.to_string()),
+        ("listen/endpoints", format!(r#"["{endpoint}"]"#)),
+        ("connect/endpoints", "[]".into()),
+        ("scouting/multicast/enabled", "false".into()),
+    ] {
+        c.insert_json5(key, &value).map_err(|e| format!("zenoh config {key} = {value}: {e}"))?;
+    }
+    zenoh::open(c).wait().map_err(|e| format!("telemetry session on {endpoint}: {e}"))
+}
+
 pub struct Telemetry {
     // Ports before anything else is dropped.
     publisher: Publisher<'static>,
@@ -93,6 +111,9 @@ pub struct Telemetry {
     every: u64,
     window: (Instant, u64),
     steps: u64,
+    /// The session, held: dropping its last handle would close it (a telemetry session of its
+    /// own has no other).
+    _session: zenoh::Session,
 }
 
 impl Telemetry {
@@ -123,7 +144,18 @@ impl Telemetry {
             .wait()
             .map_err(|e| format!("zenoh queryable {skey}: {e}"))?;
         let every = (u64::try_from(period.as_nanos()).unwrap_or(u64::MAX) / timing.step_ns.max(1)).max(1);
-        Ok(Telemetry { publisher, _queryable: queryable, shared, status, trajectory: trajectory.clone(), timing, every, window: (Instant::now(), 0), steps: 0 })
+        Ok(Telemetry {
+            publisher,
+            _queryable: queryable,
+            shared,
+            status,
+            trajectory: trajectory.clone(),
+            timing,
+            every,
+            window: (Instant::now(), 0),
+            steps: 0,
+            _session: session.clone(),
+        })
     }
 
     fn publish(&mut self) {

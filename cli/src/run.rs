@@ -41,6 +41,10 @@ pub struct RunArgs {
     /// With --vehicles: vehicle K's sensor and gust seeds are the scenario's + K x this
     #[arg(long, default_value_t = 1, requires = "vehicles")]
     pub seed_stride: u64,
+    /// The plant node publishes telemetry on a zenoh session of its own listening here (what
+    /// iceoryx2 runs need to be watched; zenoh runs publish on their own session anyway)
+    #[arg(long, value_name = "ENDPOINT")]
+    pub telemetry_listen: Option<String>,
     #[command(flatten)]
     pub transport: TransportArgs,
 }
@@ -51,6 +55,7 @@ pub struct Launch {
     pub session: String,
     pub pacing: PacingArgs,
     pub controller: ControllerKind,
+    pub telemetry_listen: Option<String>,
 }
 
 /// How a run reports as it goes.
@@ -173,6 +178,14 @@ pub fn run(args: &RunArgs) -> ExitCode {
     if args.pacing.real_time.is_some() && scenario.transport.kind == TransportKind::Direct {
         return refuse("--real-time paces a plant node: use --transport in-process, iceoryx2 or zenoh".into());
     }
+    if args.telemetry_listen.is_some() && !cross_process {
+        return refuse("--telemetry-listen is the plant node's: use --transport zenoh or iceoryx2".into());
+    }
+    if args.telemetry_listen.is_some() && args.vehicles.is_some() {
+        return refuse(
+            "--telemetry-listen with --vehicles: the vehicles' plants cannot share one endpoint (fleets over zenoh publish on their sessions)".into(),
+        );
+    }
     if args.vehicles.is_some() && !cross_process {
         return refuse("--vehicles runs plant and controller nodes: use --transport zenoh (or iceoryx2)".into());
     }
@@ -193,7 +206,12 @@ pub fn run(args: &RunArgs) -> ExitCode {
         eprintln!("quadhil: {e}");
         return ExitCode::FAILURE;
     }
-    let launch = Launch { session: args.transport.session.clone(), pacing: args.pacing.clone(), controller: args.controller };
+    let launch = Launch {
+        session: args.transport.session.clone(),
+        pacing: args.pacing.clone(),
+        controller: args.controller,
+        telemetry_listen: args.telemetry_listen.clone(),
+    };
     if let Some(n) = args.vehicles {
         return crate::fleet::run_fleet(&setup, &dir, n, args.seed_stride, &launch);
     }
@@ -582,6 +600,9 @@ fn across_processes(setup: &Setup, launch: &Launch, dir: &Path, progress: &Progr
     }
     let mut plant_extra = vec!["--chain-log".to_string(), path(CHAIN), "--deadlines".into(), path(DEADLINES), "--link-report".into(), path("plant-link.json")];
     plant_extra.extend(launch.pacing.to_args());
+    if let Some(endpoint) = &launch.telemetry_listen {
+        plant_extra.extend(["--telemetry-listen".into(), endpoint.clone()]);
+    }
     if external {
         // The plant judges the trials itself: the controller is not ours to ask.
         plant_extra.extend(["--any-controller".into(), "--metrics".into(), path("metrics.csv")]);
