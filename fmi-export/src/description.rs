@@ -150,12 +150,14 @@ fn render<M: Model>(token: &str) -> String {
                     let _ = write!(base, r#" {k}="{e}""#);
                 }
             }
-            let _ = writeln!(x, r#"    <Unit name="{}"><BaseUnit{base}/></Unit>"#, escape(u.name));
+            let display = u.display.map_or(String::new(), |(name, factor)| format!(r#"<DisplayUnit name="{}" factor="{}"/>"#, escape(name), number(factor)));
+            let _ = writeln!(x, r#"    <Unit name="{}"><BaseUnit{base}/>{display}</Unit>"#, escape(u.name));
         }
         let _ = writeln!(x, "  </UnitDefinitions>");
         let _ = writeln!(x, "  <TypeDefinitions>");
         for u in units {
-            let _ = writeln!(x, r#"    <Float64Type name="{q}" quantity="{q}" unit="{}"/>"#, escape(u.name), q = escape(u.quantity));
+            let display = u.display.map_or(String::new(), |(name, _)| format!(r#" displayUnit="{}""#, escape(name)));
+            let _ = writeln!(x, r#"    <Float64Type name="{q}" quantity="{q}" unit="{}"{display}/>"#, escape(u.name), q = escape(u.quantity));
         }
         let _ = writeln!(x, "  </TypeDefinitions>");
     }

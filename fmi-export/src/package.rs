@@ -74,3 +74,115 @@ pub fn write_fmu<M: Model>(library: &Path, out: &Path, documents: &[(&str, &[u8]
     }
     result
 }
+
+/// documentation/index.html (FMI 3.0 section 2.5: the entry point tools such as fmpy open) from
+/// a Markdown text: headings, paragraphs, lists, tables, code blocks, `code` and **bold**. Not a
+/// full Markdown: enough for a model's documentation written plainly.
+pub fn markdown_page(title: &str, markdown: &str) -> String {
+    let mut html = format!(
+        "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>{}</title>\n<style>body{{font-family:sans-serif;max-width:60em;margin:2em auto;line-height:1.4}}table{{border-collapse:collapse}}td,th{{border:1px solid #aaa;padding:2px 6px}}pre{{background:#f4f4f4;padding:8px;overflow-x:auto}}</style></head><body>\n",
+        description::escape(title)
+    );
+    let mut lines = markdown.lines().peekable();
+    let mut paragraph: Vec<&str> = vec![];
+    let flush = |html: &mut String, paragraph: &mut Vec<&str>| {
+        if !paragraph.is_empty() {
+            html.push_str(&format!("<p>{}</p>\n", inline(&paragraph.join(" "))));
+            paragraph.clear();
+        }
+    };
+    while let Some(line) = lines.next() {
+        let t = line.trim_start();
+        if t.starts_with("```") {
+            flush(&mut html, &mut paragraph);
+            html.push_str("<pre>");
+            for code in lines.by_ref().take_while(|l| !l.trim_start().starts_with("```")) {
+                html.push_str(&description::escape(code));
+                html.push('\n');
+            }
+            html.push_str("</pre>\n");
+        } else if let Some(level) = (1..=6).find(|&n| t.starts_with(&format!("{} ", "#".repeat(n)))) {
+            flush(&mut html, &mut paragraph);
+            html.push_str(&format!("<h{level}>{}</h{level}>\n", inline(t[level + 1..].trim())));
+        } else if t.starts_with('|') {
+            flush(&mut html, &mut paragraph);
+            html.push_str("<table>\n");
+            let mut row = Some(t);
+            let mut first = true;
+            while let Some(r) = row {
+                let cells: Vec<&str> = r.trim().trim_matches('|').split('|').map(str::trim).collect();
+                let separator = cells.iter().all(|c| !c.is_empty() && c.chars().all(|ch| ch == '-' || ch == ':'));
+                if !separator {
+                    let tag = if first { "th" } else { "td" };
+                    html.push_str("<tr>");
+                    for c in cells {
+                        html.push_str(&format!("<{tag}>{}</{tag}>", inline(c)));
+                    }
+                    html.push_str("</tr>\n");
+                    first = false;
+                }
+                row = lines.next_if(|l| l.trim_start().starts_with('|')).map(str::trim_start);
+            }
+            html.push_str("</table>\n");
+        } else if t.starts_with("- ") || t.starts_with("* ") {
+            flush(&mut html, &mut paragraph);
+            html.push_str("<ul>\n");
+            let mut item = Some(t);
+            while let Some(i) = item {
+                let mut text = i[2..].to_string();
+                // Continuation lines of the item (indented, not a new item).
+                while let Some(more) = lines.next_if(|l| l.starts_with("  ") && !l.trim_start().starts_with("- ")) {
+                    text.push(' ');
+                    text.push_str(more.trim());
+                }
+                html.push_str(&format!("<li>{}</li>\n", inline(&text)));
+                item = lines.next_if(|l| l.trim_start().starts_with("- ") || l.trim_start().starts_with("* ")).map(str::trim_start);
+            }
+            html.push_str("</ul>\n");
+        } else if t.is_empty() {
+            flush(&mut html, &mut paragraph);
+        } else {
+            paragraph.push(t);
+        }
+    }
+    flush(&mut html, &mut paragraph);
+    html.push_str("</body></html>\n");
+    html
+}
+
+/// Escapes a line and marks up `code` and **bold**.
+fn inline(text: &str) -> String {
+    let mut out = String::new();
+    for (i, part) in description::escape(text).split('`').enumerate() {
+        if i % 2 == 1 {
+            out.push_str(&format!("<code>{part}</code>"));
+        } else {
+            for (j, p) in part.split("**").enumerate() {
+                if j % 2 == 1 {
+                    out.push_str(&format!("<b>{p}</b>"));
+                } else {
+                    out.push_str(p);
+                }
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn markdown_becomes_a_page() {
+        let md =
+            "# Title\n\nSome `x < 1` and **bold**\ntext.\n\n| a | b |\n|---|---|\n| 1 | 2 |\n\n- one\n  more\n- two\n\n```\nfn f() -> u8 { 1 }\n```\n## Sub";
+        let h = markdown_page("T & U", md);
+        assert!(h.contains("<title>T &amp; U</title>"));
+        assert!(h.contains("<h1>Title</h1>") && h.contains("<h2>Sub</h2>"));
+        assert!(h.contains("<p>Some <code>x &lt; 1</code> and <b>bold</b> text.</p>"), "{h}");
+        assert!(h.contains("<tr><th>a</th><th>b</th></tr>\n<tr><td>1</td><td>2</td></tr>"), "{h}");
+        assert!(h.contains("<li>one more</li>") && h.contains("<li>two</li>"), "{h}");
+        assert!(h.contains("<pre>fn f() -&gt; u8 { 1 }\n</pre>"), "{h}");
+    }
+}

@@ -155,7 +155,7 @@ impl<K: Copy + PartialEq> Variable<K> {
 
 /// A unit: its name, the Float64Type that carries it (FMI 3 importers such as the `fmi` crate
 /// read units from declared types), and its SI base-unit exponents.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Unit {
     pub name: &'static str,
     pub quantity: &'static str,
@@ -163,11 +163,17 @@ pub struct Unit {
     pub m: i32,
     pub s: i32,
     pub rad: i32,
+    /// How importers should show it: a display unit's name and its factor (display = factor x
+    /// value), e.g. deg for rad.
+    pub display: Option<(&'static str, f64)>,
 }
 
 impl Unit {
     pub const fn new(name: &'static str, quantity: &'static str) -> Unit {
-        Unit { name, quantity, kg: 0, m: 0, s: 0, rad: 0 }
+        Unit { name, quantity, kg: 0, m: 0, s: 0, rad: 0, display: None }
+    }
+    pub const fn display(self, name: &'static str, factor: f64) -> Unit {
+        Unit { display: Some((name, factor)), ..self }
     }
     pub const fn kg(self, e: i32) -> Unit {
         Unit { kg: e, ..self }

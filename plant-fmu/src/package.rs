@@ -1,4 +1,5 @@
-//! Writes quadrotor.fmu: the shared library, modelDescription.xml, documentation and licences.
+//! Writes quadrotor.fmu: the shared library, modelDescription.xml, documentation (index.html and
+//! MODEL.md) and licences.
 
 use crate::model::Quadrotor;
 use std::path::{Path, PathBuf};
@@ -25,6 +26,9 @@ pub fn library_next_to_exe() -> Result<PathBuf, String> {
 
 /// Packages `library` (the built cdylib) into quadrotor.fmu at `out`.
 pub fn write_fmu(library: &Path, out: &Path) -> Result<(), String> {
-    let documents: Vec<(&str, &[u8])> = DOCUMENTS.iter().map(|(name, text)| (*name, text.as_bytes())).collect();
+    // The page importers open (fmpy's GUI looks only there), made from the same MODEL.md.
+    let index = fmi_export::package::markdown_page("quadrotor.fmu: the model", DOCUMENTS[0].1);
+    let mut documents: Vec<(&str, &[u8])> = DOCUMENTS.iter().map(|(name, text)| (*name, text.as_bytes())).collect();
+    documents.push(("documentation/index.html", index.as_bytes()));
     fmi_export::package::write_fmu::<Quadrotor>(library, out, &documents)
 }

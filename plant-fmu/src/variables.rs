@@ -60,8 +60,9 @@ pub const UNITS: &[Unit] = &[
     Unit::new("m", "Length").m(1),
     Unit::new("m/s", "Velocity").m(1).s(-1),
     Unit::new("m/s2", "Acceleration").m(1).s(-2),
-    Unit::new("rad", "Angle").rad(1),
-    Unit::new("rad/s", "AngularVelocity").s(-1).rad(1),
+    // Shown in degrees; angular velocities (body rates and rotor speeds share the unit) in rpm.
+    Unit::new("rad", "Angle").rad(1).display("deg", 180.0 / std::f64::consts::PI),
+    Unit::new("rad/s", "AngularVelocity").s(-1).rad(1).display("rpm", 30.0 / std::f64::consts::PI),
     Unit::new("rad/s2", "AngularAcceleration").s(-2).rad(1),
     Unit::new("kg", "Mass").kg(1),
     Unit::new("kg.m2", "Inertia").kg(1).m(2),

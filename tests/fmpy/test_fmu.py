@@ -82,6 +82,22 @@ def test_package_carries_the_licences_and_a_stripped_library(fmu_path):
     assert len(binary) < 2_000_000, f"{len(binary)} bytes"
 
 
+def test_package_opens_on_its_documentation_and_shows_degrees_and_rpm(fmu_path):
+    with zipfile.ZipFile(fmu_path) as z:
+        page = z.read("documentation/index.html").decode()
+    # The page importers open, made from docs/MODEL.md: its headings and tables are there.
+    assert page.startswith("<!DOCTYPE html>") and "<h1>The quadrotor model</h1>" in page
+    assert "<table>" in page and "<h2>Equations</h2>" in page
+    md = fmpy.read_model_description(str(fmu_path))
+    units = {u.name: u for u in md.unitDefinitions}
+    deg, = units["rad"].displayUnits
+    rpm, = units["rad/s"].displayUnits
+    assert deg.name == "deg" and abs(deg.factor - 180 / np.pi) < 1e-12
+    assert rpm.name == "rpm" and abs(rpm.factor - 30 / np.pi) < 1e-12
+    types = {t.name: t for t in md.typeDefinitions}
+    assert types["Angle"].displayUnit == "deg" and types["AngularVelocity"].displayUnit == "rpm"
+
+
 def simulate(fmu_path, fmi_type, **kw):
     return fmpy.simulate_fmu(str(fmu_path), fmi_type=fmi_type, stop_time=2.0,
                              input=input_table(COMMAND, WIND, 2.0), output=["position", "attitude", "velocity"],
