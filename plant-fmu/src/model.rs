@@ -213,8 +213,11 @@ impl Model for Quadrotor {
         UNITS
     }
 
+    /// None: the internal RK4 step is the tunable parameter `internal_step`, so no single
+    /// fixedInternalStepSize in the XML could stay true once an importer sets it (the default
+    /// experiment's stepSize, 1 ms, still says what the FMU is tuned for).
     fn fixed_internal_step(&self) -> Option<f64> {
-        Some(self.internal_step)
+        None
     }
 
     fn get_float64(&self, var: &Variable, out: &mut [f64]) -> Result<(), String> {
@@ -419,7 +422,9 @@ mod tests {
         }
         assert!(xml.contains(fmi_export::description::instantiation_token::<Quadrotor>()));
         assert!(!xml.contains("@TOKEN@"));
-        assert!(xml.contains(r#"fixedInternalStepSize="0.001""#));
+        // internal_step is a parameter: the XML declares no fixed internal step it could contradict.
+        assert!(!xml.contains("fixedInternalStepSize"));
+        assert!(xml.contains(r#"stepSize="0.001""#));
     }
 
     #[test]

@@ -48,7 +48,8 @@ def test_model_description_declares_capabilities(fmu, fmu_path):
         assert flags["canGetAndSetFMUState"] == "true" and flags["canSerializeFMUState"] == "true"
         assert flags["needsExecutionTool"] == "false"
     assert cs["canHandleVariableCommunicationStepSize"] == "true"
-    assert float(cs["fixedInternalStepSize"]) == 0.001
+    # internal_step is tunable, so no fixedInternalStepSize that setting it would make false.
+    assert "fixedInternalStepSize" not in cs and float(md.defaultExperiment.stepSize) == 0.001
     assert md.defaultExperiment.stopTime == "45" or float(md.defaultExperiment.stopTime) == 45.0
     assert md.numberOfContinuousStates == 16
     assert {c.name for c in md.logCategories} >= {"logEvents", "logStatusError"}
