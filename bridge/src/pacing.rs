@@ -28,6 +28,13 @@ pub enum Policy {
     FreeRun,
 }
 
+impl Policy {
+    /// Its flag value (`lockstep`, `free-run`), as clap derives it: the one spelling.
+    pub fn name(self) -> String {
+        clap::ValueEnum::to_possible_value(&self).map_or_else(String::new, |v| v.get_name().to_string())
+    }
+}
+
 /// The slowest and fastest pacing accepted: beyond them a typo is more likely than an intent.
 pub const FACTOR_RANGE: (f64, f64) = (1e-3, 1e3);
 
@@ -67,13 +74,7 @@ impl PacingArgs {
     /// The same flags for a node started by a launcher.
     pub fn to_args(&self) -> Vec<String> {
         match self.real_time {
-            Some(f) => {
-                let policy = match self.pacing {
-                    Policy::Lockstep => "lockstep",
-                    Policy::FreeRun => "free-run",
-                };
-                vec!["--real-time".into(), f.to_string(), "--pacing".into(), policy.into()]
-            }
+            Some(f) => vec!["--real-time".into(), f.to_string(), "--pacing".into(), self.pacing.name()],
             None => vec![],
         }
     }
@@ -279,13 +280,9 @@ impl Pacer {
     }
 
     pub fn report(&self) -> DeadlineReport {
-        let policy = match self.pacing.policy {
-            Policy::Lockstep => "lockstep",
-            Policy::FreeRun => "free-run",
-        };
         DeadlineReport {
             factor: self.pacing.factor,
-            policy: policy.into(),
+            policy: self.pacing.policy.name(),
             bit_identical: self.pacing.policy == Policy::Lockstep,
             steps: self.steps,
             late: self.late,

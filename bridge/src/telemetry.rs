@@ -6,6 +6,7 @@
 //! congestion control `Drop` (a slow or stalled subscriber loses messages, never slows the
 //! plant), and nothing it does reaches the lockstep's messages or the trace.
 
+use crate::transport::zenoh::{base_config, set};
 use quadhil_controller::trajectory::Trajectory;
 use quadhil_sim::{RunError, Timing};
 use quadrotor::outputs::PlantOutputs;
@@ -85,18 +86,11 @@ pub fn status_key(session: &str) -> String {
 /// A zenoh peer session of its own for telemetry, listening on `endpoint` (scouting off),
 /// starting from the zenoh config file `base` if given (TLS, credentials).
 pub fn listen(endpoint: &str, base: Option<&str>) -> Result<zenoh::Session, String> {
-    let mut c = match base {
-        Some(path) => zenoh::Config::from_file(path).map_err(|e| format!("zenoh config file {path}: {e}"))?,
-        None => zenoh::Config::default(),
-    };
-    for (key, value) in [
-        ("mode", r#""peer""#.to_string()),
-        ("listen/endpoints", format!(r#"["{endpoint}"]"#)),
-        ("connect/endpoints", "[]".into()),
-        ("scouting/multicast/enabled", "false".into()),
-    ] {
-        c.insert_json5(key, &value).map_err(|e| format!("zenoh config {key} = {value}: {e}"))?;
-    }
+    let mut c = base_config(base)?;
+    set(&mut c, "mode", r#""peer""#)?;
+    set(&mut c, "listen/endpoints", &format!(r#"["{endpoint}"]"#))?;
+    set(&mut c, "connect/endpoints", "[]")?;
+    set(&mut c, "scouting/multicast/enabled", "false")?;
     zenoh::open(c).wait().map_err(|e| format!("telemetry session on {endpoint}: {e}"))
 }
 
@@ -228,15 +222,10 @@ impl Watcher {
     /// Connects in client mode to `endpoint` (a plant's listen endpoint or a router),
     /// starting from the zenoh config file `base` if given.
     pub fn connect(endpoint: &str, base: Option<&str>, name: &str) -> Result<Watcher, String> {
-        let mut c = match base {
-            Some(path) => zenoh::Config::from_file(path).map_err(|e| format!("zenoh config file {path}: {e}"))?,
-            None => zenoh::Config::default(),
-        };
-        for (key, value) in
-            [("mode", r#""client""#.to_string()), ("connect/endpoints", format!(r#"["{endpoint}"]"#)), ("scouting/multicast/enabled", "false".into())]
-        {
-            c.insert_json5(key, &value).map_err(|e| format!("zenoh config {key} = {value}: {e}"))?;
-        }
+        let mut c = base_config(base)?;
+        set(&mut c, "mode", r#""client""#)?;
+        set(&mut c, "connect/endpoints", &format!(r#"["{endpoint}"]"#))?;
+        set(&mut c, "scouting/multicast/enabled", "false")?;
         let session = zenoh::open(c).wait().map_err(|e| format!("cannot reach {endpoint}: {e}"))?;
         let key = telemetry_key(name);
         let subscriber = session.declare_subscriber(key.clone()).wait().map_err(|e| format!("zenoh subscriber {key}: {e}"))?;

@@ -27,15 +27,20 @@ pub struct ZenohTransport {
     name: String,
 }
 
-fn set(config: &mut zenoh::Config, key: &str, value: &str) -> Result<(), String> {
+pub fn set(config: &mut zenoh::Config, key: &str, value: &str) -> Result<(), String> {
     config.insert_json5(key, value).map_err(|e| format!("zenoh config {key} = {value}: {e}"))
 }
 
+/// The zenoh config file `base` (TLS, credentials), or zenoh's defaults.
+pub fn base_config(base: Option<&str>) -> Result<zenoh::Config, String> {
+    match base {
+        Some(path) => zenoh::Config::from_file(path).map_err(|e| format!("zenoh config file {path}: {e}")),
+        None => Ok(zenoh::Config::default()),
+    }
+}
+
 pub fn config(side: Side, mode: &Endpoints, base: Option<&str>) -> Result<zenoh::Config, String> {
-    let mut c = match base {
-        Some(path) => zenoh::Config::from_file(path).map_err(|e| format!("zenoh config file {path}: {e}"))?,
-        None => zenoh::Config::default(),
-    };
+    let mut c = base_config(base)?;
     set(&mut c, "scouting/multicast/enabled", "false")?;
     set(&mut c, "scouting/gossip/enabled", "false")?;
     // Retry fast when the other side is not up yet (the default waits 1, 2, 4 s...).
