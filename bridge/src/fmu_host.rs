@@ -31,8 +31,8 @@ impl Default for FmuVariables {
         FmuVariables {
             commands: s(&["rotor_speed_command_1", "rotor_speed_command_2", "rotor_speed_command_3", "rotor_speed_command_4"]),
             disturbance: s(&["wind_force_x", "wind_force_y", "wind_force_z"]),
-            outputs: PlantOutputs::GROUPS.iter().map(|g| g.fmu_output.to_string()).collect(),
-            initial_state: PlantOutputs::GROUPS.iter().map(|g| g.fmu_initial.to_string()).collect(),
+            outputs: PlantOutputs::fmu_outputs().map(str::to_string).collect(),
+            initial_state: PlantOutputs::fmu_initials().map(str::to_string).collect(),
         }
     }
 }

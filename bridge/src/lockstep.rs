@@ -139,6 +139,8 @@ pub struct PlantReport {
     pub deadlines: Option<DeadlineReport>,
     /// Times the plant re-sent its last message on a quiet link.
     pub resent: u64,
+    /// Where the vehicle first came near the Euler-angle singularity (eq 7), if it did.
+    pub singularity: Option<quadhil_sim::Singularity>,
 }
 
 impl PlantReport {
@@ -606,6 +608,7 @@ pub fn serve_plant(
         failure: outcome.failure,
         metrics: outcome.metrics,
         deadlines: remote.pacer.as_ref().map(Pacer::report),
+        singularity: outcome.singularity,
     }
 }
 

@@ -182,6 +182,9 @@ pub fn plant_main(args: &PlantNodeArgs) -> ExitCode {
         "plant: {} trials, {} samples, {} stale and {} foreign messages dropped, {} re-sent, trace digest {}",
         report.trials, report.samples, report.dropped, report.foreign, report.resent, report.digest
     );
+    if let Some(s) = &report.singularity {
+        eprintln!("plant-node: warning: {s}");
+    }
     if let Err(e) = write_plant_files(args, &report) {
         eprintln!("plant-node: {e}");
         report.failure.get_or_insert(RunError::other(e));

@@ -59,8 +59,11 @@ enum Cmd {
     /// Make a throw-away CA, certificates, passwords and filled zenoh configs for a secure lab
     /// (deploy/*.json5: TLS, authentication, access control)
     LabCerts(lab::LabArgs),
-    /// Package quadrotor.fmu from the libquadrotor.so of this build
+    /// Package quadrotor.fmu (FMI 3.0 or 2.0) from the libquadrotor.so of this build, with
+    /// libraries built on other machines merged in
     BuildFmu {
+        #[command(flatten)]
+        package: quadrotor::package::PackageArgs,
         #[arg(long, default_value = "target/fmu/quadrotor.fmu")]
         out: PathBuf,
     },
@@ -82,8 +85,10 @@ fn main() -> ExitCode {
         Cmd::LabCerts(args) => lab::lab_certs(&args),
         Cmd::PlantNode(args) => quadhil_bridge::node::plant_main(&args),
         Cmd::ControllerNode(args) => quadhil_bridge::node::controller_main(&args),
-        Cmd::BuildFmu { out } => report(
-            quadrotor::package::library_next_to_exe().and_then(|lib| quadrotor::package::write_fmu(&lib, &out)).map(|()| format!("wrote {}", out.display())),
+        Cmd::BuildFmu { package, out } => report(
+            quadrotor::package::library_next_to_exe()
+                .and_then(|lib| quadrotor::package::write_fmu_with(&lib, &package, &out))
+                .map(|()| format!("wrote {}", out.display())),
         ),
     }
 }

@@ -375,7 +375,7 @@ fn execute(setup: &Setup, dir: &Path, show: Show, launch: &Launch, stop: &Atomic
         || start.trials >= scenario.learning.iterations;
     let outcome = if done {
         // The earlier run had finished its learning: nothing is left but the summary.
-        Outcome { metrics: vec![], digest: hex(&start.chain), interrupted: false, failure: None, deadlines: None, link: None }
+        Outcome { metrics: vec![], digest: hex(&start.chain), interrupted: false, failure: None, deadlines: None, link: None, singularity: None }
     } else {
         match scenario.transport.kind {
             TransportKind::Direct => direct(setup, dir, &progress, stop, &start)?,
@@ -391,6 +391,10 @@ fn execute(setup: &Setup, dir: &Path, show: Show, launch: &Launch, stop: &Atomic
     summary.controller = launch.controller;
     summary.deadlines = outcome.deadlines;
     summary.link = outcome.link;
+    if let Some(s) = outcome.singularity {
+        eprintln!("quadhil: warning: {s}");
+        summary.warnings.push(s.to_string());
+    }
     summary.write(dir)?;
     if !metrics.is_empty() {
         // A plotting failure must not cost the results: say so, and `quadhil plot` can redo them.
@@ -426,6 +430,8 @@ struct Outcome {
     /// A paced run's deadlines.
     deadlines: Option<DeadlineReport>,
     link: Option<crate::rundir::LinkSummary>,
+    /// Where the run first reached the singularity (runs whose runner is in this process).
+    singularity: Option<quadhil_sim::Singularity>,
 }
 
 /// The controller's side of a run in this process: iterations.csv, progress, Ctrl-C.
@@ -561,6 +567,7 @@ fn direct(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool, sta
         failure: outcome.failure,
         deadlines: None,
         link: None,
+        singularity: outcome.singularity,
     })
 }
 
@@ -586,7 +593,8 @@ fn in_process(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool,
     if let Some(d) = &deadlines {
         write_deadlines(dir, d)?;
     }
-    Ok(Outcome { metrics: controller.metrics, digest: outcome.plant.digest, interrupted: controller.interrupted, failure, deadlines, link })
+    let singularity = controller.singularity;
+    Ok(Outcome { metrics: controller.metrics, digest: outcome.plant.digest, interrupted: controller.interrupted, failure, deadlines, link, singularity })
 }
 
 /// Plant node and controller node as two processes; their files become the run directory's.
@@ -651,7 +659,8 @@ fn across_processes(setup: &Setup, launch: &Launch, dir: &Path, progress: &Progr
     let deadlines = read_deadlines(dir);
     let read_link = |f: &str| quadhil_bridge::node::read_link(&dir.join(f));
     let link = Some(crate::rundir::LinkSummary { plant: read_link("plant-link.json"), controller: read_link("controller-link.json") });
-    Ok(Outcome { metrics, digest, interrupted: false, failure, deadlines, link })
+    // The nodes print a singularity warning themselves (their stderr is this one).
+    Ok(Outcome { metrics, digest, interrupted: false, failure, deadlines, link, singularity: None })
 }
 
 /// A paced run's deadline statistics, next to its summary.

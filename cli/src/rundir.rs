@@ -166,6 +166,9 @@ pub struct Summary {
     /// What each side's link dropped and re-sent (runs with a plant node): messages of
     /// strangers or other runs are counted here, never used.
     pub link: Option<LinkSummary>,
+    /// What the user must know although the run went on (e.g. the pitch reached the Euler-angle
+    /// singularity of eq 7, so attitudes from there on are not meaningful).
+    pub warnings: Vec<String>,
 }
 
 #[derive(Serialize)]
@@ -229,6 +232,7 @@ impl Summary {
             controller: quadhil_bridge::args::ControllerKind::Quadhil,
             deadlines: None,
             link: None,
+            warnings: vec![],
         }
     }
 

@@ -200,6 +200,14 @@ fn list_build_fmu_and_help() {
     let o = quadhil().arg("build-fmu").arg("--out").arg(&fmu).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(std::fs::read(&fmu).unwrap().starts_with(b"PK"));
+    // FMI 2.0 from the same library: its platform folder (zip entry names are stored as is).
+    let fmu2 = d.join("q2.fmu");
+    let o = quadhil().args(["build-fmu", "--fmi-version", "2", "--out"]).arg(&fmu2).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let bytes = std::fs::read(&fmu2).unwrap();
+    assert!(bytes.windows(29).any(|w| w == b"binaries/linux64/quadrotor.so"));
+    let o = quadhil().args(["build-fmu", "--fmi-version", "4", "--out"]).arg(d.join("q4.fmu")).output().unwrap();
+    assert!(!o.status.success() && stderr(&o).contains("use 2 or 3"), "{}", stderr(&o));
     for sub in ["run", "check", "list", "plot", "compare", "build-fmu"] {
         let o = quadhil().args([sub, "--help"]).output().unwrap();
         assert!(o.status.success(), "{sub} --help");

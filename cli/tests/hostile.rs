@@ -33,8 +33,8 @@ fn summary(run: &Path) -> serde_json::Value {
 fn files_that_cannot_run_or_would_be_ignored_are_refused_with_their_field() {
     let d = dir("files");
     let cases: Vec<(&str, String, &str)> = vec![
-        ("tiny-inertia", with_plant("inertia = [1e-300, 1e-300, 1e-300]"), "plant.inertia: inertia[0] = 1e-300 is outside its range"),
-        ("small-inertia", with_plant("inertia = [1e-8, 4e-3, 8e-3]"), "plant.inertia: inertia[0] = 1e-8 is outside its range [1e-6, 100.0] kg.m2"),
+        ("tiny-inertia", with_plant("inertia = [1e-300, 1e-300, 1e-300]"), "plant.inertia: inertia_x = 1e-300 is outside its range"),
+        ("small-inertia", with_plant("inertia = [1e-8, 4e-3, 8e-3]"), "plant.inertia: inertia_x = 1e-8 is outside its range [1e-6, 100.0] kg.m2"),
         ("zero-steps", PAPER.replace("duration = 45.0", "duration = 1e-15"), "timing.duration: 1e-15 s is shorter than one step"),
         ("ignored-initial", with_plant("initial_position = [5.0, 5.0, 5.0]"), "plant.initial_position: each trial starts where the controller puts it"),
         ("key-under-paper-wind", PAPER.replace("kind = \"paper-wind\"", "kind = \"paper-wind\"\nforce = [1.0, 0.0, 0.0]"), "unknown field `force`"),

@@ -16,7 +16,7 @@ pub const NEVER_OFFERED: &[(&str, &str)] = &[
     ("providesDirectionalDerivatives", "directional derivatives are not provided (providesDirectionalDerivatives = false)"),
     ("providesAdjointDerivatives", "adjoint derivatives are not provided (providesAdjointDerivatives = false)"),
     ("providesPerElementDependencies", "variable dependencies are not provided per element (providesPerElementDependencies = false)"),
-    ("providesEvaluateDiscreteStates", "providesEvaluateDiscreteStates = false: this FMU has no discrete states"),
+    ("providesEvaluateDiscreteStates", "discrete states are only evaluated by fmi3UpdateDiscreteStates (providesEvaluateDiscreteStates = false)"),
     ("providesIntermediateUpdate", "intermediate variables are not provided by this FMU (providesIntermediateUpdate = false)"),
     ("canReturnEarlyAfterIntermediateUpdate", "early return is not offered (canReturnEarlyAfterIntermediateUpdate = false)"),
     ("hasEventMode", "Co-Simulation event mode is not offered (hasEventMode = false); the instance is in step mode after initialization"),
@@ -44,9 +44,22 @@ fn cached<M: 'static>(slot: &'static str, make: impl FnOnce() -> String) -> &'st
     lock().entry(key).or_insert_with(|| Box::leak(made.into_boxed_str()))
 }
 
-/// The XML as shipped in the FMU.
+/// The FMI 3.0 XML as shipped in the FMU.
 pub fn xml<M: Model>() -> &'static str {
     cached::<M>("xml", || render::<M>(TOKEN_PLACEHOLDER).replace(TOKEN_PLACEHOLDER, instantiation_token::<M>()))
+}
+
+/// The FMI 2.0 modelDescription.xml of the same model: the same variables, units, value
+/// references and dependencies, with the token as its guid (so one binary serves both
+/// versions). FMI 2.0 has no arrays: a table with an array variable is refused.
+pub fn xml2<M: Model>() -> Result<&'static str, String> {
+    if let Some(v) = M::variables().iter().find(|v| v.is_array()) {
+        return Err(format!("{} is an array of {}; FMI 2.0 has scalar variables only", v.name, v.len));
+    }
+    if let Some(v) = M::variables().iter().find(|v| fmi2_type(v.value_type).is_none()) {
+        return Err(format!("{} is {}, which FMI 2.0 has no type for", v.name, v.value_type.xml_name()));
+    }
+    Ok(cached::<M>("xml2", || render2::<M>(instantiation_token::<M>())))
 }
 
 pub fn instantiation_token<M: Model>() -> &'static str {
@@ -144,14 +157,7 @@ fn render<M: Model>(token: &str) -> String {
     if !units.is_empty() {
         let _ = writeln!(x, "  <UnitDefinitions>");
         for u in units {
-            let mut base = String::new();
-            for (k, e) in [("kg", u.kg), ("m", u.m), ("s", u.s), ("rad", u.rad)] {
-                if e != 0 {
-                    let _ = write!(base, r#" {k}="{e}""#);
-                }
-            }
-            let display = u.display.map_or(String::new(), |(name, factor)| format!(r#"<DisplayUnit name="{}" factor="{}"/>"#, escape(name), number(factor)));
-            let _ = writeln!(x, r#"    <Unit name="{}"><BaseUnit{base}/>{display}</Unit>"#, escape(u.name));
+            let _ = writeln!(x, "{}", unit_element(u));
         }
         let _ = writeln!(x, "  </UnitDefinitions>");
         let _ = writeln!(x, "  <TypeDefinitions>");
@@ -175,18 +181,190 @@ fn render<M: Model>(token: &str) -> String {
     let _ = writeln!(x, "  </ModelVariables>");
     let _ = writeln!(x, "  <ModelStructure>");
     let table = M::variables();
+    let dependencies = |var: &Variable<M::Key>| match M::dependencies(var) {
+        None => String::new(),
+        Some(keys) => {
+            let vrs: Vec<String> = keys.iter().filter_map(|k| table.iter().find(|v| v.key == *k)).map(|v| v.vr.to_string()).collect();
+            format!(r#" dependencies="{}""#, vrs.join(" "))
+        }
+    };
     for var in table.iter().filter(|v| v.causality == Causality::Output) {
-        let _ = writeln!(x, r#"    <Output valueReference="{}"/>"#, var.vr);
+        let _ = writeln!(x, r#"    <Output valueReference="{}"{}/>"#, var.vr, dependencies(var));
     }
     for d in table.iter().filter(|v| v.is_state_derivative()) {
-        let _ = writeln!(x, r#"    <ContinuousStateDerivative valueReference="{}"/>"#, d.vr);
+        let _ = writeln!(x, r#"    <ContinuousStateDerivative valueReference="{}"{}/>"#, d.vr, dependencies(d));
     }
     for var in initial_unknowns(table) {
         let _ = writeln!(x, r#"    <InitialUnknown valueReference="{}"/>"#, var.vr);
     }
+    if caps.model_exchange {
+        for var in table.iter().filter(|v| v.event_indicator) {
+            let _ = writeln!(x, r#"    <EventIndicator valueReference="{}"{}/>"#, var.vr, dependencies(var));
+        }
+    }
     let _ = writeln!(x, "  </ModelStructure>");
     let _ = writeln!(x, "</fmiModelDescription>");
     x
+}
+
+/// The FMI 2.0 type element of a value type.
+fn fmi2_type(t: ValueType) -> Option<&'static str> {
+    match t {
+        ValueType::Float64 => Some("Real"),
+        ValueType::Int32 => Some("Integer"),
+        ValueType::Boolean => Some("Boolean"),
+        ValueType::String => Some("String"),
+        _ => None,
+    }
+}
+
+fn render2<M: Model>(guid: &str) -> String {
+    let model = M::default();
+    let info = M::INFO;
+    let caps = M::CAPABILITIES;
+    let id = info.identifier;
+    // The independent variable is optional in FMI 2.0 and left out: FMI Library (OSP libcosim's
+    // parser) reports an error for an independent variable without a start value, which 2.0 forbids.
+    let table: Vec<&Variable<M::Key>> = M::variables().iter().filter(|v| v.causality != Causality::Independent).collect();
+    let table = table.as_slice();
+    let indicators = table.iter().filter(|v| v.event_indicator).count();
+    let mut x = String::new();
+    let _ = writeln!(x, r#"<?xml version="1.0" encoding="UTF-8"?>"#);
+    let _ = writeln!(
+        x,
+        r#"<fmiModelDescription fmiVersion="2.0" modelName="{id}" guid="{guid}" description="{}" generationTool="{}" version="{}" variableNamingConvention="flat" numberOfEventIndicators="{indicators}">"#,
+        escape(info.description),
+        escape(info.generation_tool),
+        escape(info.version),
+    );
+    // The memory callbacks are never used: Rust allocates for itself.
+    let common = format!(
+        r#"needsExecutionTool="false" canBeInstantiatedOnlyOncePerProcess="false" canNotUseMemoryManagementFunctions="true" canGetAndSetFMUstate="{}" canSerializeFMUstate="{}" providesDirectionalDerivative="false""#,
+        flag(caps.can_get_and_set_fmu_state),
+        flag(caps.can_serialize_fmu_state),
+    );
+    if caps.model_exchange {
+        let _ = writeln!(x, r#"  <ModelExchange modelIdentifier="{id}" {common} completedIntegratorStepNotNeeded="true"/>"#);
+    }
+    if caps.co_simulation {
+        let _ = writeln!(
+            x,
+            r#"  <CoSimulation modelIdentifier="{id}" {common} canHandleVariableCommunicationStepSize="{}" canInterpolateInputs="false" maxOutputDerivativeOrder="0" canRunAsynchronuously="false"/>"#,
+            flag(caps.can_handle_variable_communication_step_size),
+        );
+    }
+    let units = M::units();
+    if !units.is_empty() {
+        let _ = writeln!(x, "  <UnitDefinitions>");
+        for u in units {
+            let _ = writeln!(x, "{}", unit_element(u));
+        }
+        let _ = writeln!(x, "  </UnitDefinitions>");
+        let _ = writeln!(x, "  <TypeDefinitions>");
+        for u in units {
+            let display = u.display.map_or(String::new(), |(name, _)| format!(r#" displayUnit="{}""#, escape(name)));
+            let _ = writeln!(x, r#"    <SimpleType name="{q}"><Real quantity="{q}" unit="{}"{display}/></SimpleType>"#, escape(u.name), q = escape(u.quantity));
+        }
+        let _ = writeln!(x, "  </TypeDefinitions>");
+    }
+    let _ = writeln!(x, "  <LogCategories>");
+    for (name, description) in LOG_CATEGORIES {
+        let _ = writeln!(x, r#"    <Category name="{name}" description="{}"/>"#, escape(description));
+    }
+    let _ = writeln!(x, "  </LogCategories>");
+    let e = info.default_experiment;
+    let _ = writeln!(x, r#"  <DefaultExperiment startTime="{}" stopTime="{}" stepSize="{}"/>"#, number(e.start_time), number(e.stop_time), number(e.step_size));
+    // FMI 2.0 refers to variables by their 1-based position in ModelVariables.
+    let index = |k: &M::Key| table.iter().position(|v| v.key == *k).map(|i| i + 1);
+    let _ = writeln!(x, "  <ModelVariables>");
+    for var in table {
+        let mut attrs = format!(
+            r#"name="{}" valueReference="{}" description="{}" causality="{}" variability="{}""#,
+            escape(var.name),
+            var.vr,
+            escape(var.description),
+            var.causality.xml_name(),
+            var.variability.xml_name()
+        );
+        // FMI 2.0: inputs and the independent variable carry no initial attribute.
+        if !matches!(var.causality, Causality::Input | Causality::Independent) {
+            match var.initial {
+                Some(Initial::Exact) => attrs.push_str(r#" initial="exact""#),
+                Some(Initial::Calculated) => attrs.push_str(r#" initial="calculated""#),
+                None => {}
+            }
+        }
+        let mut typed = String::new();
+        if let Some(unit) = var.unit.and_then(|u| M::units().iter().find(|x| x.name == u)) {
+            let _ = write!(typed, r#" declaredType="{}""#, escape(unit.quantity));
+        }
+        if let Some((min, max)) = var.range {
+            let _ = write!(typed, r#" min="{}" max="{}""#, number(min), number(max));
+        }
+        if let Some(start) = start_value(&model, var) {
+            let _ = write!(typed, r#" start="{start}""#);
+        }
+        if let Some(i) = var.derivative_of.as_ref().and_then(index) {
+            let _ = write!(typed, r#" derivative="{i}""#);
+        }
+        let tag = fmi2_type(var.value_type).unwrap_or("Real");
+        let _ = writeln!(x, r#"    <ScalarVariable {attrs}><{tag}{typed}/></ScalarVariable>"#);
+    }
+    let _ = writeln!(x, "  </ModelVariables>");
+    let unknown = |var: &Variable<M::Key>, with_dependencies: bool| {
+        let i = index(&var.key).unwrap_or(0);
+        let deps = if with_dependencies { M::dependencies(var) } else { None };
+        match deps {
+            None => format!(r#"      <Unknown index="{i}"/>"#),
+            Some(keys) => {
+                let mut at: Vec<usize> = keys.iter().filter_map(index).collect();
+                at.sort_unstable();
+                let list: Vec<String> = at.iter().map(|i| i.to_string()).collect();
+                format!(r#"      <Unknown index="{i}" dependencies="{}"/>"#, list.join(" "))
+            }
+        }
+    };
+    let _ = writeln!(x, "  <ModelStructure>");
+    let outputs: Vec<_> = table.iter().filter(|v| v.causality == Causality::Output).collect();
+    if !outputs.is_empty() {
+        let _ = writeln!(x, "    <Outputs>");
+        for var in outputs {
+            let _ = writeln!(x, "{}", unknown(var, true));
+        }
+        let _ = writeln!(x, "    </Outputs>");
+    }
+    let derivatives: Vec<_> = table.iter().filter(|v| v.is_state_derivative()).collect();
+    if !derivatives.is_empty() {
+        let _ = writeln!(x, "    <Derivatives>");
+        for var in derivatives {
+            let _ = writeln!(x, "{}", unknown(var, true));
+        }
+        let _ = writeln!(x, "    </Derivatives>");
+    }
+    let mut initial: Vec<_> = initial_unknowns(M::variables());
+    initial.sort_by_key(|v| index(&v.key));
+    if !initial.is_empty() {
+        let _ = writeln!(x, "    <InitialUnknowns>");
+        for var in initial {
+            let _ = writeln!(x, "{}", unknown(var, false));
+        }
+        let _ = writeln!(x, "    </InitialUnknowns>");
+    }
+    let _ = writeln!(x, "  </ModelStructure>");
+    let _ = writeln!(x, "</fmiModelDescription>");
+    x
+}
+
+/// A `<Unit>` element with its base-unit exponents and display unit (the same in FMI 2.0 and 3.0).
+fn unit_element(u: &crate::variable::Unit) -> String {
+    let mut base = String::new();
+    for (k, e) in [("kg", u.kg), ("m", u.m), ("s", u.s), ("rad", u.rad)] {
+        if e != 0 {
+            let _ = write!(base, r#" {k}="{e}""#);
+        }
+    }
+    let display = u.display.map_or(String::new(), |(name, factor)| format!(r#"<DisplayUnit name="{}" factor="{}"/>"#, escape(name), number(factor)));
+    format!(r#"    <Unit name="{}"><BaseUnit{base}/>{display}</Unit>"#, escape(u.name))
 }
 
 fn write_variable<M: Model>(x: &mut String, model: &M, var: &Variable<M::Key>) {
@@ -221,6 +399,15 @@ fn write_variable<M: Model>(x: &mut String, model: &M, var: &Variable<M::Key>) {
     } else {
         let _ = writeln!(x, r#"    <{tag} {attrs}/>"#);
     }
+}
+
+/// The value references `vr` depends on (fmi3GetVariableDependencies), if its dependencies are
+/// declared.
+pub fn dependency_vrs<M: Model>(vr: u32) -> Result<Vec<u32>, String> {
+    let table = M::variables();
+    let var = table.iter().find(|v| v.vr == vr).ok_or_else(|| format!("unknown value reference {vr}"))?;
+    let keys = M::dependencies(var).ok_or_else(|| format!("{} has no declared dependencies (it may depend on every input and state)", var.name))?;
+    keys.iter().map(|k| table.iter().find(|v| v.key == *k).map(|v| v.vr).ok_or_else(|| format!("{}: a dependency names no variable", var.name))).collect()
 }
 
 /// What FMI requires in InitialUnknowns: outputs and calculated parameters computed during
@@ -258,6 +445,17 @@ pub fn check_table<M: Model>() -> Result<(), String> {
             if !table.iter().any(|v| v.key == k) {
                 return Err(format!("{}: derivative of a key that no variable has", a.name));
             }
+        }
+    }
+    for var in table {
+        for k in M::dependencies(var).unwrap_or_default() {
+            let known = table.iter().find(|v| v.key == k).ok_or_else(|| format!("{}: a dependency names no variable", var.name))?;
+            if !(known.causality == Causality::Input || known.is_state(table)) {
+                return Err(format!("{} depends on {}, which is neither an input nor a continuous state", var.name, known.name));
+            }
+        }
+        if var.event_indicator && !(var.value_type == ValueType::Float64 && var.variability == crate::Variability::Continuous) {
+            return Err(format!("{}: an event indicator must be a continuous Float64", var.name));
         }
     }
     let states: usize = table.iter().filter(|v| v.is_state(table)).map(|v| v.len).sum();

@@ -9,7 +9,7 @@
 #![allow(clippy::missing_safety_doc, clippy::too_many_arguments)]
 
 use crate::description;
-use crate::instance::{FmiValue, Instance, Interface, Mode, Snapshot};
+use crate::instance::{FmiValue, Instance, Interface, LogCallback, Mode, Snapshot};
 use crate::model::{Model, Refusal};
 use crate::types::*;
 use crate::variable::ValueType;
@@ -27,7 +27,7 @@ fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
 }
 
 /// Runs `f` on the instance behind `instance`, turning errors and panics into fmi3Error + log.
-fn guard<M: Model>(instance: Fmi3Instance, function: &str, f: impl FnOnce(&mut Instance<M>) -> Result<(), String>) -> Fmi3Status {
+pub(crate) fn guard<M: Model>(instance: Fmi3Instance, function: &str, f: impl FnOnce(&mut Instance<M>) -> Result<(), String>) -> Fmi3Status {
     if instance.is_null() {
         eprintln!("{}: {function}: instance is NULL", M::INFO.identifier);
         return Fmi3Status::Error;
@@ -37,6 +37,7 @@ fn guard<M: Model>(instance: Fmi3Instance, function: &str, f: impl FnOnce(&mut I
     // time, so the exclusive borrow is sound.
     let inst = unsafe { &mut *(instance as *mut Instance<M>) };
     match catch_unwind(AssertUnwindSafe(|| f(inst))) {
+        Ok(Ok(())) if inst.take_warning() => Fmi3Status::Warning,
         Ok(Ok(())) => Fmi3Status::Ok,
         Ok(Err(message)) => {
             inst.log_error(function, &message);
@@ -52,7 +53,7 @@ fn guard<M: Model>(instance: Fmi3Instance, function: &str, f: impl FnOnce(&mut I
 }
 
 /// As [`guard`], for a call that may also be discarded (fmi3Discard: the instance is unchanged).
-fn guard_refusal<M: Model>(instance: Fmi3Instance, function: &str, f: impl FnOnce(&mut Instance<M>) -> Result<(), Refusal>) -> Fmi3Status {
+pub(crate) fn guard_refusal<M: Model>(instance: Fmi3Instance, function: &str, f: impl FnOnce(&mut Instance<M>) -> Result<(), Refusal>) -> Fmi3Status {
     let mut discarded = None;
     let status = guard::<M>(instance, function, |inst| match f(inst) {
         Ok(()) => Ok(()),
@@ -75,7 +76,7 @@ fn guard_refusal<M: Model>(instance: Fmi3Instance, function: &str, f: impl FnOnc
 /// # Safety
 /// A non-NULL `ptr` points to `n` initialised, properly aligned `T` that stay valid and unaliased
 /// for `'a` (the host's array, for the duration of the call).
-unsafe fn slice<'a, T>(ptr: *const T, n: usize, what: &str) -> Result<&'a [T], String> {
+pub(crate) unsafe fn slice<'a, T>(ptr: *const T, n: usize, what: &str) -> Result<&'a [T], String> {
     if n == 0 {
         Ok(&[])
     } else if ptr.is_null() {
@@ -90,7 +91,7 @@ unsafe fn slice<'a, T>(ptr: *const T, n: usize, what: &str) -> Result<&'a [T], S
 ///
 /// # Safety
 /// As [`slice`], and nothing else reads or writes the array for `'a`.
-unsafe fn slice_mut<'a, T>(ptr: *mut T, n: usize, what: &str) -> Result<&'a mut [T], String> {
+pub(crate) unsafe fn slice_mut<'a, T>(ptr: *mut T, n: usize, what: &str) -> Result<&'a mut [T], String> {
     if n == 0 {
         Ok(&mut [])
     } else if ptr.is_null() {
@@ -105,7 +106,7 @@ unsafe fn slice_mut<'a, T>(ptr: *mut T, n: usize, what: &str) -> Result<&'a mut 
 ///
 /// # Safety
 /// A non-NULL `ptr` points to a writable `T` that nothing else uses during the call.
-unsafe fn out<'a, T>(ptr: *mut T, what: &str) -> Result<&'a mut T, String> {
+pub(crate) unsafe fn out<'a, T>(ptr: *mut T, what: &str) -> Result<&'a mut T, String> {
     // SAFETY: NULL is checked by as_mut; the rest is the contract.
     unsafe { ptr.as_mut() }.ok_or_else(|| format!("{what} is NULL"))
 }
@@ -114,7 +115,7 @@ unsafe fn out<'a, T>(ptr: *mut T, what: &str) -> Result<&'a mut T, String> {
 ///
 /// # Safety
 /// A non-NULL `ptr` points to a NUL-terminated string valid for the call.
-unsafe fn string(ptr: Fmi3String) -> Option<String> {
+pub(crate) unsafe fn string(ptr: Fmi3String) -> Option<String> {
     // SAFETY: NUL-terminated per the contract; NULL is checked first.
     (!ptr.is_null()).then(|| unsafe { CStr::from_ptr(ptr) }.to_string_lossy().into_owned())
 }
@@ -123,7 +124,7 @@ unsafe fn string(ptr: Fmi3String) -> Option<String> {
 ///
 /// # Safety
 /// A non-NULL `state` is a `Snapshot<M>` boxed by this layer and not yet freed.
-unsafe fn snapshot<'a, M: Model>(state: Fmi3FmuState) -> Result<&'a Snapshot<M>, String> {
+pub(crate) unsafe fn snapshot<'a, M: Model>(state: Fmi3FmuState) -> Result<&'a Snapshot<M>, String> {
     // SAFETY: per the contract; NULL is checked by as_ref.
     unsafe { (state as *const Snapshot<M>).as_ref() }.ok_or_else(|| "FMUState is NULL".to_string())
 }
@@ -132,7 +133,7 @@ unsafe fn snapshot<'a, M: Model>(state: Fmi3FmuState) -> Result<&'a Snapshot<M>,
 ///
 /// # Safety
 /// A non-NULL `*slot` is a `Snapshot<M>` boxed by this layer and not yet freed.
-unsafe fn store<M: Model>(slot: &mut Fmi3FmuState, snapshot: Snapshot<M>) {
+pub(crate) unsafe fn store<M: Model>(slot: &mut Fmi3FmuState, snapshot: Snapshot<M>) {
     if slot.is_null() {
         *slot = Box::into_raw(Box::new(snapshot)) as Fmi3FmuState;
     } else {
@@ -143,13 +144,14 @@ unsafe fn store<M: Model>(slot: &mut Fmi3FmuState, snapshot: Snapshot<M>) {
 
 /// # Safety
 /// As the module's contract.
-unsafe fn instantiate<M: Model>(
+pub(crate) unsafe fn instantiate<M: Model>(
+    function: &str,
     interface: Interface,
     instance_name: Fmi3String,
     token: Fmi3String,
     logging_on: bool,
     env: Fmi3InstanceEnvironment,
-    log: Fmi3LogMessageCallback,
+    log: LogCallback,
     extra_check: impl FnOnce() -> Result<(), String>,
 ) -> Fmi3Instance {
     let built = catch_unwind(AssertUnwindSafe(|| {
@@ -158,10 +160,6 @@ unsafe fn instantiate<M: Model>(
         // SAFETY: the host's argument, valid as the FMI contract says (see the module doc).
         let given_token = unsafe { string(token) };
         let inst = Box::new(Instance::<M>::new(name, interface, logging_on, log, env));
-        let function = match interface {
-            Interface::CoSimulation => "fmi3InstantiateCoSimulation",
-            Interface::ModelExchange => "fmi3InstantiateModelExchange",
-        };
         let check = || -> Result<(), String> {
             let offered = match interface {
                 Interface::CoSimulation => M::CAPABILITIES.co_simulation,
@@ -174,9 +172,10 @@ unsafe fn instantiate<M: Model>(
                 return Err("instanceName is NULL".into());
             }
             let expected = description::instantiation_token::<M>();
+            let what = if function.starts_with("fmi2") { "fmuGUID" } else { "instantiationToken" };
             match given_token {
-                None => return Err("instantiationToken is NULL".into()),
-                Some(t) if t != expected => return Err(format!("instantiationToken {t:?} does not match this binary's {expected:?}")),
+                None => return Err(format!("{what} is NULL")),
+                Some(t) if t != expected => return Err(format!("{what} {t:?} does not match this binary's {expected:?}")),
                 Some(_) => {}
             }
             extra_check()
@@ -226,7 +225,9 @@ pub trait Exports: Model {
         log: Fmi3LogMessageCallback,
     ) -> Fmi3Instance {
         // SAFETY: the host's arguments, passed on (contract).
-        unsafe { instantiate::<Self>(Interface::ModelExchange, name, token, logging_on, env, log, || Ok(())) }
+        unsafe {
+            instantiate::<Self>("fmi3InstantiateModelExchange", Interface::ModelExchange, name, token, logging_on, env, LogCallback::Fmi3(log), || Ok(()))
+        }
     }
 
     unsafe fn instantiate_co_simulation(
@@ -254,7 +255,7 @@ pub trait Exports: Model {
             Ok(())
         };
         // SAFETY: the host's arguments, passed on (contract).
-        unsafe { instantiate::<Self>(Interface::CoSimulation, name, token, logging_on, env, log, extra) }
+        unsafe { instantiate::<Self>("fmi3InstantiateCoSimulation", Interface::CoSimulation, name, token, logging_on, env, LogCallback::Fmi3(log), extra) }
     }
 
     unsafe fn instantiate_scheduled_execution(
@@ -272,7 +273,7 @@ pub trait Exports: Model {
         let _ = catch_unwind(AssertUnwindSafe(|| {
             // SAFETY: the host's string or NULL (contract).
             let name = unsafe { string(name) }.unwrap_or_default();
-            let inst = Instance::<Self>::new(name, Interface::CoSimulation, true, log, env);
+            let inst = Instance::<Self>::new(name, Interface::CoSimulation, true, LogCallback::Fmi3(log), env);
             inst.log_error("fmi3InstantiateScheduledExecution", "Scheduled Execution is not offered by this FMU");
         }));
         std::ptr::null_mut()
@@ -384,31 +385,49 @@ pub trait Exports: Model {
         guard::<Self>(instance, "fmi3SetClock", |inst| inst.access_other_type(ValueType::Clock, unsafe { slice(vrs, n_vrs, "valueReferences") }?, true))
     }
 
-    // ------------------------------------------------------------ never offered
+    // ------------------------------------------------------------ dependencies
 
-    unsafe fn get_number_of_variable_dependencies(instance: Fmi3Instance, _vr: Fmi3ValueReference, _n: *mut usize) -> Fmi3Status {
-        refuse::<Self>(
-            instance,
-            "fmi3GetNumberOfVariableDependencies",
-            "variable dependencies are not provided (ModelStructure lists none: every output may depend on every input)",
-        )
+    unsafe fn get_number_of_variable_dependencies(instance: Fmi3Instance, vr: Fmi3ValueReference, n: *mut usize) -> Fmi3Status {
+        guard::<Self>(instance, "fmi3GetNumberOfVariableDependencies", |_| {
+            let deps = description::dependency_vrs::<Self>(vr)?;
+            // SAFETY: the host's out-parameter (contract).
+            *unsafe { out(n, "nDependencies") }? = deps.len();
+            Ok(())
+        })
     }
 
     unsafe fn get_variable_dependencies(
         instance: Fmi3Instance,
-        _dependent: Fmi3ValueReference,
-        _element_dependent: *mut usize,
-        _independents: *mut Fmi3ValueReference,
-        _element_independents: *mut usize,
-        _kinds: *mut Fmi3DependencyKind,
-        _n: usize,
+        dependent: Fmi3ValueReference,
+        element_dependent: *mut usize,
+        independents: *mut Fmi3ValueReference,
+        element_independents: *mut usize,
+        kinds: *mut Fmi3DependencyKind,
+        n: usize,
     ) -> Fmi3Status {
-        refuse::<Self>(
-            instance,
-            "fmi3GetVariableDependencies",
-            "variable dependencies are not provided (ModelStructure lists none: every output may depend on every input)",
-        )
+        guard::<Self>(instance, "fmi3GetVariableDependencies", |_| {
+            let deps = description::dependency_vrs::<Self>(dependent)?;
+            if n != deps.len() {
+                return Err(format!("nDependencies = {n}, but value reference {dependent} has {} (fmi3GetNumberOfVariableDependencies)", deps.len()));
+            }
+            // SAFETY: the host's arrays of n elements (contract).
+            let (elements, vrs, their_elements, kinds) = unsafe {
+                (
+                    slice_mut(element_dependent, n, "elementIndicesOfDependent")?,
+                    slice_mut(independents, n, "independents")?,
+                    slice_mut(element_independents, n, "elementIndicesOfIndependents")?,
+                    slice_mut(kinds, n, "dependencyKinds")?,
+                )
+            };
+            for (i, vr) in deps.into_iter().enumerate() {
+                // Scalars only: element index 0 means "the whole variable".
+                (elements[i], vrs[i], their_elements[i], kinds[i]) = (0, vr, 0, FMI3_DEPENDENT);
+            }
+            Ok(())
+        })
     }
+
+    // ------------------------------------------------------------ never offered
 
     unsafe fn get_directional_derivative(
         instance: Fmi3Instance,
@@ -603,9 +622,9 @@ pub trait Exports: Model {
         next_event_time: *mut f64,
     ) -> Fmi3Status {
         guard::<Self>(instance, "fmi3UpdateDiscreteStates", |inst| {
-            inst.require_interface(Interface::ModelExchange)?;
-            inst.require(&[Mode::Event])?;
-            // No discrete states and no time events: nothing ever changes at an event.
+            inst.update_discrete_states()?;
+            // The discrete variables settle in one update, no time events, no continuous state
+            // ever re-initialized.
             for flag in [discrete_states_need_update, terminate_simulation, nominals_changed, values_changed, next_event_time_defined] {
                 // SAFETY: the host's out-parameters or NULL (contract; FMI lets them be NULL).
                 if let Some(f) = unsafe { flag.as_mut() } {
@@ -655,14 +674,9 @@ pub trait Exports: Model {
         guard::<Self>(instance, "fmi3GetContinuousStateDerivatives", |inst| inst.state_derivatives(unsafe { slice_mut(dx, nx, "derivatives") }?))
     }
 
-    unsafe fn get_event_indicators(instance: Fmi3Instance, _indicators: *mut f64, ni: usize) -> Fmi3Status {
-        guard::<Self>(instance, "fmi3GetEventIndicators", |inst| {
-            inst.require_interface(Interface::ModelExchange)?;
-            if ni != 0 {
-                return Err(format!("nEventIndicators = {ni}, the model has none"));
-            }
-            Ok(())
-        })
+    unsafe fn get_event_indicators(instance: Fmi3Instance, indicators: *mut f64, ni: usize) -> Fmi3Status {
+        // SAFETY: the host's array of ni values (contract).
+        guard::<Self>(instance, "fmi3GetEventIndicators", |inst| inst.event_indicators(unsafe { slice_mut(indicators, ni, "eventIndicators") }?))
     }
 
     unsafe fn get_continuous_states(instance: Fmi3Instance, x: *mut f64, nx: usize) -> Fmi3Status {
@@ -678,7 +692,7 @@ pub trait Exports: Model {
     unsafe fn get_number_of_event_indicators(instance: Fmi3Instance, n: *mut usize) -> Fmi3Status {
         guard::<Self>(instance, "fmi3GetNumberOfEventIndicators", |_| {
             // SAFETY: the host's out-parameter (contract).
-            *unsafe { out(n, "nEventIndicators") }? = 0;
+            *unsafe { out(n, "nEventIndicators") }? = Instance::<Self>::number_of_event_indicators();
             Ok(())
         })
     }
@@ -726,12 +740,15 @@ impl<M: Model> Exports for M {}
 
 const NO_CLOCKS: &str = "this FMU has no clocks";
 
+/// fmi3DependencyKind fmi3Dependent: every dependency this layer declares is of this kind.
+const FMI3_DEPENDENT: Fmi3DependencyKind = 5;
+
 /// A function behind a capability this FMU does not declare: fmi3Error with the reason.
-fn refuse<M: Model>(instance: Fmi3Instance, function: &str, why: &str) -> Fmi3Status {
+pub(crate) fn refuse<M: Model>(instance: Fmi3Instance, function: &str, why: &str) -> Fmi3Status {
     guard::<M>(instance, function, |_| Err(why.to_string()))
 }
 
-fn require_state_capability<M: Model>() -> Result<(), String> {
+pub(crate) fn require_state_capability<M: Model>() -> Result<(), String> {
     if M::CAPABILITIES.can_get_and_set_fmu_state {
         Ok(())
     } else {
@@ -739,7 +756,7 @@ fn require_state_capability<M: Model>() -> Result<(), String> {
     }
 }
 
-fn require_serialize_capability<M: Model>() -> Result<(), String> {
+pub(crate) fn require_serialize_capability<M: Model>() -> Result<(), String> {
     if M::CAPABILITIES.can_serialize_fmu_state {
         Ok(())
     } else {

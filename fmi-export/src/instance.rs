@@ -1,10 +1,10 @@
-//! One FMU instance: the FMI 3.0 state machine, logging, value access and FMU states, with every
+//! One FMU instance: the FMI state machine (3.0, which 2.0's maps onto), logging, value access and FMU states, with every
 //! argument check that does not need a raw pointer. Each operation returns `Err(message)` and
 //! leaves the instance unchanged.
 
 use crate::description;
 use crate::model::{Model, Refusal};
-use crate::types::{Fmi3InstanceEnvironment, Fmi3LogMessageCallback, Fmi3Status};
+use crate::types::{Fmi2CallbackLogger, Fmi3InstanceEnvironment, Fmi3LogMessageCallback, Fmi3Status};
 use crate::variable::{Causality, ValueType, Variable};
 use std::ffi::CString;
 
@@ -66,11 +66,19 @@ pub const LOG_CATEGORIES: &[(&str, &str)] = &[
 ];
 
 const EVENTS: usize = 0;
+const WARNING: usize = 1;
 const DISCARD: usize = 2;
 const ERROR: usize = 3;
 
+/// The host's logger, of whichever FMI version instantiated us.
+#[derive(Clone, Copy)]
+pub enum LogCallback {
+    Fmi3(Fmi3LogMessageCallback),
+    Fmi2(Fmi2CallbackLogger),
+}
+
 struct Logger {
-    callback: Fmi3LogMessageCallback,
+    callback: LogCallback,
     env: Fmi3InstanceEnvironment,
     logging_on: bool,
     /// Per category of LOG_CATEGORIES: enabled?
@@ -79,19 +87,31 @@ struct Logger {
 
 impl Logger {
     fn send(&self, instance_name: &str, status: Fmi3Status, category: usize, message: &str) {
-        let Some(cb) = self.callback else { return };
-        let is_error = matches!(status, Fmi3Status::Discard | Fmi3Status::Error | Fmi3Status::Fatal);
-        // Errors and discards are always reported (unless that category was switched off
-        // explicitly); everything else only with debug logging on.
-        if !(self.enabled[category] && (self.logging_on || is_error)) {
+        let not_ok = matches!(status, Fmi3Status::Warning | Fmi3Status::Discard | Fmi3Status::Error | Fmi3Status::Fatal);
+        // Warnings, errors and discards are always reported (unless that category was switched
+        // off explicitly); everything else only with debug logging on.
+        if !(self.enabled[category] && (self.logging_on || not_ok)) {
             return;
         }
         let clean = |s: &str| CString::new(s.replace('\0', " ")).unwrap_or_default();
         let cat = clean(LOG_CATEGORIES[category].0);
-        let msg = clean(&format!("{instance_name}: {message}"));
-        // SAFETY: the host gave us this callback and environment for exactly this use; both
-        // strings are NUL-terminated and outlive the call.
-        unsafe { cb(self.env, status, cat.as_ptr(), msg.as_ptr()) };
+        match self.callback {
+            LogCallback::Fmi3(Some(cb)) => {
+                let msg = clean(&format!("{instance_name}: {message}"));
+                // SAFETY: the host gave us this callback and environment for exactly this use;
+                // both strings are NUL-terminated and outlive the call.
+                unsafe { cb(self.env, status, cat.as_ptr(), msg.as_ptr()) };
+            }
+            LogCallback::Fmi2(Some(cb)) => {
+                // FMI 2.0's message is a printf format: a literal % must be doubled.
+                let msg = clean(&message.replace('%', "%%"));
+                let name = clean(instance_name);
+                // SAFETY: as above; no variadic arguments are passed, and the format holds no
+                // conversion (every % is escaped).
+                unsafe { cb(self.env, name.as_ptr(), status, cat.as_ptr(), msg.as_ptr()) };
+            }
+            LogCallback::Fmi3(None) | LogCallback::Fmi2(None) => {}
+        }
     }
 }
 
@@ -179,13 +199,19 @@ pub struct Instance<M: Model> {
     pub stop_time: Option<f64>,
     pub model: M,
     logger: Logger,
+    /// FMI 2.0's fmi2SetupExperiment: start time and stop time, applied when initialization starts.
+    pub experiment: (f64, Option<f64>),
+    /// The model's warning was logged (once per instance, until reset).
+    warned: bool,
+    /// The current call logged a warning: it returns Warning instead of OK.
+    warning_raised: bool,
 }
 
 /// Relative tolerance for "the master's time equals ours".
 const TIME_TOLERANCE: f64 = 1e-9;
 
 impl<M: Model> Instance<M> {
-    pub fn new(name: String, interface: Interface, logging_on: bool, callback: Fmi3LogMessageCallback, env: Fmi3InstanceEnvironment) -> Self {
+    pub fn new(name: String, interface: Interface, logging_on: bool, callback: LogCallback, env: Fmi3InstanceEnvironment) -> Self {
         Instance {
             name,
             interface,
@@ -194,6 +220,27 @@ impl<M: Model> Instance<M> {
             stop_time: None,
             model: M::default(),
             logger: Logger { callback, env, logging_on, enabled: [true; 4] },
+            experiment: (0.0, None),
+            warned: false,
+            warning_raised: false,
+        }
+    }
+
+    /// Whether the call that just ran logged a warning (and so returns Warning); clears it.
+    pub fn take_warning(&mut self) -> bool {
+        std::mem::take(&mut self.warning_raised)
+    }
+
+    /// Re-evaluates the model's discrete variables and logs its warning the first time it has one.
+    fn update_discrete(&mut self) {
+        self.model.update_discrete_states();
+        if self.warned {
+            return;
+        }
+        if let Some(message) = self.model.warning() {
+            self.logger.send(&self.name, Fmi3Status::Warning, WARNING, &format!("at t = {}: {message}", self.time));
+            self.warned = true;
+            self.warning_raised = true;
         }
     }
 
@@ -216,8 +263,8 @@ impl<M: Model> Instance<M> {
             enabled[i] = true;
         }
         if !on && categories.is_empty() {
-            // Debug logging off: discards and errors still reach the host.
-            enabled = [false, false, true, true];
+            // Debug logging off: warnings, discards and errors still reach the host.
+            enabled = [false, true, true, true];
         }
         self.logger.logging_on = on;
         self.logger.enabled = enabled;
@@ -262,6 +309,7 @@ impl<M: Model> Instance<M> {
         self.model = model;
         self.time = start_time;
         self.stop_time = stop_time;
+        self.update_discrete();
         self.set_mode(Mode::Initialization);
         Ok(())
     }
@@ -271,6 +319,7 @@ impl<M: Model> Instance<M> {
         let mut model = self.model.clone();
         model.initialize()?;
         self.model = model;
+        self.update_discrete();
         let next = match self.interface {
             Interface::CoSimulation => Mode::Step,
             Interface::ModelExchange => Mode::Event,
@@ -289,6 +338,8 @@ impl<M: Model> Instance<M> {
         self.model = M::default();
         self.time = 0.0;
         self.stop_time = None;
+        self.experiment = (0.0, None);
+        self.warned = false;
         self.set_mode(Mode::Instantiated);
     }
 
@@ -362,10 +413,16 @@ impl<M: Model> Instance<M> {
 
     fn commit(&mut self, mut model: M) -> Result<(), String> {
         // Before initialization is done the state follows the initial values as they are set.
-        if matches!(self.mode, Mode::Instantiated | Mode::Initialization) {
+        let initializing = matches!(self.mode, Mode::Instantiated | Mode::Initialization);
+        if initializing {
             model.initialize()?;
         }
         self.model = model;
+        // Discrete variables change only at events: in Co-Simulation every communication point
+        // is one; in Model Exchange they wait for the event update.
+        if initializing || self.interface == Interface::CoSimulation {
+            self.update_discrete();
+        }
         Ok(())
     }
 
@@ -392,6 +449,7 @@ impl<M: Model> Instance<M> {
         let end = self.check_step(current, step)?;
         self.model.do_step(step)?;
         self.time = end;
+        self.update_discrete();
         Ok(end)
     }
 
@@ -478,6 +536,31 @@ impl<M: Model> Instance<M> {
         self.require_interface(Interface::ModelExchange)?;
         self.require(&[Mode::ContinuousTime])?;
         self.set_mode(Mode::Event);
+        Ok(())
+    }
+
+    /// Model Exchange event update: the discrete variables take their new values.
+    pub fn update_discrete_states(&mut self) -> Result<(), String> {
+        self.require_interface(Interface::ModelExchange)?;
+        self.require(&[Mode::Event])?;
+        self.update_discrete();
+        Ok(())
+    }
+
+    pub fn number_of_event_indicators() -> usize {
+        M::variables().iter().filter(|v| v.event_indicator).count()
+    }
+
+    pub fn event_indicators(&self, z: &mut [f64]) -> Result<(), String> {
+        self.require_interface(Interface::ModelExchange)?;
+        self.require(&[Mode::Initialization, Mode::Event, Mode::ContinuousTime, Mode::Terminated])?;
+        let n = Self::number_of_event_indicators();
+        if z.len() != n {
+            return Err(format!("nEventIndicators = {}, the model has {n}", z.len()));
+        }
+        for (slot, var) in z.iter_mut().zip(M::variables().iter().filter(|v| v.event_indicator)) {
+            self.model.get_float64(var, std::slice::from_mut(slot))?;
+        }
         Ok(())
     }
 

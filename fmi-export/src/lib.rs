@@ -1,4 +1,4 @@
-//! A generic FMI 3.0 export layer, after Reference-FMUs' split: a model is its equations, start
+//! A generic FMI 3.0 and 2.0 export layer, after Reference-FMUs' split: a model is its equations, start
 //! values and variable table behind the [`Model`] trait; this crate owns everything else and never
 //! names a model:
 //!
@@ -6,13 +6,17 @@
 //! - [`model`]: the `Model` trait and the `Capabilities` that drive both the XML and the refusals;
 //! - [`instance`]: one instance's state machine, logging, value access and FMU states;
 //! - [`ffi`]: the bodies of the 75 `fmi3*` functions (pointer checks, catch_unwind);
-//! - [`export_fmi3!`]: the macro that exports those 75 symbols for one model type;
-//! - [`description`]: modelDescription.xml generated from the table, and the instantiation token;
+//! - [`fmi2`]: the bodies of the 44 `fmi2*` functions, on the same instance and checks;
+//! - [`export_fmi3!`], [`export_fmi2!`]: the macros that export those symbols for one model type
+//!   (a library may export both: one binary for the FMI 3.0 and the FMI 2.0 FMU);
+//! - [`description`]: modelDescription.xml (3.0 and 2.0) generated from the table, and the
+//!   instantiation token;
 //! - [`package`]: the `.fmu` archive.
 #![deny(unsafe_op_in_unsafe_fn, clippy::undocumented_unsafe_blocks)]
 
 pub mod description;
 pub mod ffi;
+pub mod fmi2;
 pub mod instance;
 pub mod model;
 pub mod package;
@@ -36,7 +40,7 @@ macro_rules! export_fmi3 {
             use $crate::types::*;
             type M = $model;
 
-            $crate::__fmi3_symbols! {
+            $crate::__fmi_symbols! { $crate::ffi::Exports;
                 fmi3GetVersion() -> *const c_char = get_version;
                 fmi3SetDebugLogging(i: Fmi3Instance, on: Fmi3Boolean, n: usize, categories: *const Fmi3String) -> Fmi3Status = set_debug_logging;
                 fmi3InstantiateModelExchange(name: Fmi3String, token: Fmi3String, resources: Fmi3String, visible: Fmi3Boolean,
@@ -154,16 +158,89 @@ macro_rules! export_fmi3 {
     };
 }
 
-/// One `#[no_mangle] extern "C"` symbol per line of [`export_fmi3!`], forwarding to `ffi::Exports::$imp`.
+/// Exports the 44 FMI 2.0 C functions (Model Exchange and Co-Simulation) for one model type:
+/// `fmi_export::export_fmi2!(MyModel);` next to `export_fmi3!`.
+#[macro_export]
+macro_rules! export_fmi2 {
+    ($model:ty) => {
+        #[allow(non_snake_case, clippy::missing_safety_doc, clippy::too_many_arguments)]
+        pub mod fmi2_exports {
+            #[allow(unused_imports)]
+            use super::*;
+            use ::std::ffi::c_char;
+            use $crate::types::*;
+            type M = $model;
+
+            $crate::__fmi_symbols! { $crate::fmi2::Exports2;
+                fmi2GetTypesPlatform() -> *const c_char = fmi2_get_types_platform;
+                fmi2GetVersion() -> *const c_char = fmi2_get_version;
+                fmi2SetDebugLogging(c: Fmi2Component, on: Fmi2Boolean, n: usize, categories: *const Fmi2String) -> Fmi2Status = fmi2_set_debug_logging;
+                fmi2Instantiate(name: Fmi2String, kind: Fmi2Type, guid: Fmi2String, resources: Fmi2String, functions: *const Fmi2CallbackFunctions,
+                    visible: Fmi2Boolean, logging_on: Fmi2Boolean) -> Fmi2Component = fmi2_instantiate;
+                fmi2FreeInstance(c: Fmi2Component) -> () = fmi2_free_instance;
+                fmi2SetupExperiment(c: Fmi2Component, tolerance_defined: Fmi2Boolean, tolerance: Fmi2Real, start: Fmi2Real,
+                    stop_defined: Fmi2Boolean, stop: Fmi2Real) -> Fmi2Status = fmi2_setup_experiment;
+                fmi2EnterInitializationMode(c: Fmi2Component) -> Fmi2Status = fmi2_enter_initialization_mode;
+                fmi2ExitInitializationMode(c: Fmi2Component) -> Fmi2Status = fmi2_exit_initialization_mode;
+                fmi2Terminate(c: Fmi2Component) -> Fmi2Status = fmi2_terminate;
+                fmi2Reset(c: Fmi2Component) -> Fmi2Status = fmi2_reset;
+                fmi2GetReal(c: Fmi2Component, vr: *const Fmi2ValueReference, n: usize, v: *mut Fmi2Real) -> Fmi2Status = fmi2_get_real;
+                fmi2GetInteger(c: Fmi2Component, vr: *const Fmi2ValueReference, n: usize, v: *mut Fmi2Integer) -> Fmi2Status = fmi2_get_integer;
+                fmi2GetBoolean(c: Fmi2Component, vr: *const Fmi2ValueReference, n: usize, v: *mut Fmi2Boolean) -> Fmi2Status = fmi2_get_boolean;
+                fmi2GetString(c: Fmi2Component, vr: *const Fmi2ValueReference, n: usize, v: *mut Fmi2String) -> Fmi2Status = fmi2_get_string;
+                fmi2SetReal(c: Fmi2Component, vr: *const Fmi2ValueReference, n: usize, v: *const Fmi2Real) -> Fmi2Status = fmi2_set_real;
+                fmi2SetInteger(c: Fmi2Component, vr: *const Fmi2ValueReference, n: usize, v: *const Fmi2Integer) -> Fmi2Status = fmi2_set_integer;
+                fmi2SetBoolean(c: Fmi2Component, vr: *const Fmi2ValueReference, n: usize, v: *const Fmi2Boolean) -> Fmi2Status = fmi2_set_boolean;
+                fmi2SetString(c: Fmi2Component, vr: *const Fmi2ValueReference, n: usize, v: *const Fmi2String) -> Fmi2Status = fmi2_set_string;
+                fmi2GetFMUstate(c: Fmi2Component, state: *mut Fmi2FmuState) -> Fmi2Status = fmi2_get_fmu_state;
+                fmi2SetFMUstate(c: Fmi2Component, state: Fmi2FmuState) -> Fmi2Status = fmi2_set_fmu_state;
+                fmi2FreeFMUstate(c: Fmi2Component, state: *mut Fmi2FmuState) -> Fmi2Status = fmi2_free_fmu_state;
+                fmi2SerializedFMUstateSize(c: Fmi2Component, state: Fmi2FmuState, size: *mut usize) -> Fmi2Status = fmi2_serialized_fmu_state_size;
+                fmi2SerializeFMUstate(c: Fmi2Component, state: Fmi2FmuState, bytes: *mut Fmi2Byte, size: usize) -> Fmi2Status = fmi2_serialize_fmu_state;
+                fmi2DeSerializeFMUstate(c: Fmi2Component, bytes: *const Fmi2Byte, size: usize, state: *mut Fmi2FmuState) -> Fmi2Status
+                    = fmi2_deserialize_fmu_state;
+                fmi2GetDirectionalDerivative(c: Fmi2Component, unknowns: *const Fmi2ValueReference, n_unknowns: usize, knowns: *const Fmi2ValueReference,
+                    n_knowns: usize, seed: *const Fmi2Real, sensitivity: *mut Fmi2Real) -> Fmi2Status = fmi2_get_directional_derivative;
+
+                fmi2EnterEventMode(c: Fmi2Component) -> Fmi2Status = fmi2_enter_event_mode;
+                fmi2NewDiscreteStates(c: Fmi2Component, info: *mut Fmi2EventInfo) -> Fmi2Status = fmi2_new_discrete_states;
+                fmi2EnterContinuousTimeMode(c: Fmi2Component) -> Fmi2Status = fmi2_enter_continuous_time_mode;
+                fmi2CompletedIntegratorStep(c: Fmi2Component, no_set_prior: Fmi2Boolean, enter_event_mode: *mut Fmi2Boolean,
+                    terminate: *mut Fmi2Boolean) -> Fmi2Status = fmi2_completed_integrator_step;
+                fmi2SetTime(c: Fmi2Component, time: Fmi2Real) -> Fmi2Status = fmi2_set_time;
+                fmi2SetContinuousStates(c: Fmi2Component, x: *const Fmi2Real, nx: usize) -> Fmi2Status = fmi2_set_continuous_states;
+                fmi2GetDerivatives(c: Fmi2Component, dx: *mut Fmi2Real, nx: usize) -> Fmi2Status = fmi2_get_derivatives;
+                fmi2GetEventIndicators(c: Fmi2Component, z: *mut Fmi2Real, ni: usize) -> Fmi2Status = fmi2_get_event_indicators;
+                fmi2GetContinuousStates(c: Fmi2Component, x: *mut Fmi2Real, nx: usize) -> Fmi2Status = fmi2_get_continuous_states;
+                fmi2GetNominalsOfContinuousStates(c: Fmi2Component, x: *mut Fmi2Real, nx: usize) -> Fmi2Status = fmi2_get_nominals_of_continuous_states;
+
+                fmi2SetRealInputDerivatives(c: Fmi2Component, vr: *const Fmi2ValueReference, n: usize, order: *const Fmi2Integer,
+                    v: *const Fmi2Real) -> Fmi2Status = fmi2_set_real_input_derivatives;
+                fmi2GetRealOutputDerivatives(c: Fmi2Component, vr: *const Fmi2ValueReference, n: usize, order: *const Fmi2Integer,
+                    v: *mut Fmi2Real) -> Fmi2Status = fmi2_get_real_output_derivatives;
+                fmi2DoStep(c: Fmi2Component, current: Fmi2Real, step: Fmi2Real, no_set_prior: Fmi2Boolean) -> Fmi2Status = fmi2_do_step;
+                fmi2CancelStep(c: Fmi2Component) -> Fmi2Status = fmi2_cancel_step;
+                fmi2GetStatus(c: Fmi2Component, kind: Fmi2StatusKind, v: *mut Fmi2Status) -> Fmi2Status = fmi2_get_status;
+                fmi2GetRealStatus(c: Fmi2Component, kind: Fmi2StatusKind, v: *mut Fmi2Real) -> Fmi2Status = fmi2_get_real_status;
+                fmi2GetIntegerStatus(c: Fmi2Component, kind: Fmi2StatusKind, v: *mut Fmi2Integer) -> Fmi2Status = fmi2_get_integer_status;
+                fmi2GetBooleanStatus(c: Fmi2Component, kind: Fmi2StatusKind, v: *mut Fmi2Boolean) -> Fmi2Status = fmi2_get_boolean_status;
+                fmi2GetStringStatus(c: Fmi2Component, kind: Fmi2StatusKind, v: *mut Fmi2String) -> Fmi2Status = fmi2_get_string_status;
+            }
+        }
+    };
+}
+
+/// One `#[no_mangle] extern "C"` symbol per line of [`export_fmi3!`] or [`export_fmi2!`],
+/// forwarding to the generic method `$imp` of `$exports` (`ffi::Exports` or `fmi2::Exports2`).
 #[doc(hidden)]
 #[macro_export]
-macro_rules! __fmi3_symbols {
-    ($($name:ident($($arg:ident: $t:ty),*) -> $ret:ty = $imp:ident;)*) => {$(
+macro_rules! __fmi_symbols {
+    ($exports:path; $($name:ident($($arg:ident: $t:ty),*) -> $ret:ty = $imp:ident;)*) => {$(
         #[no_mangle]
         pub unsafe extern "C" fn $name($($arg: $t),*) -> $ret {
             // SAFETY: the host's arguments are passed on unchanged; the FMI standard's contract on
             // them is the generic function's contract, and it checks what can be checked.
-            unsafe { <M as $crate::ffi::Exports>::$imp($($arg),*) }
+            unsafe { <M as $exports>::$imp($($arg),*) }
         }
     )*};
 }

@@ -78,6 +78,25 @@ pub trait Model: Clone + Default + 'static {
     fn get_boolean(&self, var: &Variable<Self::Key>, out: &mut [bool]) -> Result<(), String>;
     fn set_boolean(&mut self, var: &Variable<Self::Key>, values: &[bool]) -> Result<(), String>;
 
+    /// What `var` (an output, a state derivative or an event indicator) depends on: the keys of
+    /// inputs and continuous states, declared in ModelStructure so importers need not assume
+    /// every output depends on every input. None: not declared (depends on everything).
+    fn dependencies(_var: &Variable<Self::Key>) -> Option<Vec<Self::Key>> {
+        None
+    }
+
+    /// Re-evaluates the discrete variables (e.g. a flag) from the continuous state and the
+    /// inputs. The layer calls it only where FMI lets discrete variables change: after
+    /// initialization, at Model Exchange events (fmi3UpdateDiscreteStates, fmi2NewDiscreteStates)
+    /// and in Co-Simulation at communication points (after a step, after inputs are set).
+    fn update_discrete_states(&mut self) {}
+
+    /// A condition the user must hear of (e.g. a singularity reached), checked after each update
+    /// of the discrete states; the layer logs it once per instance, with status Warning.
+    fn warning(&self) -> Option<String> {
+        None
+    }
+
     /// The fixed internal step of Co-Simulation, if the model has one (fixedInternalStepSize).
     fn fixed_internal_step(&self) -> Option<f64> {
         None

@@ -112,12 +112,21 @@ pub struct Variable<K: 'static> {
     /// Inclusive [min, max] of every element (Float64): declared in modelDescription.xml and
     /// enforced on every set by the layer ([`Variable::check_range`]).
     pub range: Option<(f64, f64)>,
+    /// A Model Exchange event indicator (Float64, continuous): an event happens where it
+    /// crosses zero. The table order of the indicators is the order of the indicator vector.
+    pub event_indicator: bool,
 }
 
 impl<K: Copy + PartialEq> Variable<K> {
     /// The same variable with a declared and enforced range.
     pub const fn ranged(mut self, min: f64, max: f64) -> Variable<K> {
         self.range = Some((min, max));
+        self
+    }
+
+    /// The same variable, declared an event indicator.
+    pub const fn event_indicator(mut self) -> Variable<K> {
+        self.event_indicator = true;
         self
     }
 

@@ -227,6 +227,32 @@ pub fn derivative(params: &Params, state: &State, clipped_command: &[f64; 4], wi
     State { position: state.velocity, velocity: acceleration, attitude: attitude_rate, body_rates: body_acceleration, rotor_speed: rotor_acceleration }
 }
 
+/// How close |pitch| may come to 90 degrees before the FMU and the direct plant report the
+/// Euler-angle singularity of eq 7 [rad]: 5 degrees. The attitude rates grow as 1 / cos theta
+/// (11.4x at 85 deg); at 90 deg they are infinite, and an angle carried through it by a
+/// fixed-step integrator is meaningless.
+pub const SINGULARITY_MARGIN: f64 = 5.0 * std::f64::consts::PI / 180.0;
+
+/// Positive while the pitch is clear of the singularity, zero at the margin, negative within it
+/// (cos theta - sin margin: smooth, and right for angles carried past 90 degrees too).
+pub fn singularity_indicator(attitude: &[f64; 3]) -> f64 {
+    attitude[1].cos() - SINGULARITY_MARGIN.sin()
+}
+
+/// |pitch| is within SINGULARITY_MARGIN of 90 degrees.
+pub fn near_singularity(attitude: &[f64; 3]) -> bool {
+    singularity_indicator(attitude) <= 0.0
+}
+
+/// The one wording of the singularity warning, for the FMU's log and the CLI.
+pub fn singularity_warning(theta: f64) -> String {
+    format!(
+        "pitch theta = {:.2} deg is within {:.0} deg of +-90 deg, where eq 7 (ZYX Euler angles) is singular: attitude and body-rate results from here on are not meaningful",
+        theta.to_degrees(),
+        SINGULARITY_MARGIN.to_degrees()
+    )
+}
+
 /// One classical RK4 step of length h with the inputs held.
 pub fn rk4_step(params: &Params, state: &State, inputs: &Inputs, h: f64) -> State {
     let (cmd, _) = clip_commands(params, &inputs.rotor_speed_command);

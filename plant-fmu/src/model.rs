@@ -2,7 +2,7 @@
 //! It implements the generic `fmi::Model` trait; it knows nothing about C pointers or FMI states.
 
 use crate::dynamics::{self, Inputs, Params, State, STATE_LEN};
-use crate::variables::{whole, Key, Var, Variable, UNITS, VARIABLES};
+use crate::variables::{element, whole, Key, Var, Variable, UNITS, VARIABLES};
 use fmi_export::{Capabilities, DefaultExperiment, Model, ModelInfo, Refusal, Unit};
 
 /// The fixed RK4 step unless the internal_step parameter says otherwise [s] (its declared range
@@ -20,6 +20,9 @@ pub struct Quadrotor {
     pub initial: State,
     pub inputs: Inputs,
     pub state: State,
+    /// The discrete outputs, as evaluated at the last event (`update_discrete_states`).
+    pub saturated: bool,
+    pub near_singularity: bool,
 }
 
 impl Default for Quadrotor {
@@ -28,7 +31,7 @@ impl Default for Quadrotor {
         let hover = params.hover_rotor_speed();
         let initial = State { rotor_speed: [hover; 4], ..State::default() };
         let inputs = Inputs { rotor_speed_command: [hover; 4], wind_force: [0.0; 3] };
-        Quadrotor { params, internal_step: DEFAULT_INTERNAL_STEP, initial, inputs, state: initial }
+        Quadrotor { params, internal_step: DEFAULT_INTERNAL_STEP, initial, inputs, state: initial, saturated: false, near_singularity: false }
     }
 }
 
@@ -56,6 +59,7 @@ impl Quadrotor {
         out.extend(self.inputs.rotor_speed_command);
         out.extend(self.inputs.wind_force);
         out.extend(self.state.to_array());
+        out.extend([f64::from(u8::from(self.saturated)), f64::from(u8::from(self.near_singularity))]);
         out
     }
 
@@ -89,6 +93,9 @@ impl Quadrotor {
         let wind_force = a3(take(3));
         let mut state = [0.0; STATE_LEN];
         state.copy_from_slice(take(STATE_LEN));
+        let flag = |x: f64| (x == 0.0 || x == 1.0).then_some(x == 1.0);
+        let flags = take(2);
+        let (saturated, near_singularity) = (flag(flags[0])?, flag(flags[1])?);
         Some(Quadrotor {
             params: Params {
                 mass,
@@ -107,6 +114,8 @@ impl Quadrotor {
             initial: State::from_array(&initial),
             inputs: Inputs { rotor_speed_command, wind_force },
             state: State::from_array(&state),
+            saturated,
+            near_singularity,
         })
     }
 }
@@ -144,30 +153,74 @@ impl Quadrotor {
         Ok(())
     }
 
-    /// Sets a parameter by its FMU name with the FMU's own checks (what fmi3SetFloat64 does
+    /// Sets a parameter by its FMU name, or a vector parameter by its quantity's name (`inertia`
+    /// for inertia_x, inertia_y, inertia_z), with the FMU's own checks (what fmi3SetFloat64 does
     /// before initialization); unknown names, wrong sizes and out-of-range values are refused.
     pub fn set_parameter(&mut self, name: &str, values: &[f64]) -> Result<(), String> {
-        let var = crate::variables::by_name(name)
-            .filter(|v| v.causality == fmi_export::Causality::Parameter)
-            .ok_or_else(|| format!("{name:?} is not a parameter of the quadrotor FMU"))?;
-        if values.len() != var.len {
-            return Err(format!("needs {} value(s), got {}", var.len, values.len()));
+        let vars = crate::variables::elements(name);
+        if vars.is_empty() || vars.iter().any(|v| v.causality != fmi_export::Causality::Parameter) {
+            return Err(format!("{name:?} is not a parameter of the quadrotor FMU"));
         }
-        self.set_float64(var, values)?;
-        self.initialize()
+        if values.len() != vars.len() {
+            return Err(format!("needs {} value(s), got {}", vars.len(), values.len()));
+        }
+        let mut next = self.clone();
+        for (var, value) in vars.iter().zip(values) {
+            next.set_float64(var, std::slice::from_ref(value))?;
+            var.check_range(std::slice::from_ref(value))?;
+        }
+        next.initialize()?;
+        *self = next;
+        Ok(())
+    }
+
+    /// What the layer logs once per instance: the attitude reached the Euler-angle singularity.
+    fn singularity_warning(&self) -> Option<String> {
+        self.near_singularity.then(|| dynamics::singularity_warning(self.state.attitude[1]))
     }
 }
 
 /// The vector quantity a one-element variable belongs to (e.g. all four rotor commands).
 fn whole_of(element: &Variable) -> Variable {
-    let len = match element.key.var {
-        Var::RotorSpeedCommand => 4,
-        _ => 3,
-    };
-    Variable { key: whole(element.key.var), len, ..*element }
+    Variable { key: whole(element.key.var), len: element.key.var.elements(), ..*element }
 }
 
-const SERIALIZED_VALUES: usize = 17 + 1 + STATE_LEN + 7 + STATE_LEN;
+const SERIALIZED_VALUES: usize = 17 + 1 + STATE_LEN + 7 + STATE_LEN + 2;
+
+/// What each output and derivative depends on (FMI ModelStructure), read off eqs 5-7 and the
+/// motor lag: outputs are states except the acting rotor speed, which is the clipped command
+/// when there is no motor lag (a parameter; the XML must hold for every value, so it lists both).
+fn dependencies_of(key: Key) -> Option<Vec<Key>> {
+    use Var::*;
+    let all = |q: Var| (0..q.elements()).map(move |i| element(q, i));
+    let rotors = || all(RotorSpeedCommand).chain(all(MotorSpeed));
+    let i = key.element.unwrap_or(0);
+    let deps: Vec<Key> = match key.var {
+        Position | Velocity | Attitude | BodyRates if key.element.is_some() => vec![key],
+        RotorSpeed => vec![element(RotorSpeedCommand, i), element(MotorSpeed, i)],
+        Saturated => all(RotorSpeedCommand).collect(),
+        NearSingularity => vec![element(Attitude, 1)],
+        // Eq 5: thrust along the body z axis (all angles for x and y; roll and pitch for z),
+        // the rotors, drag on the own velocity, the own wind component.
+        Acceleration => {
+            let angles: Vec<Key> = if i == 2 { vec![element(Attitude, 0), element(Attitude, 1)] } else { all(Attitude).collect() };
+            angles.into_iter().chain([element(Velocity, i)]).chain(rotors()).chain([element(WindForce, i)]).collect()
+        }
+        // Eq 7.
+        AttitudeRate => {
+            let angles: &[usize] = if i == 1 { &[0] } else { &[0, 1] };
+            let rates: &[usize] = if i == 0 { &[0, 1, 2] } else { &[1, 2] };
+            angles.iter().map(|&a| element(Attitude, a)).chain(rates.iter().map(|&r| element(BodyRates, r))).collect()
+        }
+        // Eq 6: every body rate appears in every row (coupling, drag, gyroscopic term), and the rotors.
+        BodyAcceleration => all(BodyRates).chain(rotors()).collect(),
+        MotorAcceleration => vec![element(RotorSpeedCommand, i), element(MotorSpeed, i)],
+        CommandAboveFloor | CommandBelowCeiling => vec![element(RotorSpeedCommand, i)],
+        SingularityIndicator => vec![element(Attitude, 1)],
+        _ => return None,
+    };
+    Some(deps)
+}
 
 fn copy_into(out: &mut [f64], src: &[f64]) -> Result<(), String> {
     if out.len() != src.len() {
@@ -220,6 +273,10 @@ impl Model for Quadrotor {
         None
     }
 
+    fn dependencies(var: &Variable) -> Option<Vec<Key>> {
+        dependencies_of(var.key)
+    }
+
     fn get_float64(&self, var: &Variable, out: &mut [f64]) -> Result<(), String> {
         if let Some(i) = var.key.element {
             let whole = whole_of(var);
@@ -240,7 +297,13 @@ impl Model for Quadrotor {
             Var::Acceleration => copy_into(out, &self.rate().velocity),
             Var::AttitudeRate => copy_into(out, &self.rate().attitude),
             Var::BodyAcceleration => copy_into(out, &self.rate().body_rates),
-            Var::RotorAcceleration => copy_into(out, &self.rate().rotor_speed),
+            Var::MotorSpeed => copy_into(out, &self.state.rotor_speed),
+            // Event indicators: `saturated` flips where a command crosses 0 or max_rotor_speed,
+            // `near_singularity` where the pitch crosses the margin.
+            Var::CommandAboveFloor => copy_into(out, &self.inputs.rotor_speed_command),
+            Var::CommandBelowCeiling => copy_into(out, &self.inputs.rotor_speed_command.map(|c| p.max_rotor_speed - c)),
+            Var::SingularityIndicator => copy_into(out, &[dynamics::singularity_indicator(&self.state.attitude)]),
+            Var::MotorAcceleration => copy_into(out, &self.rate().rotor_speed),
             Var::HoverRotorSpeed => copy_into(out, &[p.hover_rotor_speed()]),
             Var::Mass => copy_into(out, &[p.mass]),
             Var::ArmLength => copy_into(out, &[p.arm_length]),
@@ -259,7 +322,7 @@ impl Model for Quadrotor {
             Var::InitialAttitude => copy_into(out, &self.initial.attitude),
             Var::InitialBodyRates => copy_into(out, &self.initial.body_rates),
             Var::InitialRotorSpeed => copy_into(out, &self.initial.rotor_speed),
-            Var::Time | Var::Saturated => Err(format!("{} is not a Float64 variable of the model", var.name)),
+            Var::Time | Var::Saturated | Var::NearSingularity => Err(format!("{} is not a Float64 variable of the model", var.name)),
         }
     }
 
@@ -312,7 +375,11 @@ impl Model for Quadrotor {
     fn get_boolean(&self, var: &Variable, out: &mut [bool]) -> Result<(), String> {
         match (var.key.var, out) {
             (Var::Saturated, [flag]) => {
-                *flag = self.clipped_command().1;
+                *flag = self.saturated;
+                Ok(())
+            }
+            (Var::NearSingularity, [flag]) => {
+                *flag = self.near_singularity;
                 Ok(())
             }
             (_, out) => Err(format!("{} is not a Boolean variable, or {} values were asked", var.name, out.len())),
@@ -335,6 +402,15 @@ impl Model for Quadrotor {
         }
         self.state = s;
         Ok(())
+    }
+
+    fn update_discrete_states(&mut self) {
+        self.saturated = self.clipped_command().1;
+        self.near_singularity = dynamics::near_singularity(&self.state.attitude);
+    }
+
+    fn warning(&self) -> Option<String> {
+        self.singularity_warning()
     }
 
     fn do_step(&mut self, duration: f64) -> Result<(), Refusal> {
@@ -430,7 +506,7 @@ mod tests {
     #[test]
     fn a_rejected_set_changes_nothing() {
         let mut m = Quadrotor::default();
-        let mass = crate::variables::by_var(Var::Mass).unwrap();
+        let mass = crate::variables::by_key(whole(Var::Mass)).unwrap();
         assert!(m.set_float64(mass, &[-1.0]).is_err());
         assert!(m.set_float64(mass, &[f64::NAN]).is_err());
         assert_eq!(m, Quadrotor::default());

@@ -19,12 +19,12 @@ pub struct PlantOutputs {
     pub rotor_speed: [f64; 4],
 }
 
-/// One group of the record: the FMU output that carries it, the FMU parameter that sets it at
-/// the start of a trial, its columns and their unit.
+/// One group of the record: the FMU outputs that carry it, the FMU parameters that set it at
+/// the start of a trial (one scalar per column, in column order), its columns and their unit.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Group {
-    pub fmu_output: &'static str,
-    pub fmu_initial: &'static str,
+    pub fmu_outputs: &'static [&'static str],
+    pub fmu_initials: &'static [&'static str],
     pub columns: &'static [&'static str],
     pub unit: &'static str,
 }
@@ -33,13 +33,30 @@ impl PlantOutputs {
     /// Number of values, in the order of `to_array`.
     pub const LEN: usize = 16;
 
+    #[rustfmt::skip]
     pub const GROUPS: [Group; 5] = [
-        Group { fmu_output: "position", fmu_initial: "initial_position", columns: &["x", "y", "z"], unit: "m" },
-        Group { fmu_output: "velocity", fmu_initial: "initial_velocity", columns: &["vx", "vy", "vz"], unit: "m/s" },
-        Group { fmu_output: "attitude", fmu_initial: "initial_attitude", columns: &["phi", "theta", "psi"], unit: "rad" },
-        Group { fmu_output: "body_rates", fmu_initial: "initial_body_rates", columns: &["p", "q", "r"], unit: "rad/s" },
-        Group { fmu_output: "rotor_speed", fmu_initial: "initial_rotor_speed", columns: &["w1", "w2", "w3", "w4"], unit: "rad/s" },
+        Group { fmu_outputs: &["position_x", "position_y", "position_z"],
+            fmu_initials: &["initial_position_x", "initial_position_y", "initial_position_z"], columns: &["x", "y", "z"], unit: "m" },
+        Group { fmu_outputs: &["velocity_x", "velocity_y", "velocity_z"],
+            fmu_initials: &["initial_velocity_x", "initial_velocity_y", "initial_velocity_z"], columns: &["vx", "vy", "vz"], unit: "m/s" },
+        Group { fmu_outputs: &["attitude_phi", "attitude_theta", "attitude_psi"],
+            fmu_initials: &["initial_attitude_phi", "initial_attitude_theta", "initial_attitude_psi"], columns: &["phi", "theta", "psi"], unit: "rad" },
+        Group { fmu_outputs: &["body_rates_p", "body_rates_q", "body_rates_r"],
+            fmu_initials: &["initial_body_rates_p", "initial_body_rates_q", "initial_body_rates_r"], columns: &["p", "q", "r"], unit: "rad/s" },
+        Group { fmu_outputs: &["rotor_speed_1", "rotor_speed_2", "rotor_speed_3", "rotor_speed_4"],
+            fmu_initials: &["initial_rotor_speed_1", "initial_rotor_speed_2", "initial_rotor_speed_3", "initial_rotor_speed_4"],
+            columns: &["w1", "w2", "w3", "w4"], unit: "rad/s" },
     ];
+
+    /// The FMU output of each of the 16 values, in order.
+    pub fn fmu_outputs() -> impl Iterator<Item = &'static str> {
+        Self::GROUPS.iter().flat_map(|g| g.fmu_outputs.iter().copied())
+    }
+
+    /// The FMU parameter that starts a trial at each of the 16 values, in order.
+    pub fn fmu_initials() -> impl Iterator<Item = &'static str> {
+        Self::GROUPS.iter().flat_map(|g| g.fmu_initials.iter().copied())
+    }
 
     /// Column names of the 16 values in order, as every CSV file of the project writes them.
     pub fn columns() -> impl Iterator<Item = &'static str> {
@@ -114,12 +131,19 @@ mod tests {
     fn groups_match_the_fmu_variables() {
         let mut n = 0;
         for g in PlantOutputs::GROUPS {
-            let out = by_name(g.fmu_output).unwrap();
-            let init = by_name(g.fmu_initial).unwrap();
-            assert_eq!((out.len, init.len), (g.columns.len(), g.columns.len()), "{}", g.fmu_output);
-            assert_eq!((out.unit, init.unit), (Some(g.unit), Some(g.unit)), "{}", g.fmu_output);
+            assert_eq!((g.fmu_outputs.len(), g.fmu_initials.len()), (g.columns.len(), g.columns.len()));
+            for (i, (o, s)) in g.fmu_outputs.iter().zip(g.fmu_initials).enumerate() {
+                let (out, init) = (by_name(o).unwrap(), by_name(s).unwrap());
+                assert_eq!((out.unit, init.unit), (Some(g.unit), Some(g.unit)), "{o}");
+                assert_eq!((out.key.element, init.key.element), (Some(i), Some(i)), "{o}");
+                assert_eq!(out.causality, fmi_export::Causality::Output, "{o}");
+            }
             n += g.columns.len();
         }
+        // The FMU's outputs are exactly the record plus the two flags.
+        let outputs: Vec<&str> = crate::variables::VARIABLES.iter().filter(|v| v.causality == fmi_export::Causality::Output).map(|v| v.name).collect();
+        let record: Vec<&str> = PlantOutputs::fmu_outputs().chain(["saturated", "near_singularity"]).collect();
+        assert_eq!(outputs, record);
         assert_eq!(n, PlantOutputs::LEN);
         assert_eq!(PlantOutputs::columns().count(), PlantOutputs::LEN);
         let a: [f64; 16] = std::array::from_fn(|i| i as f64);

@@ -1,16 +1,19 @@
-//! Writes quadrotor.fmu: the shared library, modelDescription.xml, documentation (index.html and
-//! MODEL.md) and licences.
+//! Writes quadrotor.fmu (FMI 3.0 or 2.0): the shared libraries, modelDescription.xml,
+//! documentation (index.html and MODEL.md), the reference result and licences.
 
 use crate::model::Quadrotor;
+use fmi_export::package::{FmiVersion, Platform};
 use std::path::{Path, PathBuf};
 
 /// Name of the library crate: cargo builds it as libquadrotor.so (on Linux).
 pub const LIBRARY: &str = "quadrotor";
 
-/// documentation/ of the FMU: the model's documentation and, per FMI 3.0 section 2.5, the
-/// licence files in documentation/licenses/.
-const DOCUMENTS: [(&str, &str); 4] = [
+/// documentation/ of the FMU: the model's documentation, the reference result and, per FMI 3.0
+/// section 2.5, the licence files in documentation/licenses/.
+const DOCUMENTS: [(&str, &str); 6] = [
     ("documentation/MODEL.md", include_str!("../../docs/MODEL.md")),
+    ("documentation/quadrotor_in.csv", crate::reference::INPUT_FILE),
+    ("documentation/quadrotor_ref.csv", crate::reference::RESULT_FILE),
     (
         "documentation/licenses/license.txt",
         "quadrotor.fmu (quadhil plant-fmu) is licensed under MIT OR Apache-2.0, at your option:\nsee LICENSE-MIT.txt and LICENSE-APACHE.txt in this folder.\n",
@@ -19,16 +22,49 @@ const DOCUMENTS: [(&str, &str); 4] = [
     ("documentation/licenses/LICENSE-APACHE.txt", include_str!("../../LICENSE-APACHE")),
 ];
 
+/// What to package: `package-fmu` and `quadhil build-fmu` take the same arguments.
+#[derive(clap::Args, Clone, Debug, PartialEq)]
+pub struct PackageArgs {
+    /// FMI version of the FMU: 3 (3.0) or 2 (2.0, Model Exchange and Co-Simulation).
+    #[arg(long = "fmi-version", value_name = "2|3", default_value = "3")]
+    pub fmi_version: FmiVersion,
+    /// A library of this model built on another machine, to merge into the FMU next to this
+    /// host's (e.g. libquadrotor.dylib from a Mac); give one --platform per --add-binary, in order.
+    #[arg(long = "add-binary", value_name = "FILE")]
+    pub add_binary: Vec<PathBuf>,
+    /// The platform of the --add-binary at the same position: an FMI 3.0 tuple (aarch64-darwin)
+    /// or a Rust target (aarch64-apple-darwin).
+    #[arg(long, value_name = "PLATFORM")]
+    pub platform: Vec<Platform>,
+}
+
+impl Default for PackageArgs {
+    fn default() -> Self {
+        PackageArgs { fmi_version: FmiVersion::V3, add_binary: vec![], platform: vec![] }
+    }
+}
+
 /// Finds libquadrotor.so next to the running executable (or in its deps/ folder).
 pub fn library_next_to_exe() -> Result<PathBuf, String> {
     fmi_export::package::library_next_to_exe(LIBRARY, "build it first with `cargo build --release -p plant-fmu`")
 }
 
-/// Packages `library` (the built cdylib) into quadrotor.fmu at `out`.
+/// Packages `library` (the cdylib built for this host) into quadrotor.fmu at `out`, as FMI 3.0.
 pub fn write_fmu(library: &Path, out: &Path) -> Result<(), String> {
+    write_fmu_with(library, &PackageArgs::default(), out)
+}
+
+/// Packages `library` and the other platforms' libraries `args` names into an FMU of the FMI
+/// version `args` names.
+pub fn write_fmu_with(library: &Path, args: &PackageArgs, out: &Path) -> Result<(), String> {
+    if args.add_binary.len() != args.platform.len() {
+        return Err(format!("{} --add-binary but {} --platform: give one platform per binary", args.add_binary.len(), args.platform.len()));
+    }
+    let mut libraries: Vec<(Platform, &Path)> = vec![(Platform::host()?, library)];
+    libraries.extend(args.platform.iter().copied().zip(args.add_binary.iter().map(PathBuf::as_path)));
     // The page importers open (fmpy's GUI looks only there), made from the same MODEL.md.
     let index = fmi_export::package::markdown_page("quadrotor.fmu: the model", DOCUMENTS[0].1);
     let mut documents: Vec<(&str, &[u8])> = DOCUMENTS.iter().map(|(name, text)| (*name, text.as_bytes())).collect();
     documents.push(("documentation/index.html", index.as_bytes()));
-    fmi_export::package::write_fmu::<Quadrotor>(library, out, &documents)
+    fmi_export::package::write_fmu::<Quadrotor>(args.fmi_version, &libraries, out, &documents)
 }

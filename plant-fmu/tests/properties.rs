@@ -8,7 +8,7 @@ use proptest::prelude::*;
 use quadrotor::model::Quadrotor;
 
 fn instance(interface: Interface) -> Instance<Quadrotor> {
-    Instance::new("prop".into(), interface, false, None, std::ptr::null_mut())
+    Instance::new("prop".into(), interface, false, fmi_export::instance::LogCallback::Fmi3(None), std::ptr::null_mut())
 }
 
 fn a_valid_state() -> Vec<u8> {

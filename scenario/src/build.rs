@@ -552,8 +552,20 @@ impl Setup {
         LearningController::new(self.inner.clone(), self.learning.clone(), self.trajectory.clone(), self.step_ns, self.steps)
     }
 
-    /// FMU parameters to set before each trial, by name (the scenario's plant overrides).
+    /// FMU parameters to set before each trial, by FMU variable name (the scenario's plant
+    /// overrides; a vector quantity such as `inertia` becomes its scalars inertia_x, ...).
     pub fn fmu_parameters(&self) -> Vec<(String, Vec<f64>)> {
-        self.scenario.plant.0.iter().map(|(k, v)| (k.clone(), v.values())).collect()
+        let mut out = Vec::new();
+        for (name, value) in &self.scenario.plant.0 {
+            let values = value.values();
+            let elements = quadrotor::variables::elements(name);
+            if elements.len() == values.len() {
+                out.extend(elements.iter().zip(&values).map(|(v, x)| (v.name.to_string(), vec![*x])));
+            } else {
+                // Checked when the scenario was loaded; kept whole so the FMU names the mismatch.
+                out.push((name.clone(), values));
+            }
+        }
+        out
     }
 }

@@ -14,4 +14,4 @@ pub mod trace;
 
 pub use instrument::{Instrumented, Sample, SensorModel};
 pub use plant::{DirectPlant, Plant};
-pub use run::{exit, run, Command, Controller, Learner, Observer, RunError, RunOutcome, Timing, TrialStart};
+pub use run::{exit, run, Command, Controller, Learner, Observer, RunError, RunOutcome, Singularity, Timing, TrialStart};

@@ -156,6 +156,33 @@ pub struct RunOutcome {
     pub interrupted: bool,
     /// Why the run stopped early, if it failed; what completed before is kept above.
     pub failure: Option<RunError>,
+    /// The first sample whose true pitch came within the singularity margin of 90 degrees: the
+    /// run goes on, but its attitudes from there on are not meaningful (eq 7).
+    pub singularity: Option<Singularity>,
+}
+
+/// Where a run first reached the Euler-angle singularity of eq 7.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Singularity {
+    pub trial: u32,
+    pub step: u64,
+    /// The true pitch there [rad].
+    pub pitch: f64,
+}
+
+impl std::fmt::Display for Singularity {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "trial {}, step {}: {}", self.trial, self.step, quadrotor::dynamics::singularity_warning(self.pitch))
+    }
+}
+
+impl RunOutcome {
+    /// Notes the first sample near the singularity.
+    fn watch_pitch(&mut self, trial: u32, step: u64, truth: &quadrotor::outputs::PlantOutputs) {
+        if self.singularity.is_none() && quadrotor::dynamics::near_singularity(&truth.attitude) {
+            self.singularity = Some(Singularity { trial, step, pitch: truth.attitude[1] });
+        }
+    }
 }
 
 impl RunOutcome {
@@ -212,6 +239,7 @@ fn run_trials(
             }
             let time = timing.time(step);
             let y = checked(plant.outputs(step)?, trial, step)?;
+            outcome.watch_pitch(trial, step, &y.truth);
             if let Some(e) = evaluator.as_deref_mut() {
                 e.record(step, &y.truth, controller.attitude_reference());
             }
@@ -222,6 +250,7 @@ fn run_trials(
             plant.step(step, time, h, &u).map_err(|e| e.at(trial, step))?;
         }
         let last = checked(plant.outputs(timing.steps)?, trial, timing.steps)?;
+        outcome.watch_pitch(trial, timing.steps, &last.truth);
         if let Some(e) = evaluator.as_deref_mut() {
             e.record(timing.steps, &last.truth, controller.attitude_reference());
         }
@@ -301,5 +330,50 @@ impl Controller for Learner<'_> {
             c.write(&file.path).map_err(|e| RunError::other(format!("checkpoint: {e}")))?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::DirectPlant;
+    use quadrotor::disturbance::Wind;
+    use quadrotor::dynamics::Params;
+
+    /// One open-loop trial with rotor 1 slower than rotor 3: the nose pitches up through 90 deg.
+    struct PitchUp(bool);
+
+    impl Controller for PitchUp {
+        fn next_trial(&mut self) -> Result<Option<TrialStart>, RunError> {
+            let started = std::mem::replace(&mut self.0, true);
+            Ok((!started).then(|| TrialStart { trial: 0, initial: PlantOutputs { rotor_speed: [100.0; 4], ..PlantOutputs::default() } }))
+        }
+        fn measure(&mut self, _: u64, _: &Sample) -> Result<(), RunError> {
+            Ok(())
+        }
+        fn command(&mut self, _: u64) -> Result<Command, RunError> {
+            Ok(Command { rotor_speed: [99.0, 100.0, 101.0, 100.0] })
+        }
+        fn end_trial(&mut self, _: &Sample, _: Option<&TrialMetrics>) -> Result<(), RunError> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn the_run_notes_where_the_pitch_reached_the_singularity() {
+        let mut plant = DirectPlant::new(Params::default(), 1e-3, Wind::None);
+        let timing = Timing { step_ns: 1_000_000, steps: 800 };
+        let outcome = run(&mut plant, &mut PitchUp(false), timing, None, &mut ());
+        assert!(outcome.failure.is_none());
+        let s = outcome.singularity.unwrap_or(Singularity { trial: 9, step: 0, pitch: 0.0 });
+        // Pitch crosses 85 deg at about 0.716 s (the FMU tests see the same flight).
+        assert_eq!(s.trial, 0);
+        assert!((700..730).contains(&s.step), "{s:?}");
+        assert!(s.pitch.to_degrees() >= 85.0 && s.pitch.to_degrees() < 86.0, "{s:?}");
+        assert!(s.to_string().contains("trial 0, step") && s.to_string().contains("within 5 deg of +-90 deg"), "{s}");
+        // A run that stays level notes nothing.
+        let level = Timing { step_ns: 1_000_000, steps: 300 };
+        let mut plant = DirectPlant::new(Params::default(), 1e-3, Wind::None);
+        assert!(run(&mut plant, &mut PitchUp(false), level, None, &mut ()).singularity.is_none());
     }
 }

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
 
-from helpers import Fmu, input_table
+from helpers import RECORD, Fmu, input_table
 
 # A gentle manoeuvre: unequal rotors (roll, pitch and yaw torques) plus the paper's wind at t = 0.
 COMMAND = (100.02, 100.01, 99.98, 100.0)
@@ -100,9 +100,10 @@ def test_package_opens_on_its_documentation_and_shows_degrees_and_rpm(fmu_path):
 
 
 def simulate(fmu_path, fmi_type, **kw):
-    return fmpy.simulate_fmu(str(fmu_path), fmi_type=fmi_type, stop_time=2.0,
-                             input=input_table(COMMAND, WIND, 2.0), output=["position", "attitude", "velocity"],
-                             output_interval=0.01, **kw)
+    r = fmpy.simulate_fmu(str(fmu_path), fmi_type=fmi_type, stop_time=2.0, input=input_table(COMMAND, WIND, 2.0), output=RECORD[:9],
+                          output_interval=0.01, **kw)
+    # The three quantities as (samples, 3) arrays.
+    return {q: np.stack([r[n] for n in RECORD[:9] if n.startswith(q)], axis=1) for q in ("position", "velocity", "attitude")}
 
 
 def reference(reference_bin, seconds, step):
@@ -129,10 +130,10 @@ def test_cs_me_and_rust_dynamics_agree(fmu_path, reference_bin):
 def test_hover_run_holds_position(fmu_path):
     # The inputs' start values are the hover speed: no input needed.
     r = fmpy.simulate_fmu(str(fmu_path), fmi_type="CoSimulation", stop_time=10.0, output_interval=0.1,
-                          output=["position", "attitude", "saturated"])
-    assert np.abs(r["position"]).max() < 1e-9
-    assert np.abs(r["attitude"]).max() < 1e-12
-    assert not r["saturated"].any()
+                          output=RECORD[:9] + ["saturated", "near_singularity"])
+    assert max(np.abs(r[n]).max() for n in RECORD[:3]) < 1e-9
+    assert max(np.abs(r[n]).max() for n in RECORD[6:9]) < 1e-12
+    assert not r["saturated"].any() and not r["near_singularity"].any()
 
 
 def test_saturation_flag_and_clipped_rotor_speed(fmu):
@@ -159,7 +160,7 @@ def run_cs(fmu, inst, seconds, step=0.01, start=0.0):
 
 
 def outputs(fmu, inst):
-    return fmu.get(inst, "position") + fmu.get(inst, "velocity") + fmu.get(inst, "attitude") + fmu.get(inst, "body_rates")
+    return fmu.record(inst)[:12]
 
 
 def test_fmu_state_save_restore_and_serialize_round_trip(fmu):

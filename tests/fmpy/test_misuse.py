@@ -44,7 +44,7 @@ def test_do_step_before_initialization(inst):
 
 
 def test_get_before_initialization(fmu, inst):
-    fails(inst, lambda: inst.getFloat64([fmu.vr("position")], 3), "fmi3GetFloat64", "Instantiated")
+    fails(inst, lambda: inst.getFloat64(fmu.vrs("position"), 3), "fmi3GetFloat64", "Instantiated")
 
 
 def test_unknown_value_reference(fmu, inst):
@@ -54,9 +54,9 @@ def test_unknown_value_reference(fmu, inst):
     fails(inst, lambda: inst.getInt32([fmu.vr("mass")], 1), "mass", "not Int32")
 
 
-def test_wrong_array_size(fmu, inst):
+def test_wrong_value_count(fmu, inst):
     running(inst)
-    fails(inst, lambda: inst.getFloat64([fmu.vr("position")], 2), "need 3 values, nValues = 2")
+    fails(inst, lambda: inst.getFloat64(fmu.vrs("position"), 2), "need 3 values, nValues = 2")
     fails(inst, lambda: inst.setFloat64([fmu.vr("wind_force_x"), fmu.vr("wind_force_y")], [0.0]), "need 2 values")
 
 
@@ -73,7 +73,7 @@ def test_fixed_parameter_after_initialization(fmu, inst):
 
 
 def test_outputs_cannot_be_set(fmu, inst):
-    fails(inst, lambda: fmu.set(inst, "position", [1.0, 2.0, 3.0]), "position has causality Output")
+    fails(inst, lambda: fmu.set(inst, "position", [1.0, 2.0, 3.0]), "position_x has causality Output")
 
 
 def test_non_finite_input_is_rejected_and_nothing_changes(fmu, inst):
@@ -188,7 +188,8 @@ def test_every_range_checked_parameter_declares_min_and_max(fmu_path):
     with zipfile.ZipFile(fmu_path) as z:
         root = ET.fromstring(z.read("modelDescription.xml"))
     ranged = {v.get("name"): (float(v.get("min")), float(v.get("max"))) for v in root.iter("Float64") if v.get("min") is not None}
-    for name in ("mass", "arm_length", "inertia", "thrust_coefficient", "max_rotor_speed", "gravity", "internal_step", "motor_time_constant"):
+    for name in ("mass", "arm_length", "inertia_x", "inertia_z", "thrust_coefficient", "max_rotor_speed", "gravity", "internal_step",
+                 "motor_time_constant", "initial_attitude_theta", "initial_rotor_speed_4"):
         assert name in ranged, f"{name} declares no min/max"
     assert ranged["mass"] == (0.01, 1000.0) and ranged["internal_step"] == (1e-6, 0.1)
 

@@ -40,6 +40,7 @@ const fn var(
         description,
         derivative_of: None,
         range: None,
+        event_indicator: false,
     }
 }
 
@@ -207,6 +208,7 @@ impl Model for Mass {
 }
 
 fmi_export::export_fmi3!(crate::Mass);
+fmi_export::export_fmi2!(crate::Mass);
 
 #[cfg(test)]
 mod tests {
