@@ -103,7 +103,7 @@ pub fn run_fleet(setup: &Setup, dir: &Path, n: u32, stride: u64, launch: &Launch
     }
     let began = Instant::now();
     let stop = AtomicBool::new(false);
-    let quiet = Show { quiet: true, json: false };
+    let quiet = Show { quiet: true, ..Show::default() };
     let results: Vec<_> = std::thread::scope(|scope| {
         let handles: Vec<_> = vehicles
             .iter()

@@ -58,8 +58,8 @@ pub struct Launch {
     pub telemetry_listen: Option<String>,
 }
 
-/// How a run reports as it goes.
-#[derive(Clone, Copy, Debug, clap::Args)]
+/// How a run reports as it goes, and which of its output files it writes.
+#[derive(Clone, Copy, Debug, Default, clap::Args)]
 pub struct Show {
     /// No progress bar; only the final line
     #[arg(long, short)]
@@ -67,6 +67,12 @@ pub struct Show {
     /// One JSON object per line on stdout (per iteration, then the summary), for scripts
     #[arg(long)]
     pub json: bool,
+    /// No trace files (traces/iteration-NNN.csv, trace.csv); the trace digest is computed all the same
+    #[arg(long)]
+    pub no_traces: bool,
+    /// No plots at the end (`quadhil plot RUN` draws them later)
+    #[arg(long)]
+    pub no_plots: bool,
 }
 
 #[derive(clap::Args)]
@@ -378,9 +384,9 @@ fn execute(setup: &Setup, dir: &Path, show: Show, launch: &Launch, stop: &Atomic
         Outcome { metrics: vec![], digest: hex(&start.chain), interrupted: false, failure: None, deadlines: None, link: None, singularity: None }
     } else {
         match scenario.transport.kind {
-            TransportKind::Direct => direct(setup, dir, &progress, stop, &start)?,
-            TransportKind::InProcess => in_process(setup, dir, &progress, stop, &start, launch)?,
-            TransportKind::Iceoryx2 | TransportKind::Zenoh => across_processes(setup, launch, dir, &progress, &start)?,
+            TransportKind::Direct => direct(setup, dir, &progress, stop, &start, show.no_traces)?,
+            TransportKind::InProcess => in_process(setup, dir, &progress, stop, &start, launch, show.no_traces)?,
+            TransportKind::Iceoryx2 | TransportKind::Zenoh => across_processes(setup, launch, dir, &progress, &start, show.no_traces)?,
         }
     };
     progress.finish();
@@ -396,7 +402,7 @@ fn execute(setup: &Setup, dir: &Path, show: Show, launch: &Launch, stop: &Atomic
         summary.warnings.push(s.to_string());
     }
     summary.write(dir)?;
-    if !metrics.is_empty() {
+    if !metrics.is_empty() && !show.no_plots {
         // A plotting failure must not cost the results: say so, and `quadhil plot` can redo them.
         if let Err(e) = plots::plot_run(dir) {
             eprintln!("quadhil: plots skipped: {e}");
@@ -465,53 +471,138 @@ impl Observer for Iterations<'_> {
 }
 
 /// The plant's side of a direct run: the digest of every sample and the per-iteration traces.
-struct Traces<'a> {
-    setup: &'a Setup,
-    dir: &'a Path,
-    /// The digest and its chain (no CSV: the per-iteration files below carry the samples).
-    digest: TraceWriter,
-    file: Option<TraceFile>,
-    decimation: u64,
-    pending: Option<(f64, Sample)>,
+/// The simulation's thread only copies each step into a batch; a writer thread hashes the samples
+/// (in order: the digest is the same as in one thread) and formats the CSV files, so the output
+/// runs on the second core while the first flies.
+struct Traces {
+    /// Steps not yet handed to the writer.
+    batch: Vec<TraceRow>,
+    pending: Option<(u32, u64, f64, Sample)>,
+    to_writer: Option<std::sync::mpsc::SyncSender<TraceEvent>>,
+    writer: Option<std::thread::JoinHandle<Result<TraceWriter, String>>>,
 }
 
-impl Observer for Traces<'_> {
+/// One step as the trace records it.
+struct TraceRow {
+    trial: u32,
+    step: u64,
+    time: f64,
+    sample: Sample,
+    command: [f64; 4],
+}
+
+enum TraceEvent {
+    TrialStarted(u32),
+    Rows(Vec<TraceRow>),
+    TrialEnded,
+}
+
+/// Steps per batch: about 1 MB, a few hand-overs per trial.
+const TRACE_BATCH: usize = 4096;
+
+impl Traces {
+    /// Starts the writer: `digest` hashes every step, and unless `files` is false every
+    /// `decimation`th step goes to traces/iteration-NNN.csv.
+    fn start(setup: &Setup, dir: &Path, mut digest: TraceWriter, files: bool) -> Traces {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<TraceEvent>(4);
+        let (dir, trajectory, decimation) = (dir.to_path_buf(), setup.trajectory.clone(), u64::from(setup.scenario.output.decimation));
+        let writer = std::thread::spawn(move || -> Result<TraceWriter, String> {
+            let mut file: Option<TraceFile> = None;
+            for event in rx {
+                match event {
+                    TraceEvent::TrialStarted(trial) => {
+                        if files {
+                            file = Some(TraceFile::create(&dir, trial, &trajectory)?);
+                        }
+                    }
+                    TraceEvent::Rows(rows) => {
+                        for r in rows {
+                            digest.record_state(r.trial, r.step, r.time, &r.sample)?;
+                            digest.record_command(&r.command)?;
+                            if let Some(f) = file.as_mut().filter(|_| r.step.is_multiple_of(decimation)) {
+                                f.row(r.time, &r.sample, &r.command)?;
+                            }
+                        }
+                    }
+                    TraceEvent::TrialEnded => {
+                        digest.end_trial()?;
+                        if let Some(f) = file.take() {
+                            f.finish()?;
+                        }
+                    }
+                }
+            }
+            // A trial cut short (interrupted, failed) keeps its file as far as it went.
+            if let Some(f) = file.take() {
+                f.finish()?;
+            }
+            Ok(digest)
+        });
+        Traces { batch: Vec::with_capacity(TRACE_BATCH), pending: None, to_writer: Some(tx), writer: Some(writer) }
+    }
+
+    fn send(&mut self, event: TraceEvent) -> Result<(), RunError> {
+        let sent = self.to_writer.as_ref().is_some_and(|tx| tx.send(event).is_ok());
+        if sent {
+            return Ok(());
+        }
+        // The writer stopped: its error says why.
+        Err(RunError::other(self.join().err().unwrap_or_else(|| "the trace writer stopped".into())))
+    }
+
+    fn flush(&mut self) -> Result<(), RunError> {
+        if self.batch.is_empty() {
+            return Ok(());
+        }
+        let rows = std::mem::replace(&mut self.batch, Vec::with_capacity(TRACE_BATCH));
+        self.send(TraceEvent::Rows(rows))
+    }
+
+    /// Hands over what is left, waits for the writer, and returns the digest.
+    fn finish(&mut self) -> Result<TraceWriter, String> {
+        self.flush().map_err(|e| e.message)?;
+        self.join()
+    }
+
+    fn join(&mut self) -> Result<TraceWriter, String> {
+        self.to_writer = None;
+        match self.writer.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(result)) => result,
+            Some(Err(_)) => Err("the trace writer panicked".into()),
+            None => Err("the trace writer already stopped".into()),
+        }
+    }
+}
+
+impl Observer for Traces {
     fn trial_started(&mut self, trial: u32) -> Result<(), RunError> {
-        self.file = Some(TraceFile::create(self.dir, trial, &self.setup.trajectory).map_err(RunError::other)?);
-        Ok(())
+        self.flush()?;
+        self.send(TraceEvent::TrialStarted(trial))
     }
 
     fn state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
-        self.digest.record_state(trial, step, time, sample).map_err(RunError::other)?;
-        self.pending = step.is_multiple_of(self.decimation).then_some((time, *sample));
+        self.pending = Some((trial, step, time, *sample));
         Ok(())
     }
 
     fn command(&mut self, _trial: u32, _step: u64, command: &[f64; 4]) -> Result<(), RunError> {
-        self.digest.record_command(command).map_err(RunError::other)?;
-        if let (Some((time, sample)), Some(file)) = (self.pending.take(), self.file.as_mut()) {
-            file.row(time, &sample, command).map_err(RunError::other)?;
+        if let Some((trial, step, time, sample)) = self.pending.take() {
+            self.batch.push(TraceRow { trial, step, time, sample, command: *command });
+            if self.batch.len() >= TRACE_BATCH {
+                self.flush()?;
+            }
         }
         Ok(())
     }
 
     fn trial_ended(&mut self, _trial: u32, _metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
-        self.digest.end_trial().map_err(RunError::other)?;
-        self.finish()
-    }
-}
-
-impl Traces<'_> {
-    fn finish(&mut self) -> Result<(), RunError> {
-        match self.file.take() {
-            Some(f) => f.finish().map_err(RunError::other),
-            None => Ok(()),
-        }
+        self.flush()?;
+        self.send(TraceEvent::TrialEnded)
     }
 }
 
 /// Both observers of a run whose plant and controller share this thread.
-struct Both<'a, 'b>(&'a mut Traces<'b>, &'a mut Iterations<'b>);
+struct Both<'a, 'b>(&'a mut Traces, &'a mut Iterations<'b>);
 
 impl Observer for Both<'_, '_> {
     fn trial_started(&mut self, trial: u32) -> Result<(), RunError> {
@@ -540,9 +631,8 @@ fn iterations<'a>(dir: &Path, progress: &'a Progress, stop: &'a AtomicBool) -> R
 }
 
 /// Mode direct: the dynamics in this thread, no FMI.
-fn direct(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool, start: &Start) -> Result<Outcome, String> {
-    let digest = plant_trace(setup, dir, None, start)?;
-    let mut traces = Traces { setup, dir, digest, file: None, decimation: u64::from(setup.scenario.output.decimation), pending: None };
+fn direct(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool, start: &Start, no_traces: bool) -> Result<Outcome, String> {
+    let mut traces = Traces::start(setup, dir, plant_trace(setup, dir, None, start)?, !no_traces);
     let mut iters = iterations(dir, progress, stop)?;
     let mut controller = setup.controller();
     let files = learning_files(setup, dir, start);
@@ -557,12 +647,16 @@ fn direct(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool, sta
     }
     let mut outcome = quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), Some(&setup.trajectory), &mut Both(&mut traces, &mut iters));
     // An interrupted or failed trial's trace stays on disk as far as it went.
-    if let Err(e) = traces.finish() {
-        outcome.failure.get_or_insert(e);
-    }
+    let digest = match traces.finish() {
+        Ok(writer) => writer.digest.hex(),
+        Err(e) => {
+            outcome.failure.get_or_insert(RunError::other(e));
+            String::new()
+        }
+    };
     Ok(Outcome {
         metrics: outcome.metrics,
-        digest: traces.digest.digest.hex(),
+        digest,
         interrupted: outcome.interrupted,
         failure: outcome.failure,
         deadlines: None,
@@ -572,13 +666,14 @@ fn direct(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool, sta
 }
 
 /// Mode in-process: the FMU in a plant thread, the controller here, the lockstep over channels.
-fn in_process(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool, start: &Start, launch: &Launch) -> Result<Outcome, String> {
+fn in_process(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool, start: &Start, launch: &Launch, no_traces: bool) -> Result<Outcome, String> {
     quadhil_bridge::log_sink::install("quadhil");
     let fmu = fmu_path(None)?;
     let opts = NodeOptions { timeout: Duration::from_millis(setup.scenario.transport.timeout_ms), ..NodeOptions::default() };
     let plant_opts = NodeOptions { pacing: launch.pacing.pacing()?, ..opts.clone() };
     let mut iters = iterations(dir, progress, stop)?;
-    let mut trace = plant_trace(setup, dir, Some(&dir.join("trace.csv")), start)?;
+    let csv = dir.join("trace.csv");
+    let mut trace = plant_trace(setup, dir, (!no_traces).then_some(csv.as_path()), start)?;
     if plant_opts.pacing.is_some_and(|p| p.policy == quadhil_bridge::pacing::Policy::FreeRun) {
         trace = trace.with_command_steps();
     }
@@ -598,7 +693,7 @@ fn in_process(setup: &Setup, dir: &Path, progress: &Progress, stop: &AtomicBool,
 }
 
 /// Plant node and controller node as two processes; their files become the run directory's.
-fn across_processes(setup: &Setup, launch: &Launch, dir: &Path, progress: &Progress, start: &Start) -> Result<Outcome, String> {
+fn across_processes(setup: &Setup, launch: &Launch, dir: &Path, progress: &Progress, start: &Start, no_traces: bool) -> Result<Outcome, String> {
     let session = if launch.session == "default" { format!("run-{}", std::process::id()) } else { launch.session.clone() };
     let path = |f: &str| dir.join(f).display().to_string();
     let external = launch.controller == ControllerKind::External;
@@ -649,7 +744,12 @@ fn across_processes(setup: &Setup, launch: &Launch, dir: &Path, progress: &Progr
         file.add(m)?;
         progress.iteration(m);
     }
-    split_trace(setup, dir)?;
+    if no_traces {
+        // The plant node writes its trace as it goes (its digest needs none): dropped here.
+        let _ = std::fs::remove_file(dir.join("trace.csv"));
+    } else {
+        split_trace(setup, dir)?;
+    }
     let digest = std::fs::read_to_string(dir.join("digest.txt")).unwrap_or_default().trim().to_string();
     let said = |node: &str| quadhil_bridge::node::read_error(&dir.join(format!("{node}.error")));
     let failure = (code != 0).then(|| {

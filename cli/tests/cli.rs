@@ -170,6 +170,23 @@ fn flags_override_the_file_and_the_transports_agree() {
     assert_eq!(sa["trace_digest"], sc["trace_digest"], "bit-identical with the FMU in process");
     assert_eq!(sa["iterations"], sc["iterations"]);
     assert_eq!(std::fs::read_to_string(c.join("traces/iteration-001.csv")).unwrap(), std::fs::read_to_string(a.join("traces/iteration-001.csv")).unwrap());
+    // Without trace files and plots: the same digest and metrics, and neither written.
+    for transport in ["direct", "in-process"] {
+        let n = d.join(format!("bare-{transport}"));
+        let o = quadhil()
+            .args(["run", "--quiet", "--iterations", "2", "--no-traces", "--no-plots", "--transport", transport])
+            .arg(&f)
+            .arg("--out")
+            .arg(&n)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        let sn: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(n.join("summary.json")).unwrap()).unwrap();
+        assert_eq!((&sa["trace_digest"], &sa["iterations"]), (&sn["trace_digest"], &sn["iterations"]), "{transport}");
+        let traces = std::fs::read_dir(n.join("traces")).map(|d| d.count()).unwrap_or(0);
+        assert_eq!(traces, 0, "{transport}: no trace files");
+        assert!(!n.join("trace.csv").exists() && !n.join("plots/path_3d.png").exists(), "{transport}");
+    }
 }
 
 #[test]

@@ -108,61 +108,33 @@ fn aggregated(sets: &FuzzySets, strength: &[f64; 3], y: f64) -> f64 {
     [Output::Ps, Output::Pm, Output::Pb].iter().map(|&o| output_membership_with(sets, o, y).min(strength[o as usize])).fold(0.0, f64::max)
 }
 
-/// The centroid of the aggregated set over [0, 1], exactly. With peaks p0 < p1 < p2, only two
-/// triangles are non-zero on each of [p0, p1] and [p1, p2] (one on the outer pieces), so the set
-/// there is the larger of two clipped lines: piecewise linear, with kinks where a line meets a
-/// clip level and where the two cross. Between kinks it is straight, and its area and first
-/// moment have closed forms. About 30 flops per segment, no allocation.
+/// The centroid of the aggregated set over [0, 1], exactly, without sampling or sorting. With
+/// peaks p0 < p1 < p2, each of [p0, p1] and [p1, p2] holds the rising side of one triangle and
+/// the falling side of the other; in t = (y - start) / length the set there is
+/// max(min(t, s_rise), min(1 - t, s_fall)) = min(t, s_rise) + min(1 - t, s_fall) - min(t, 1 - t, c)
+/// with c = min(s_rise, s_fall), and each term's area and first moment have a closed form. The
+/// outer pieces hold one side each, cut at 0 and 1. About 60 flops for the whole set.
 fn exact_centroid(sets: &FuzzySets, strength: &[f64; 3]) -> f64 {
     let [p0, p1, p2] = sets.output_peaks;
     let [s0, s1, s2] = *strength;
-    // (from, to, [rising side of the right triangle, falling side of the left]) per segment; a
-    // side is (value 0 at, value 1 at, clip).
-    let rise = |zero: f64, one: f64, clip: f64| Side { zero, one, clip };
-    let segments = [
-        (2.0 * p0 - p1, p0, [Some(rise(2.0 * p0 - p1, p0, s0)), None]),
-        (p0, p1, [Some(rise(p0, p1, s1)), Some(rise(p1, p0, s0))]),
-        (p1, p2, [Some(rise(p1, p2, s2)), Some(rise(p2, p1, s1))]),
-        (p2, 2.0 * p2 - p1, [Some(rise(2.0 * p2 - p1, p2, s2)), None]),
-    ];
     let (mut area, mut moment) = (0.0, 0.0);
-    for (from, to, sides) in segments {
-        let (a, b) = (from.max(0.0), to.min(1.0));
-        if b <= a {
-            continue;
-        }
-        let mu = |y: f64| sides.iter().flatten().map(|s| s.at(y)).fold(0.0, f64::max);
-        // Kinks: each side at its own clip level and at the other's, and where the sides cross.
-        let mut ys = [a, b, a, a, a, a, a];
-        let mut n = 2;
-        let mut push = |y: f64| {
-            ys[n] = y;
-            n += 1;
-        };
-        for (i, side) in sides.iter().enumerate() {
-            let Some(side) = side else { continue };
-            push(side.reaches(side.clip));
-            if let Some(other) = sides[1 - i] {
-                push(side.reaches(other.clip));
-            }
-        }
-        if let [Some(l), Some(r)] = sides {
-            push(l.crossing(&r));
-        }
-        let ys = &mut ys[..n];
-        for y in ys.iter_mut() {
-            *y = if y.is_finite() { y.clamp(a, b) } else { a };
-        }
-        ys.sort_by(f64::total_cmp);
-        for w in ys.windows(2) {
-            let (x0, x1) = (w[0], w[1]);
-            if x1 > x0 {
-                let (f0, f1) = (mu(x0), mu(x1));
-                area += (x1 - x0) * (f0 + f1) / 2.0;
-                moment += (x1 - x0) * (x0 * (2.0 * f0 + f1) + x1 * (f0 + 2.0 * f1)) / 6.0;
-            }
-        }
+    // Adds a piece's (area, moment) in t over [start, start + length].
+    let mut add = |start: f64, length: f64, (a, m): (f64, f64)| {
+        area += length * a;
+        moment += length * (start * a + length * m);
+    };
+    let (left, right) = (p1 - p0, p2 - p1);
+    // PS rising from 2 p0 - p1 to its peak p0, cut at 0.
+    let from = p0 - left;
+    add(from, left, ramp(((0.0 - from) / left).clamp(0.0, 1.0), 1.0, s0));
+    for (start, length, rise, fall) in [(p0, left, s1, s0), (p1, right, s2, s1)] {
+        let (ra, rm) = ramp(0.0, 1.0, rise);
+        let (fa, fm) = falling(0.0, 1.0, fall);
+        let (ta, tm) = tent(rise.min(fall));
+        add(start, length, (ra + fa - ta, rm + fm - tm));
     }
+    // PB falling from its peak p2 to 2 p2 - p1, cut at 1.
+    add(p2, right, falling(0.0, ((1.0 - p2) / right).clamp(0.0, 1.0), s2));
     if area > 0.0 {
         moment / area
     } else {
@@ -170,29 +142,22 @@ fn exact_centroid(sets: &FuzzySets, strength: &[f64; 3]) -> f64 {
     }
 }
 
-/// One side of an output triangle, clipped: 0 at `zero`, 1 at `one` (either order), at most `clip`.
-#[derive(Clone, Copy)]
-struct Side {
-    zero: f64,
-    one: f64,
-    clip: f64,
+/// (area, first moment) of min(t, s) over [ta, tb] within [0, 1].
+fn ramp(ta: f64, tb: f64, s: f64) -> (f64, f64) {
+    let m = s.clamp(ta, tb);
+    ((m * m - ta * ta) / 2.0 + s * (tb - m), (m * m * m - ta * ta * ta) / 3.0 + s * (tb * tb - m * m) / 2.0)
 }
 
-impl Side {
-    fn at(&self, y: f64) -> f64 {
-        ((y - self.zero) / (self.one - self.zero)).clamp(0.0, 1.0).min(self.clip)
-    }
+/// (area, first moment) of min(1 - t, s) over [ta, tb]: the ramp mirrored (u = 1 - t).
+fn falling(ta: f64, tb: f64, s: f64) -> (f64, f64) {
+    let (a, m) = ramp(1.0 - tb, 1.0 - ta, s);
+    (a, a - m)
+}
 
-    /// Where the unclipped side has `level`.
-    fn reaches(&self, level: f64) -> f64 {
-        self.zero + level * (self.one - self.zero)
-    }
-
-    /// Where the two unclipped sides cross.
-    fn crossing(&self, other: &Side) -> f64 {
-        let (m1, m2) = (1.0 / (self.one - self.zero), 1.0 / (other.one - other.zero));
-        (other.zero * m2 - self.zero * m1) / (m2 - m1)
-    }
+/// (area, first moment) of min(t, 1 - t, c) over [0, 1]: a tent cut at c, symmetric about 1/2.
+fn tent(c: f64) -> (f64, f64) {
+    let a = if c < 0.5 { c - c * c } else { 0.25 };
+    (a, a / 2.0)
 }
 
 /// (zeta_m, gamma_m, eta_m) in [0, 1] for normalised error `e` and error rate `de`, default sets.
@@ -257,7 +222,14 @@ mod tests {
     #[test]
     fn the_closed_form_centroid_is_the_centroid() {
         let sets = [FuzzySets::default(), FuzzySets { input_scale: 1.0, output_peaks: [0.1, 0.45, 0.8] }];
-        let strengths = [[1.0, 0.0, 0.0], [0.3, 0.7, 0.2], [0.5, 0.5, 0.5], [0.0, 0.25, 1.0], [0.9, 0.1, 0.6], [0.01, 0.0, 0.02]];
+        let mut strengths = vec![[1.0, 0.0, 0.0], [0.3, 0.7, 0.2], [0.5, 0.5, 0.5], [0.0, 0.25, 1.0], [0.9, 0.1, 0.6], [0.01, 0.0, 0.02], [1.0; 3]];
+        // And pseudo-random ones (a fixed LCG: every clip order and both sides of 1/2).
+        let mut x: u64 = 14;
+        let mut next = || {
+            x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        strengths.extend((0..12).map(|_| [next(), next(), next()]));
         for sets in &sets {
             for s in &strengths {
                 let exact = exact_centroid(sets, s);

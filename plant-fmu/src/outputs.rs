@@ -85,7 +85,12 @@ impl PlantOutputs {
 
     /// The first value that is NaN or infinite, with its column name.
     pub fn first_non_finite(&self) -> Option<(&'static str, f64)> {
-        Self::columns().zip(self.to_array()).find(|(_, v)| !v.is_finite())
+        let values = self.to_array();
+        // Every step of every run asks: the common answer without walking the column names.
+        if values.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        Self::columns().zip(values).find(|(_, v)| !v.is_finite())
     }
 
     pub fn is_finite(&self) -> bool {
