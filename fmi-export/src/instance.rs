@@ -205,6 +205,29 @@ pub struct Instance<M: Model> {
     warned: bool,
     /// The current call logged a warning: it returns Warning instead of OK.
     warning_raised: bool,
+    /// Table position by value reference (NO_VARIABLE where none or not indexed), for the value
+    /// references below MAX_INDEXED_VR; others are searched for.
+    by_vr: Vec<u16>,
+}
+
+const NO_VARIABLE: u16 = u16::MAX;
+/// Value references indexed per instance: a model's table numbers them densely, and an index
+/// of this many entries costs 8 KB at most.
+const MAX_INDEXED_VR: u32 = 4096;
+
+fn vr_index<K>(table: &[Variable<K>]) -> Vec<u16> {
+    let top = table.iter().map(|v| v.vr).filter(|&vr| vr < MAX_INDEXED_VR).max().map_or(0, |m| m as usize + 1);
+    let mut index = vec![NO_VARIABLE; top];
+    // First wins, as the search would (rev: earlier rows overwrite later ones); a position that
+    // does not fit stays NO_VARIABLE and is searched for.
+    for (i, v) in table.iter().enumerate().rev() {
+        if let (Some(slot), Ok(i)) = (index.get_mut(v.vr as usize), u16::try_from(i)) {
+            if i != NO_VARIABLE {
+                *slot = i;
+            }
+        }
+    }
+    index
 }
 
 /// Relative tolerance for "the master's time equals ours".
@@ -223,6 +246,7 @@ impl<M: Model> Instance<M> {
             experiment: (0.0, None),
             warned: false,
             warning_raised: false,
+            by_vr: vr_index(M::variables()),
         }
     }
 
@@ -345,12 +369,22 @@ impl<M: Model> Instance<M> {
 
     // ----- values -----
 
+    /// The variable of value reference `vr`: by the instance's index, else by a search.
+    fn variable(&self, vr: u32) -> Option<&'static Variable<M::Key>> {
+        let table = M::variables();
+        match self.by_vr.get(vr as usize) {
+            Some(&i) if i != NO_VARIABLE => table.get(usize::from(i)),
+            // Not indexed (or unknown, which only an error path asks): search.
+            _ => table.iter().find(|v| v.vr == vr),
+        }
+    }
+
     /// Looks up value references of one type, checks the total element count against `n_values`.
-    fn resolve(vrs: &[u32], value_type: ValueType, n_values: usize) -> Result<Vec<&'static Variable<M::Key>>, String> {
+    fn resolve(&self, vrs: &[u32], value_type: ValueType, n_values: usize) -> Result<Vec<&'static Variable<M::Key>>, String> {
         let mut vars = Vec::with_capacity(vrs.len());
         let mut total = 0usize;
         for &vr in vrs {
-            let var = M::variables().iter().find(|v| v.vr == vr).ok_or_else(|| format!("unknown value reference {vr}"))?;
+            let var = self.variable(vr).ok_or_else(|| format!("unknown value reference {vr}"))?;
             if var.value_type != value_type {
                 return Err(format!("value reference {vr} ({}) is {}, not {}", var.name, var.value_type.xml_name(), value_type.xml_name()));
             }
@@ -384,7 +418,7 @@ impl<M: Model> Instance<M> {
     pub fn get<T: FmiValue>(&self, vrs: &[u32], values: &mut [T]) -> Result<(), String> {
         self.require_get()?;
         let mut offset = 0;
-        for var in Self::resolve(vrs, T::VALUE_TYPE, values.len())? {
+        for var in self.resolve(vrs, T::VALUE_TYPE, values.len())? {
             let out = &mut values[offset..offset + var.len];
             if var.causality == Causality::Independent {
                 out[0] = T::from_time(self.time).ok_or_else(|| format!("{} is the independent variable", var.name))?;
@@ -400,7 +434,7 @@ impl<M: Model> Instance<M> {
     pub fn set<T: FmiValue>(&mut self, vrs: &[u32], values: &[T]) -> Result<(), String> {
         let mut model = self.model.clone();
         let mut offset = 0;
-        for var in Self::resolve(vrs, T::VALUE_TYPE, values.len())? {
+        for var in self.resolve(vrs, T::VALUE_TYPE, values.len())? {
             self.require_settable(var)?;
             let these = &values[offset..offset + var.len];
             // The model's own checks first (their messages say why), then the declared range.

@@ -328,7 +328,21 @@ impl Model for Quadrotor {
 
     fn set_float64(&mut self, var: &Variable, values: &[f64]) -> Result<(), String> {
         if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(format!("{}[{i}] = {v} is not finite", var.name));
+            let at = if values.len() > 1 { format!("[{i}]") } else { String::new() };
+            return Err(format!("{}{at} = {v} is not finite", var.name));
+        }
+        // Inputs are set every step and need nothing but finiteness: in place, without the
+        // whole-model check a parameter gets.
+        let input = match var.key.var {
+            Var::RotorSpeedCommand => Some(&mut self.inputs.rotor_speed_command[..]),
+            Var::WindForce => Some(&mut self.inputs.wind_force[..]),
+            _ => None,
+        };
+        if let (Some(slots), Some(i), [value]) = (input, var.key.element, values) {
+            if let Some(slot) = slots.get_mut(i) {
+                *slot = *value;
+                return Ok(());
+            }
         }
         if let Some(i) = var.key.element {
             let whole = whole_of(var);

@@ -38,6 +38,9 @@ struct Args {
     /// Scenario to take the paper setup from
     #[arg(long, default_value = "scenarios/paper-helix.toml")]
     scenario: PathBuf,
+    /// Only the transports whose label contains this (e.g. "in-process", "spin")
+    #[arg(long)]
+    only: Option<String>,
 }
 
 #[derive(Subcommand)]
@@ -250,7 +253,7 @@ fn main() -> ExitCode {
         args.paper_iterations
     );
     let _ = writeln!(md, "|---|---|---|---|---|---|---|");
-    for case in &cases {
+    for case in cases.iter().filter(|c| args.only.as_deref().is_none_or(|o| c.label.contains(o))) {
         eprintln!("hil-bench: {}", case.label);
         let result = (|| -> Result<String, String> {
             let raw = raw_ping_pong(&base, case, args.round_trips)?;

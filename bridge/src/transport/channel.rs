@@ -1,7 +1,9 @@
 //! In-process transport: two std channels between threads. The reference the others must match.
+//! A receiver spins (`transport::SPIN`) before it blocks: a sender then finds no thread to wake,
+//! and a lockstep step costs its work, not two kernel wake-ups.
 
 use super::Transport;
-use std::sync::mpsc::{channel, Receiver, RecvTimeoutError, Sender};
+use std::sync::mpsc::{channel, Receiver, RecvTimeoutError, Sender, TryRecvError};
 use std::time::Duration;
 
 pub struct ChannelTransport {
@@ -30,6 +32,15 @@ impl Transport for ChannelTransport {
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, String> {
+        let gone = || "the peer thread has gone".to_string();
+        let polled = super::spin(timeout, || match self.rx.try_recv() {
+            Ok(m) => Ok(Some(m)),
+            Err(TryRecvError::Empty) => Ok(None),
+            Err(TryRecvError::Disconnected) => Err(gone()),
+        })?;
+        if polled.is_some() {
+            return Ok(polled);
+        }
         match self.rx.recv_timeout(timeout) {
             Ok(m) => Ok(Some(m)),
             Err(RecvTimeoutError::Timeout) => Ok(None),

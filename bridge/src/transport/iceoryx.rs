@@ -15,8 +15,6 @@ use quadhil_scenario::WaitMode as Wait;
 use std::time::{Duration, Instant};
 
 const MAX_MESSAGE: usize = 512;
-/// How long spin-then-block polls before it blocks.
-const SPIN: Duration = Duration::from_micros(50);
 
 pub struct IceoryxTransport {
     publisher: Publisher<ipc::Service, [u8], ()>,
@@ -98,14 +96,10 @@ impl Transport for IceoryxTransport {
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, String> {
-        let start = Instant::now();
-        let deadline = start + timeout;
+        let deadline = Instant::now() + timeout;
         if self.wait == Wait::SpinThenBlock {
-            while start.elapsed() < SPIN.min(timeout) {
-                if let Some(m) = self.try_take()? {
-                    return Ok(Some(m));
-                }
-                std::hint::spin_loop();
+            if let Some(m) = super::spin(timeout, || self.try_take())? {
+                return Ok(Some(m));
             }
         }
         loop {

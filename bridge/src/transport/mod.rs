@@ -7,7 +7,28 @@ pub mod iceoryx;
 pub mod zenoh;
 
 use quadhil_scenario::{Scenario, TransportKind, ZenohMode};
-use std::time::Duration;
+use std::time::{Duration, Instant};
+
+/// How long a receiver polls before it blocks in the kernel. A lockstep peer answers within a
+/// few microseconds of work, and a blocked thread costs 30-40 us to wake on this VM (two per
+/// round trip): spinning that long first keeps both sides on their cores. A peer slower than
+/// this (a learning update, a remote controller) finds the receiver blocked, as before.
+pub const SPIN: Duration = Duration::from_micros(50);
+
+/// Polls `try_take` for up to `SPIN` (or `timeout`, if shorter); what it found, if anything.
+pub fn spin<T>(timeout: Duration, mut try_take: impl FnMut() -> Result<Option<T>, String>) -> Result<Option<T>, String> {
+    let start = Instant::now();
+    let limit = SPIN.min(timeout);
+    loop {
+        if let Some(m) = try_take()? {
+            return Ok(Some(m));
+        }
+        if start.elapsed() >= limit {
+            return Ok(None);
+        }
+        std::hint::spin_loop();
+    }
+}
 
 pub trait Transport {
     /// Blocks until the peer's receiving side exists (so nothing sent is lost), or fails after
