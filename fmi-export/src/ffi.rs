@@ -322,7 +322,7 @@ pub trait Exports: Model {
     // ------------------------------------------------------------ getters and setters
 
     unsafe fn get_values<T: FmiValue>(instance: Fmi3Instance, vrs: *const Fmi3ValueReference, n_vrs: usize, values: *mut T, n: usize) -> Fmi3Status {
-        guard::<Self>(instance, &format!("fmi3Get{}", T::VALUE_TYPE.xml_name()), |inst| {
+        guard::<Self>(instance, T::VALUE_TYPE.fmi3_accessor(false), |inst| {
             // SAFETY: the host's arrays of the stated lengths (contract).
             let vrs = unsafe { slice(vrs, n_vrs, "valueReferences") }?;
             // SAFETY: the host's argument, valid as the FMI contract says (see the module doc).
@@ -332,7 +332,7 @@ pub trait Exports: Model {
     }
 
     unsafe fn set_values<T: FmiValue>(instance: Fmi3Instance, vrs: *const Fmi3ValueReference, n_vrs: usize, values: *const T, n: usize) -> Fmi3Status {
-        guard::<Self>(instance, &format!("fmi3Set{}", T::VALUE_TYPE.xml_name()), |inst| {
+        guard::<Self>(instance, T::VALUE_TYPE.fmi3_accessor(true), |inst| {
             // SAFETY: the host's arrays of the stated lengths (contract).
             let vrs = unsafe { slice(vrs, n_vrs, "valueReferences") }?;
             // SAFETY: the host's argument, valid as the FMI contract says (see the module doc).

@@ -379,9 +379,9 @@ impl<M: Model> Instance<M> {
         }
     }
 
-    /// Looks up value references of one type, checks the total element count against `n_values`.
-    fn resolve(&self, vrs: &[u32], value_type: ValueType, n_values: usize) -> Result<Vec<&'static Variable<M::Key>>, String> {
-        let mut vars = Vec::with_capacity(vrs.len());
+    /// Checks value references of one type against `n_values` (their total element count);
+    /// the variables are then visited with `each` (no allocation: every step of a run comes here).
+    fn resolve(&self, vrs: &[u32], value_type: ValueType, n_values: usize) -> Result<(), String> {
         let mut total = 0usize;
         for &vr in vrs {
             let var = self.variable(vr).ok_or_else(|| format!("unknown value reference {vr}"))?;
@@ -389,12 +389,16 @@ impl<M: Model> Instance<M> {
                 return Err(format!("value reference {vr} ({}) is {}, not {}", var.name, var.value_type.xml_name(), value_type.xml_name()));
             }
             total += var.len;
-            vars.push(var);
         }
         if total != n_values {
             return Err(format!("{} value reference(s) need {total} values, nValues = {n_values}", vrs.len()));
         }
-        Ok(vars)
+        Ok(())
+    }
+
+    /// The variables of checked value references (`resolve` first).
+    fn each<'v>(&'v self, vrs: &'v [u32]) -> impl Iterator<Item = &'static Variable<M::Key>> + 'v {
+        vrs.iter().filter_map(|&vr| self.variable(vr))
     }
 
     fn require_get(&self) -> Result<(), String> {
@@ -417,8 +421,9 @@ impl<M: Model> Instance<M> {
 
     pub fn get<T: FmiValue>(&self, vrs: &[u32], values: &mut [T]) -> Result<(), String> {
         self.require_get()?;
+        self.resolve(vrs, T::VALUE_TYPE, values.len())?;
         let mut offset = 0;
-        for var in self.resolve(vrs, T::VALUE_TYPE, values.len())? {
+        for var in self.each(vrs) {
             let out = &mut values[offset..offset + var.len];
             if var.causality == Causality::Independent {
                 out[0] = T::from_time(self.time).ok_or_else(|| format!("{} is the independent variable", var.name))?;
@@ -432,9 +437,10 @@ impl<M: Model> Instance<M> {
 
     /// Sets all or nothing: a bad value anywhere in the call leaves every value as it was.
     pub fn set<T: FmiValue>(&mut self, vrs: &[u32], values: &[T]) -> Result<(), String> {
+        self.resolve(vrs, T::VALUE_TYPE, values.len())?;
         let mut model = self.model.clone();
         let mut offset = 0;
-        for var in self.resolve(vrs, T::VALUE_TYPE, values.len())? {
+        for var in self.each(vrs) {
             self.require_settable(var)?;
             let these = &values[offset..offset + var.len];
             // The model's own checks first (their messages say why), then the declared range.

@@ -22,6 +22,18 @@ pub enum ValueType {
 }
 
 impl ValueType {
+    /// fmi3Get<Name> or fmi3Set<Name>: a static name, since every call of a run needs one.
+    pub fn fmi3_accessor(self, set: bool) -> &'static str {
+        macro_rules! names {
+            ($($v:ident),*) => {
+                match (self, set) {
+                    $((ValueType::$v, false) => concat!("fmi3Get", stringify!($v)), (ValueType::$v, true) => concat!("fmi3Set", stringify!($v)),)*
+                }
+            };
+        }
+        names!(Float32, Float64, Int8, UInt8, Int16, UInt16, Int32, UInt32, Int64, UInt64, Boolean, String, Binary, Clock)
+    }
+
     /// The element name in modelDescription.xml (and in fmi3Get<Name>).
     pub fn xml_name(self) -> &'static str {
         match self {

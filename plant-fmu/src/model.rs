@@ -278,6 +278,24 @@ impl Model for Quadrotor {
     }
 
     fn get_float64(&self, var: &Variable, out: &mut [f64]) -> Result<(), String> {
+        // The outputs are read every step: one element of the state, or the acting rotor speed.
+        if let (Some(i), [slot]) = (var.key.element, &mut *out) {
+            let s = &self.state;
+            let value = match var.key.var {
+                Var::Position => s.position.get(i).copied(),
+                Var::Velocity => s.velocity.get(i).copied(),
+                Var::Attitude => s.attitude.get(i).copied(),
+                Var::BodyRates => s.body_rates.get(i).copied(),
+                Var::MotorSpeed => s.rotor_speed.get(i).copied(),
+                Var::RotorSpeed if self.params.motor_time_constant > 0.0 => s.rotor_speed.get(i).copied(),
+                Var::RotorSpeed => self.inputs.rotor_speed_command.get(i).map(|c| c.clamp(0.0, self.params.max_rotor_speed)),
+                _ => None,
+            };
+            if let Some(v) = value {
+                *slot = v;
+                return Ok(());
+            }
+        }
         if let Some(i) = var.key.element {
             let whole = whole_of(var);
             let mut buf = [0.0; 4];
@@ -436,7 +454,7 @@ impl Model for Quadrotor {
             )));
         }
         let next = dynamics::advance(&self.params, &self.state, &self.inputs, duration, self.internal_step);
-        if let Some(why) = crate::outputs::divergence(&format!("a step of {duration} s"), &next) {
+        if let Some(why) = crate::outputs::divergence(|| format!("a step of {duration} s"), &next) {
             return Err(Refusal::Discard(why));
         }
         self.state = next;

@@ -116,12 +116,12 @@ impl PlantOutputs {
     }
 }
 
-/// Why `step` (e.g. "the step from t = 1 s") must not be taken: the state it leads to holds a NaN
+/// Why `step` (e.g. "the step from t = 1 s", made only when needed) must not be taken: the state it leads to holds a NaN
 /// or an infinity (named by column). The one wording of a divergence, for the FMU and the direct
 /// plant.
-pub fn divergence(step: &str, next: &State) -> Option<String> {
+pub fn divergence(step: impl FnOnce() -> String, next: &State) -> Option<String> {
     let (column, value) = PlantOutputs::from_array(&next.to_array()).first_non_finite()?;
-    Some(format!("the state became non-finite in {step} ({column} = {value}); the step was not taken"))
+    Some(format!("the state became non-finite in {} ({column} = {value}); the step was not taken", step()))
 }
 
 /// Column names of the rotor speed command, the plant's input, in every CSV file.

@@ -57,7 +57,7 @@ impl Plant for DirectPlant {
         let inputs = Inputs { rotor_speed_command: *command, wind_force: self.wind.force(time) };
         let next = dynamics::advance(&self.params, &self.state, &inputs, h, self.internal_step);
         // As the FMU: a step into a non-finite state is refused, and that ends the run.
-        if let Some(why) = quadrotor::outputs::divergence(&format!("a step of {h} s"), &next) {
+        if let Some(why) = quadrotor::outputs::divergence(|| format!("a step of {h} s"), &next) {
             return Err(RunError::diverged(why));
         }
         self.command = *command;
