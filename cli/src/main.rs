@@ -5,6 +5,7 @@ mod lab;
 mod plots;
 mod run;
 mod rundir;
+mod sweep;
 mod watch;
 
 use clap::{Parser, Subcommand};
@@ -24,6 +25,9 @@ enum Cmd {
     /// all in a run directory. In-process by default; --transport iceoryx2|zenoh runs the plant
     /// FMU and the controller as two processes in lockstep.
     Run(run::RunArgs),
+    /// Run a scenario once per point of a parameter sweep (--set plant.mass=0.8,1.0,1.2), on
+    /// every core, with a table and a plot of the final error and the iterations to 1 mm
+    Sweep(sweep::SweepArgs),
     /// Continue an interrupted or failed run after its last complete iteration: it ends with the
     /// same digest and tables as a run that was never stopped
     Resume(run::ResumeArgs),
@@ -73,6 +77,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Cmd::Run(args) => run::run(&args),
+        Cmd::Sweep(args) => sweep::sweep(&args),
         Cmd::Resume(args) => run::resume(&args),
         Cmd::Check { files } => check(&files),
         Cmd::List { dir } => list(&dir),

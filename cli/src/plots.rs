@@ -301,6 +301,30 @@ pub fn compare(a: &Path, b: &Path, out: &Path) -> Result<Vec<PathBuf>, String> {
     Ok(files)
 }
 
+/// The sweep's figure: the final max position error (log10) and the iterations to 1 mm against
+/// the swept value (or the point's number).
+pub fn sweep_plot(dir: &Path, x_desc: &str, errors: &[(f64, f64)], to_1mm: &[(f64, f64)]) -> Result<Vec<PathBuf>, String> {
+    font()?;
+    let log_errors: Vec<(f64, f64)> = errors.iter().map(|&(x, e)| (x, e.log10())).collect();
+    let series = |label: &str, colour: RGBColor, points: &[(f64, f64)]| vec![Series { label: label.into(), colour, dashed: false, points: points.to_vec() }];
+    let draw = |top: &str, bottom: &str| {
+        let (a, b) = (series(top, COLOURS[0], &log_errors), series(bottom, COLOURS[1], to_1mm));
+        (a, b)
+    };
+    let (errs, iters) = draw("final max position error", "iterations to 1 mm");
+    let png = |root: &PngArea| -> Drawn {
+        let (upper, lower) = root.split_vertically(360);
+        line_chart(&upper, "Final max position error", x_desc, "log10 of the error [m]", false, &errs)?;
+        line_chart(&lower, "Iterations to 1 mm (missing: never)", x_desc, "iteration", false, &iters)
+    };
+    let svg = |root: &SvgArea| -> Drawn {
+        let (upper, lower) = root.split_vertically(360);
+        line_chart(&upper, "Final max position error", x_desc, "log10 of the error [m]", false, &errs)?;
+        line_chart(&lower, "Iterations to 1 mm (missing: never)", x_desc, "iteration", false, &iters)
+    };
+    both(dir, "sweep", (900, 720), &png, &svg)
+}
+
 #[cfg(test)]
 mod tests {
     use super::{axis_range, thinned};

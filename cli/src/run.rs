@@ -21,11 +21,16 @@ use std::time::{Duration, Instant};
 
 #[derive(clap::Args)]
 pub struct RunArgs {
-    /// Scenario file (TOML)
-    pub file: PathBuf,
-    /// Run directory (default: <output.dir>/<name>-<UTC timestamp>)
+    /// Scenario file (TOML); several run at once (one run directory each in --out, and a table)
+    #[arg(required = true, num_args = 1..)]
+    pub files: Vec<PathBuf>,
+    /// Run directory (default: <output.dir>/<name>-<UTC timestamp>); with several files, the
+    /// directory that holds their runs and the table
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// With several files: runs at once (default: one per core for direct runs, else 1)
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=64))]
+    pub jobs: Option<u32>,
     #[command(flatten)]
     pub show: Show,
     /// Whose controller flies the plant (external: only the plant node is started; needs
@@ -158,14 +163,18 @@ impl Progress {
 }
 
 /// UTC time of day to name a run directory: 20261216-101146.
-fn timestamp() -> String {
+pub fn timestamp() -> String {
     let format = time::macros::format_description!("[year][month][day]-[hour][minute][second]");
     time::OffsetDateTime::now_utc().format(format).unwrap_or_else(|_| "now".into())
 }
 
 pub fn run(args: &RunArgs) -> ExitCode {
+    if args.files.len() > 1 {
+        return run_files(args);
+    }
+    let Some(file) = args.files.first() else { return ExitCode::from(exit::INPUT) };
     // Everything is checked before anything is written.
-    let setup = match args.transport.load(&args.file) {
+    let setup = match args.transport.load(file) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("quadhil: {e}");
@@ -222,6 +231,39 @@ pub fn run(args: &RunArgs) -> ExitCode {
         return crate::fleet::run_fleet(&setup, &dir, n, args.seed_stride, &launch);
     }
     go(&setup, &dir, args.show, &launch, start)
+}
+
+/// `quadhil run A.toml B.toml ...`: every file checked first, then all run (`--jobs` at once),
+/// each in --out/<index>-<name>, with the table of sweep.csv beside them.
+fn run_files(args: &RunArgs) -> ExitCode {
+    let refuse = |e: String| {
+        eprintln!("quadhil: {e}");
+        ExitCode::from(exit::INPUT)
+    };
+    if args.vehicles.is_some() || args.controller == ControllerKind::External || args.telemetry_listen.is_some() || args.pacing.real_time.is_some() {
+        return refuse("several scenario files run as plain runs: --vehicles, --controller external, --telemetry-listen and --real-time take one file".into());
+    }
+    let mut setups = Vec::new();
+    for file in &args.files {
+        match args.transport.load(file) {
+            Ok(s) => setups.push((file, s)),
+            Err(e) => return refuse(e.to_string()),
+        }
+    }
+    let dir = args.out.clone().unwrap_or_else(|| Path::new("runs").join(format!("batch-{}", timestamp())));
+    let mut runs = Vec::new();
+    for (i, (file, setup)) in setups.into_iter().enumerate() {
+        let rdir = dir.join(format!("{i:03}-{}", setup.scenario.name));
+        if let Err(e) = std::fs::create_dir_all(&rdir).and_then(|()| std::fs::write(rdir.join("scenario.toml"), setup.scenario.to_toml())) {
+            return refuse(format!("cannot write {}: {e}", rdir.display()));
+        }
+        runs.push(crate::sweep::Planned { setup, dir: rdir, values: vec![("file".to_string(), file.display().to_string())] });
+    }
+    let direct = runs.iter().all(|r| r.setup.scenario.transport.kind == TransportKind::Direct);
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let jobs = args.jobs.map_or(if direct { cores } else { 1 }, |j| j as usize);
+    let show = Show { quiet: true, ..args.show };
+    crate::sweep::report(&dir, "batch", runs, jobs, show)
 }
 
 /// One fresh run of `setup` into `dir` (its scenario.toml written), as `quadhil run` does it

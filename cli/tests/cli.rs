@@ -310,3 +310,51 @@ fn the_mismatch_and_noisy_sensor_scenarios_do_what_they_say() {
     });
     assert!(apart.count() > 1000, "the measurement differs from the truth by the noise");
 }
+
+#[test]
+fn a_sweep_runs_every_point_and_tables_them_and_several_files_run_together() {
+    let d = dir("sweep");
+    let f = short(&d, "sw", 2, "pid-ilc");
+    let out = d.join("sweep");
+    let o = quadhil().args(["sweep"]).arg(&f).args(["--set", "plant.mass=0.9,1.0", "--set", "learning.iterations=1,2", "--out"]).arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let table = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+    let rows: Vec<&str> = table.lines().collect();
+    assert_eq!(rows[0], "plant.mass,learning.iterations,verdict,iterations,final_max_position_error,iterations_to_1mm,wall_time_s,trace_digest,dir");
+    assert_eq!(rows.len(), 5, "{table}");
+    assert!(rows[1].starts_with("0.9,1,") && rows[4].starts_with("1.0,2,"), "{table}");
+    // Each point is a complete run of its own, with what was swept in its scenario.toml.
+    let kept = std::fs::read_to_string(out.join("001-plant.mass=0.9_learning.iterations=2/scenario.toml")).unwrap();
+    assert!(kept.contains("mass = 0.9") && kept.contains("iterations = 2"), "{kept}");
+    let digests: std::collections::HashSet<&str> = rows[1..].iter().map(|r| r.split(',').nth(7).unwrap()).collect();
+    assert_eq!(digests.len(), 4, "different points fly differently: {table}");
+    assert!(png(&out.join("plots/sweep.png")));
+    // The nominal point equals a plain run of the same scenario.
+    let alone = d.join("alone");
+    let patched = d.join("patched.toml");
+    std::fs::write(&patched, std::fs::read_to_string(out.join("003-plant.mass=1.0_learning.iterations=2/scenario.toml")).unwrap()).unwrap();
+    let o = quadhil().args(["run", "--quiet"]).arg(&patched).arg("--out").arg(&alone).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(alone.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(rows[4].split(',').nth(7), s["trace_digest"].as_str());
+    // Bad sweeps fail before anything runs, naming what is wrong.
+    for (args, expected) in [
+        (vec!["--set", "plant.mass=0.9,-1"], "mass = -1"),
+        (vec!["--set", "plant.mass"], "expected KEY=V1,V2"),
+        (vec!["--set", "plant.nonsense=1"], "nonsense"),
+    ] {
+        let bad = d.join("bad");
+        let o = quadhil().arg("sweep").arg(&f).args(&args).arg("--out").arg(&bad).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains(expected), "{args:?}: {}", stderr(&o));
+        assert!(!bad.join("sweep.csv").exists());
+    }
+    // Several files: one run each, at once, and the same table.
+    let g = short(&d, "other", 2, "fuzzy-pid-ilc");
+    let both = d.join("both");
+    let o = quadhil().args(["run", "--quiet"]).arg(&f).arg(&g).arg("--out").arg(&both).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let table = std::fs::read_to_string(both.join("sweep.csv")).unwrap();
+    assert_eq!(table.lines().count(), 3, "{table}");
+    assert!(both.join("000-sw/summary.json").is_file() && both.join("001-other/summary.json").is_file());
+}
