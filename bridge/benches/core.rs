@@ -29,26 +29,20 @@ fn plant_steps(c: &mut Criterion) {
     });
     // One lockstep step of the plant: read the outputs, step with a command. Direct vs FMU.
     let command = [100.02, 100.01, 99.98, 100.0];
-    g.bench_function("step + outputs, direct", |b| {
-        let mut p = DirectPlant::new(params, 1e-3, Wind::Paper);
+    // The same loop for both: read the outputs, step with the command.
+    let mut steps = |name: &str, p: &mut dyn Plant| {
         p.start_trial(0, &hover()).unwrap();
         let mut k = 0u64;
-        b.iter(|| {
-            black_box(p.outputs(k).unwrap());
-            p.step(k, k as f64 * 1e-3, 1e-3, &command).unwrap();
-            k += 1;
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                black_box(p.outputs(k).unwrap());
+                p.step(k, k as f64 * 1e-3, 1e-3, &command).unwrap();
+                k += 1;
+            });
         });
-    });
-    g.bench_function("step + outputs, FMU via fmi crate", |b| {
-        let mut p = FmuPlant::load(&fmu_path(None).unwrap(), &FmuVariables::default(), &[], Wind::Paper).unwrap();
-        p.start_trial(0, &hover()).unwrap();
-        let mut k = 0u64;
-        b.iter(|| {
-            black_box(p.outputs(k).unwrap());
-            p.step(k, k as f64 * 1e-3, 1e-3, &command).unwrap();
-            k += 1;
-        });
-    });
+    };
+    steps("step + outputs, direct", &mut DirectPlant::new(params, 1e-3, Wind::Paper));
+    steps("step + outputs, FMU via fmi crate", &mut FmuPlant::load(&fmu_path(None).unwrap(), &FmuVariables::default(), &[], Wind::Paper).unwrap());
     g.finish();
 }
 

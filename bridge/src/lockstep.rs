@@ -464,6 +464,9 @@ impl RemoteController<'_> {
                 return Err(self.fail(protocol(format!("command for trial {k}, step {j} while waiting for trial {trial}, step {step}"))))
             }
             Message::TrialStart { trial: k, .. } | Message::TrialEnd { trial: k } if k < trial => self.dropped += 1,
+            // The controller repeated the TrialStart of this trial on a quiet link (this plant
+            // was slow to send State 0, e.g. descheduled on a loaded host): we are in it already.
+            Message::TrialStart { trial: k, .. } if k == trial => self.dropped += 1,
             other => return Err(self.fail(protocol(format!("expected Command {step} of trial {trial}, got {}", other.name())))),
         }
         Ok(())

@@ -71,6 +71,10 @@ fn a_zero_digest_is_served_only_with_any_controller() {
         for k in 0..=terms.steps {
             let Message::State { trial: 0, step, .. } = recv(t) else { panic!() };
             assert_eq!(step, k);
+            if k == 0 {
+                // As a controller's re-send on a quiet link would: the plant is in the trial already.
+                t.send(&Message::TrialStart { trial: 0, initial }.encode(NONCE)).unwrap();
+            }
             if k < terms.steps {
                 t.send(&Message::Command { trial: 0, step: k, rotor_speed: [100.0; 4] }.encode(NONCE)).unwrap();
             }
@@ -79,7 +83,7 @@ fn a_zero_digest_is_served_only_with_any_controller() {
         t.send(&Message::Shutdown.encode(NONCE)).unwrap();
     });
     assert!(report.failure.is_none(), "{:?}", report.failure);
-    assert_eq!((report.trials, report.samples, report.dropped), (1, timing.steps, 1));
+    assert_eq!((report.trials, report.samples, report.dropped), (1, timing.steps, 2));
     // The plant judged the trial itself: the helix starts at the origin and climbs away.
     assert_eq!(report.metrics.len(), 1);
     assert!(report.metrics[0].max_position_error() > 1e-3);

@@ -153,27 +153,7 @@ fn render<M: Model>(token: &str) -> String {
             never(&["providesIntermediateUpdate", "canReturnEarlyAfterIntermediateUpdate", "hasEventMode", "providesEvaluateDiscreteStates"]),
         );
     }
-    let units = M::units();
-    if !units.is_empty() {
-        let _ = writeln!(x, "  <UnitDefinitions>");
-        for u in units {
-            let _ = writeln!(x, "{}", unit_element(u));
-        }
-        let _ = writeln!(x, "  </UnitDefinitions>");
-        let _ = writeln!(x, "  <TypeDefinitions>");
-        for u in units {
-            let display = u.display.map_or(String::new(), |(name, _)| format!(r#" displayUnit="{}""#, escape(name)));
-            let _ = writeln!(x, r#"    <Float64Type name="{q}" quantity="{q}" unit="{}"{display}/>"#, escape(u.name), q = escape(u.quantity));
-        }
-        let _ = writeln!(x, "  </TypeDefinitions>");
-    }
-    let _ = writeln!(x, "  <LogCategories>");
-    for (name, description) in LOG_CATEGORIES {
-        let _ = writeln!(x, r#"    <Category name="{name}" description="{}"/>"#, escape(description));
-    }
-    let _ = writeln!(x, "  </LogCategories>");
-    let e = info.default_experiment;
-    let _ = writeln!(x, r#"  <DefaultExperiment startTime="{}" stopTime="{}" stepSize="{}"/>"#, number(e.start_time), number(e.stop_time), number(e.step_size));
+    write_units_to_experiment::<M>(&mut x, |q, unit, display| format!(r#"<Float64Type name="{q}" quantity="{q}" unit="{unit}"{display}/>"#));
     let _ = writeln!(x, "  <ModelVariables>");
     for var in M::variables() {
         write_variable(&mut x, &model, var);
@@ -253,27 +233,7 @@ fn render2<M: Model>(guid: &str) -> String {
             flag(caps.can_handle_variable_communication_step_size),
         );
     }
-    let units = M::units();
-    if !units.is_empty() {
-        let _ = writeln!(x, "  <UnitDefinitions>");
-        for u in units {
-            let _ = writeln!(x, "{}", unit_element(u));
-        }
-        let _ = writeln!(x, "  </UnitDefinitions>");
-        let _ = writeln!(x, "  <TypeDefinitions>");
-        for u in units {
-            let display = u.display.map_or(String::new(), |(name, _)| format!(r#" displayUnit="{}""#, escape(name)));
-            let _ = writeln!(x, r#"    <SimpleType name="{q}"><Real quantity="{q}" unit="{}"{display}/></SimpleType>"#, escape(u.name), q = escape(u.quantity));
-        }
-        let _ = writeln!(x, "  </TypeDefinitions>");
-    }
-    let _ = writeln!(x, "  <LogCategories>");
-    for (name, description) in LOG_CATEGORIES {
-        let _ = writeln!(x, r#"    <Category name="{name}" description="{}"/>"#, escape(description));
-    }
-    let _ = writeln!(x, "  </LogCategories>");
-    let e = info.default_experiment;
-    let _ = writeln!(x, r#"  <DefaultExperiment startTime="{}" stopTime="{}" stepSize="{}"/>"#, number(e.start_time), number(e.stop_time), number(e.step_size));
+    write_units_to_experiment::<M>(&mut x, |q, unit, display| format!(r#"<SimpleType name="{q}"><Real quantity="{q}" unit="{unit}"{display}/></SimpleType>"#));
     // FMI 2.0 refers to variables by their 1-based position in ModelVariables.
     let index = |k: &M::Key| table.iter().position(|v| v.key == *k).map(|i| i + 1);
     let _ = writeln!(x, "  <ModelVariables>");
@@ -353,6 +313,33 @@ fn render2<M: Model>(guid: &str) -> String {
     let _ = writeln!(x, "  </ModelStructure>");
     let _ = writeln!(x, "</fmiModelDescription>");
     x
+}
+
+/// UnitDefinitions, TypeDefinitions (one type per unit, written by `type_element` from the
+/// escaped quantity, unit and displayUnit attribute: the versions differ only there),
+/// LogCategories and DefaultExperiment: the same in FMI 2.0 and 3.0.
+fn write_units_to_experiment<M: Model>(x: &mut String, type_element: impl Fn(&str, &str, &str) -> String) {
+    let units = M::units();
+    if !units.is_empty() {
+        let _ = writeln!(x, "  <UnitDefinitions>");
+        for u in units {
+            let _ = writeln!(x, "{}", unit_element(u));
+        }
+        let _ = writeln!(x, "  </UnitDefinitions>");
+        let _ = writeln!(x, "  <TypeDefinitions>");
+        for u in units {
+            let display = u.display.map_or(String::new(), |(name, _)| format!(r#" displayUnit="{}""#, escape(name)));
+            let _ = writeln!(x, "    {}", type_element(&escape(u.quantity), &escape(u.name), &display));
+        }
+        let _ = writeln!(x, "  </TypeDefinitions>");
+    }
+    let _ = writeln!(x, "  <LogCategories>");
+    for (name, description) in LOG_CATEGORIES {
+        let _ = writeln!(x, r#"    <Category name="{name}" description="{}"/>"#, escape(description));
+    }
+    let _ = writeln!(x, "  </LogCategories>");
+    let e = M::INFO.default_experiment;
+    let _ = writeln!(x, r#"  <DefaultExperiment startTime="{}" stopTime="{}" stepSize="{}"/>"#, number(e.start_time), number(e.stop_time), number(e.step_size));
 }
 
 /// A `<Unit>` element with its base-unit exponents and display unit (the same in FMI 2.0 and 3.0).
