@@ -260,8 +260,7 @@ fn run_files(args: &RunArgs) -> ExitCode {
         runs.push(crate::sweep::Planned { setup, dir: rdir, values: vec![("file".to_string(), file.display().to_string())] });
     }
     let direct = runs.iter().all(|r| r.setup.scenario.transport.kind == TransportKind::Direct);
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let jobs = args.jobs.map_or(if direct { cores } else { 1 }, |j| j as usize);
+    let jobs = args.jobs.map_or_else(|| crate::sweep::default_jobs(direct), |j| j as usize);
     let show = Show { quiet: true, ..args.show };
     crate::sweep::report(&dir, "batch", runs, jobs, show)
 }

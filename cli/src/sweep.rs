@@ -207,13 +207,14 @@ fn summarize(values: Vec<(String, String)>, dir: &Path, result: Result<(crate::r
     }
 }
 
-/// The default number of runs at once: one per core for direct runs (each is one thread; its
-/// trace writer shares the core), else 1 (the other transports use two threads or processes per
-/// run, and their nodes would compete for the cores they pace on).
-fn default_jobs(transport: TransportKind) -> usize {
-    match transport {
-        TransportKind::Direct => std::thread::available_parallelism().map_or(1, |n| n.get()),
-        _ => 1,
+/// The default number of runs at once: one per core when every run is direct (each is one
+/// thread; its trace writer shares the core), else 1 (the other transports use two threads or
+/// processes per run, and their nodes would compete for the cores they pace on).
+pub fn default_jobs(all_direct: bool) -> usize {
+    if all_direct {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        1
     }
 }
 
@@ -310,7 +311,7 @@ pub fn sweep(args: &SweepArgs) -> ExitCode {
         }
         runs.push(Planned { setup, dir: rdir, values: labels });
     }
-    let jobs = args.jobs.map_or_else(|| default_jobs(base.scenario.transport.kind), |j| j as usize);
+    let jobs = args.jobs.map_or_else(|| default_jobs(base.scenario.transport.kind == TransportKind::Direct), |j| j as usize);
     let show = Show { quiet: true, no_traces: args.no_traces, no_plots: args.no_plots, ..Show::default() };
     report(&dir, &base.scenario.name, runs, jobs, show)
 }

@@ -238,14 +238,7 @@ fn render2<M: Model>(guid: &str) -> String {
     let index = |k: &M::Key| table.iter().position(|v| v.key == *k).map(|i| i + 1);
     let _ = writeln!(x, "  <ModelVariables>");
     for var in table {
-        let mut attrs = format!(
-            r#"name="{}" valueReference="{}" description="{}" causality="{}" variability="{}""#,
-            escape(var.name),
-            var.vr,
-            escape(var.description),
-            var.causality.xml_name(),
-            var.variability.xml_name()
-        );
+        let mut attrs = identity_attributes(var);
         // FMI 2.0: inputs and the independent variable carry no initial attribute.
         if !matches!(var.causality, Causality::Input | Causality::Independent) {
             match var.initial {
@@ -254,16 +247,7 @@ fn render2<M: Model>(guid: &str) -> String {
                 None => {}
             }
         }
-        let mut typed = String::new();
-        if let Some(unit) = var.unit.and_then(|u| M::units().iter().find(|x| x.name == u)) {
-            let _ = write!(typed, r#" declaredType="{}""#, escape(unit.quantity));
-        }
-        if let Some((min, max)) = var.range {
-            let _ = write!(typed, r#" min="{}" max="{}""#, number(min), number(max));
-        }
-        if let Some(start) = start_value(&model, var) {
-            let _ = write!(typed, r#" start="{start}""#);
-        }
+        let mut typed = value_attributes(&model, var);
         if let Some(i) = var.derivative_of.as_ref().and_then(index) {
             let _ = write!(typed, r#" derivative="{i}""#);
         }
@@ -354,16 +338,21 @@ fn unit_element(u: &crate::variable::Unit) -> String {
     format!(r#"    <Unit name="{}"><BaseUnit{base}/>{display}</Unit>"#, escape(u.name))
 }
 
-fn write_variable<M: Model>(x: &mut String, model: &M, var: &Variable<M::Key>) {
-    let tag = var.value_type.xml_name();
-    let mut attrs = format!(
+/// name, valueReference, description, causality, variability: the same in FMI 2.0 and 3.0.
+fn identity_attributes<K>(var: &Variable<K>) -> String {
+    format!(
         r#"name="{}" valueReference="{}" description="{}" causality="{}" variability="{}""#,
         escape(var.name),
         var.vr,
         escape(var.description),
         var.causality.xml_name(),
         var.variability.xml_name()
-    );
+    )
+}
+
+/// declaredType, min, max, start (each with a leading space): the same in FMI 2.0 and 3.0.
+fn value_attributes<M: Model>(model: &M, var: &Variable<M::Key>) -> String {
+    let mut attrs = String::new();
     if let Some(unit) = var.unit.and_then(|u| M::units().iter().find(|x| x.name == u)) {
         let _ = write!(attrs, r#" declaredType="{}""#, escape(unit.quantity));
     }
@@ -373,6 +362,13 @@ fn write_variable<M: Model>(x: &mut String, model: &M, var: &Variable<M::Key>) {
     if let Some(start) = start_value(model, var) {
         let _ = write!(attrs, r#" start="{start}""#);
     }
+    attrs
+}
+
+fn write_variable<M: Model>(x: &mut String, model: &M, var: &Variable<M::Key>) {
+    let tag = var.value_type.xml_name();
+    let mut attrs = identity_attributes(var);
+    attrs.push_str(&value_attributes(model, var));
     if let Some(of) = var.derivative_of.and_then(|k| M::variables().iter().find(|v| v.key == k)) {
         let _ = write!(attrs, r#" derivative="{}""#, of.vr);
     }

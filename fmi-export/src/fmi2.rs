@@ -7,7 +7,6 @@
 //! Safety contract of every method: as [`crate::ffi`], for the FMI 2.0 standard's arguments.
 #![allow(clippy::missing_safety_doc, clippy::too_many_arguments)]
 
-use crate::description;
 use crate::ffi::{
     guard, guard_refusal, instantiate, out, refuse, require_serialize_capability, require_state_capability, slice, slice_mut, snapshot, store, string,
 };
@@ -399,8 +398,3 @@ pub trait Exports2: Model {
 }
 
 impl<M: Model> Exports2 for M {}
-
-/// The FMI 2.0 XML for this model, or why it has none (e.g. an array variable).
-pub fn xml<M: Model>() -> Result<&'static str, String> {
-    description::xml2::<M>()
-}
