@@ -5,6 +5,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use fmi::fmi3::import::Fmi3Import;
+use fmi::fmi3::{CoSimulation, Common, Fmi3Model, GetSet};
 use quadhil_bridge::fmu_host::{fmu_path, FmuPlant, FmuVariables};
 use quadhil_bridge::protocol::{Message, COMMAND_LEN};
 use quadhil_controller::fuzzy::{self, Defuzzification, FuzzySets};
@@ -46,6 +48,64 @@ fn plant_steps(c: &mut Criterion) {
     g.finish();
 }
 
+/// The FMU step taken apart: each of its three calls through the `fmi` crate, against the
+/// dynamics' own step and outputs (what docs/BENCHMARKS.md says the FMU's overhead is made of).
+fn fmu_calls(c: &mut Criterion) {
+    let mut g = c.benchmark_group("fmu call");
+    let import: Fmi3Import = fmi::import::from_path(fmu_path(None).unwrap()).unwrap();
+    let mut fmu = import.instantiate_cs("bench", false, false, false, false, &[]).unwrap();
+    fmu.enter_initialization_mode(None, 0.0, None).unwrap();
+    fmu.exit_initialization_mode().unwrap();
+    let vr = |name: &str| quadrotor::variables::by_name(name).unwrap().vr;
+    let inputs: Vec<u32> = FmuVariables::default().commands.iter().chain(&FmuVariables::default().disturbance).map(|n| vr(n)).collect();
+    let outputs: Vec<u32> = PlantOutputs::fmu_outputs().map(vr).collect();
+    let values = [100.02, 100.01, 99.98, 100.0, 0.1, 0.15, 0.12];
+    let mut out = vec![0.0; outputs.len()];
+    g.bench_function("fmi3SetFloat64, 7 inputs", |b| b.iter(|| fmu.set_float64(black_box(&inputs), black_box(&values)).unwrap()));
+    g.bench_function("fmi3GetFloat64, 16 outputs", |b| b.iter(|| fmu.get_float64(black_box(&outputs), &mut out).unwrap()));
+    let mut t = 0.0;
+    let (mut event, mut terminate, mut early, mut last) = (false, false, false, 0.0);
+    g.bench_function("fmi3DoStep, 1 ms", |b| {
+        b.iter(|| {
+            fmu.do_step(t, 1e-3, true, &mut event, &mut terminate, &mut early, &mut last).unwrap();
+            t += 1e-3;
+        })
+    });
+    let params = Params::default();
+    let held = Inputs { rotor_speed_command: [100.02, 100.01, 99.98, 100.0], wind_force: [0.1, 0.15, 0.12] };
+    let mut s = State { rotor_speed: [100.0; 4], ..State::default() };
+    g.bench_function("dynamics advance, 1 ms", |b| b.iter(|| s = dynamics::advance(&params, black_box(&s), &held, 1e-3, 1e-3)));
+    g.bench_function("outputs of the dynamics state", |b| b.iter(|| PlantOutputs::of(&params, black_box(&s), &held.rotor_speed_command)));
+    g.finish();
+}
+
+/// The controller's share of a lockstep step: the command (on the critical path, between the
+/// State arriving and the Command leaving) and the record kept after it is sent.
+fn controller_step(c: &mut Criterion) {
+    let mut g = c.benchmark_group("controller");
+    let text = include_str!("../../scenarios/paper-helix.toml");
+    let setup = quadhil_scenario::Setup::parse(text, "paper-helix.toml", &Default::default()).unwrap();
+    let mut controller = setup.controller();
+    let start = controller.initial_state();
+    controller.begin_trial(&start);
+    let m = start;
+    let mut k = 0usize;
+    g.bench_function("command (one step)", |b| b.iter(|| controller.command(black_box(1000), black_box(&m))));
+    g.bench_function("command + record (one step)", |b| {
+        b.iter(|| {
+            // Within one trial's steps, then a new trial (the record grows with the trial).
+            if k == setup.steps {
+                controller.begin_trial(&start);
+                k = 0;
+            }
+            let out = controller.command(k, &m);
+            controller.record_step(k, &m, &out);
+            k += 1;
+        })
+    });
+    g.finish();
+}
+
 fn protocol(c: &mut Criterion) {
     let mut g = c.benchmark_group("protocol");
     let state = Message::State { trial: 3, step: 12_345, time_ns: 12_345_000_000, outputs: hover(), measured: hover() };
@@ -81,5 +141,5 @@ fn learning(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, plant_steps, protocol, learning);
+criterion_group!(benches, plant_steps, fmu_calls, controller_step, protocol, learning);
 criterion_main!(benches);

@@ -474,6 +474,10 @@ impl RemoteController<'_> {
 }
 
 impl Controller for RemoteController<'_> {
+    fn computes_remotely(&self) -> bool {
+        true
+    }
+
     fn next_trial(&mut self) -> Result<Option<TrialStart>, RunError> {
         let wait = self.trial_wait();
         let deadline = Instant::now() + wait;

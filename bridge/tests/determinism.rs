@@ -25,11 +25,20 @@ fn every_transport_gives_the_reference_digest() {
         assert_eq!(digest, reference, "iceoryx2 {wait}");
     }
 
-    for run in 0..2 {
-        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-        let (o, digest) = hil(&s, "zenoh", &d.join(format!("zenoh-peer-{run}")), &["--zenoh-endpoint", &endpoint]);
+    // Peer to peer over TCP twice, over a Unix socket, and over a Unix socket with every message
+    // in zenoh's shared memory (the same-host options docs/BENCHMARKS.md compares).
+    for (run, link, shared_memory) in [(0, "tcp", false), (1, "tcp", false), (2, "unixsock-stream", false), (3, "unixsock-stream", true)] {
+        let endpoint = match link {
+            "tcp" => format!("tcp/127.0.0.1:{}", free_port()),
+            _ => format!("unixsock-stream/{}", d.join(format!("zenoh-{run}.sock")).display()),
+        };
+        let mut args = vec!["--zenoh-endpoint", &endpoint];
+        if shared_memory {
+            args.push("--zenoh-shared-memory");
+        }
+        let (o, digest) = hil(&s, "zenoh", &d.join(format!("zenoh-peer-{run}")), &args);
         assert!(o.status.success(), "{}", text(&o));
-        assert_eq!(digest, reference, "zenoh peer, run {run}");
+        assert_eq!(digest, reference, "zenoh peer, run {run}: {endpoint}, shared memory {shared_memory}");
     }
 
     // Client mode through a router: the real zenohd when it is installed (CI installs it and sets

@@ -249,7 +249,10 @@ impl LearningController {
         self.past_filters.clear();
     }
 
-    fn evaluate(&self, step: usize, m: &Measurement) -> StepOutput {
+    /// The first half of [`LearningController::step`]: the command for measurement `m` at
+    /// `step`, changing nothing. A node sends it, then calls [`LearningController::record_step`]
+    /// while the plant steps.
+    pub fn command(&self, step: usize, m: &Measurement) -> StepOutput {
         let r = self.trajectory.sample(self.time(step));
         inner_loop::control(&self.inner, &r, &self.feedforward(step), &self.filters, m, self.step_s)
     }
@@ -291,10 +294,16 @@ impl LearningController {
 
     /// One control step: measurement at step `step` in, rotor speed commands out.
     pub fn step(&mut self, step: usize, m: &Measurement) -> StepOutput {
-        let out = self.evaluate(step, m);
+        let out = self.command(step, m);
+        self.record_step(step, m, &out);
+        out
+    }
+
+    /// The second half: keeps the step's errors for learning and moves the command filters on
+    /// to `out`'s. Call once per step, after [`LearningController::command`] of the same step.
+    pub fn record_step(&mut self, step: usize, m: &Measurement, out: &StepOutput) {
         self.record(step, m);
         self.filters = out.filters;
-        out
     }
 
     /// Ends the trial with the measurement after the last step and learns from its errors.

@@ -384,11 +384,7 @@ impl<M: Model> Instance<M> {
     fn resolve(&self, vrs: &[u32], value_type: ValueType, n_values: usize) -> Result<(), String> {
         let mut total = 0usize;
         for &vr in vrs {
-            let var = self.variable(vr).ok_or_else(|| format!("unknown value reference {vr}"))?;
-            if var.value_type != value_type {
-                return Err(format!("value reference {vr} ({}) is {}, not {}", var.name, var.value_type.xml_name(), value_type.xml_name()));
-            }
-            total += var.len;
+            total += self.typed(vr, value_type)?.len;
         }
         if total != n_values {
             return Err(format!("{} value reference(s) need {total} values, nValues = {n_values}", vrs.len()));
@@ -419,18 +415,35 @@ impl<M: Model> Instance<M> {
         }
     }
 
+    /// The variable of `vr`, if it is of `value_type`.
+    fn typed(&self, vr: u32, value_type: ValueType) -> Result<&'static Variable<M::Key>, String> {
+        let var = self.variable(vr).ok_or_else(|| format!("unknown value reference {vr}"))?;
+        if var.value_type != value_type {
+            return Err(format!("value reference {vr} ({}) is {}, not {}", var.name, var.value_type.xml_name(), value_type.xml_name()));
+        }
+        Ok(var)
+    }
+
+    /// One pass over the value references (every step of a run reads the outputs): what is
+    /// written before an error is left to the caller, which the error tells to ignore it.
     pub fn get<T: FmiValue>(&self, vrs: &[u32], values: &mut [T]) -> Result<(), String> {
         self.require_get()?;
-        self.resolve(vrs, T::VALUE_TYPE, values.len())?;
         let mut offset = 0;
-        for var in self.each(vrs) {
-            let out = &mut values[offset..offset + var.len];
+        for &vr in vrs {
+            let var = self.typed(vr, T::VALUE_TYPE)?;
+            // Too few values: `resolve` counts them all and says so.
+            let Some(out) = values.get_mut(offset..offset + var.len) else {
+                return self.resolve(vrs, T::VALUE_TYPE, values.len());
+            };
             if var.causality == Causality::Independent {
                 out[0] = T::from_time(self.time).ok_or_else(|| format!("{} is the independent variable", var.name))?;
             } else {
                 T::get(&self.model, var, out)?;
             }
             offset += var.len;
+        }
+        if offset != values.len() {
+            return self.resolve(vrs, T::VALUE_TYPE, values.len());
         }
         Ok(())
     }

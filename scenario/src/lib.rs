@@ -31,6 +31,9 @@ pub struct Overrides {
     /// zenoh: a JSON5 config file to start from
     #[arg(long)]
     pub zenoh_config: Option<String>,
+    /// zenoh: the lockstep's messages through zenoh's shared memory (both nodes on one host)
+    #[arg(long)]
+    pub zenoh_shared_memory: bool,
     /// iceoryx2: event or spin-then-block
     #[arg(long, value_enum)]
     pub iceoryx_wait: Option<WaitMode>,
@@ -59,6 +62,9 @@ impl Overrides {
         }
         if let Some(c) = &self.zenoh_config {
             t.zenoh.config_file = Some(c.clone());
+        }
+        if self.zenoh_shared_memory {
+            t.zenoh.shared_memory = true;
         }
         if let Some(w) = self.iceoryx_wait {
             t.iceoryx2.wait = w;

@@ -294,6 +294,11 @@ pub struct ZenohSpec {
     pub router: String,
     /// A zenoh JSON5 config file to start from (explicit endpoints above still apply).
     pub config_file: Option<String>,
+    /// Both nodes on one host: every lockstep message through zenoh's shared memory (the link
+    /// carries only the notification). Off by default, and zenoh's shared memory stays off in
+    /// every other session: docs/BENCHMARKS.md measured it no faster for messages this small.
+    #[serde(default)]
+    pub shared_memory: bool,
 }
 
 fn default_peer_endpoint() -> String {
@@ -306,7 +311,7 @@ fn default_router() -> String {
 
 impl Default for ZenohSpec {
     fn default() -> Self {
-        ZenohSpec { mode: ZenohMode::Peer, endpoint: default_peer_endpoint(), router: default_router(), config_file: None }
+        ZenohSpec { mode: ZenohMode::Peer, endpoint: default_peer_endpoint(), router: default_router(), config_file: None, shared_memory: false }
     }
 }
 

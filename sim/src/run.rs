@@ -6,6 +6,7 @@ use crate::checkpoint::{Checkpoint, CheckpointFile};
 use crate::evaluate::Evaluator;
 use crate::instrument::Sample;
 use crate::plant::Plant;
+use quadhil_controller::inner_loop::StepOutput;
 use quadhil_controller::learning::{LearningController, TrialMetrics};
 use quadhil_controller::trajectory::Trajectory;
 use quadrotor::outputs::PlantOutputs;
@@ -116,6 +117,16 @@ pub trait Controller {
     fn measure(&mut self, step: u64, sample: &Sample) -> Result<(), RunError>;
     /// The rotor speed command for `step` (after `measure` of the same step).
     fn command(&mut self, step: u64) -> Result<Command, RunError>;
+    /// After the command of `step` has gone to the plant: what the controller keeps of the
+    /// step (the learning controller's error record), off the lockstep's critical path.
+    fn record(&mut self, _step: u64, _sample: &Sample) -> Result<(), RunError> {
+        Ok(())
+    }
+    /// True for a proxy whose command is computed elsewhere while `command` waits: the runner
+    /// then does the step's bookkeeping before waiting instead of after the plant's step.
+    fn computes_remotely(&self) -> bool {
+        false
+    }
     /// The trial is over; `last` is the plant's sample after the last step and `metrics` the
     /// bench's judgement of the trial (where this side has one). The learning controller learns.
     fn end_trial(&mut self, last: &Sample, metrics: Option<&TrialMetrics>) -> Result<(), RunError>;
@@ -239,15 +250,38 @@ fn run_trials(
             }
             let time = timing.time(step);
             let y = checked(plant.outputs(step)?, trial, step)?;
-            outcome.watch_pitch(trial, step, &y.truth);
-            if let Some(e) = evaluator.as_deref_mut() {
-                e.record(step, &y.truth, controller.attitude_reference());
-            }
+            // What the bench judges this step's attitude against: asked before the controller
+            // moves on to the next step.
+            let attitude_reference = controller.attitude_reference();
             controller.measure(step, &y)?;
-            observer.state(trial, step, time, &y)?;
+            // The step's bookkeeping (judging, observers, the learning controller's record) goes
+            // where the other side is busy: while a remote controller computes the command, or
+            // after a remote plant has been sent it. Same calls, same values either way.
+            let mut book = |u: Option<&[f64; 4]>, controller: &mut dyn Controller| -> Result<(), RunError> {
+                outcome.watch_pitch(trial, step, &y.truth);
+                if let Some(e) = evaluator.as_deref_mut() {
+                    e.record(step, &y.truth, attitude_reference);
+                }
+                observer.state(trial, step, time, &y)?;
+                if let Some(u) = u {
+                    observer.command(trial, step, u)?;
+                }
+                controller.record(step, &y)
+            };
+            let remote = controller.computes_remotely();
+            if remote {
+                book(None, controller)?;
+            }
             let u = controller.command(step)?.rotor_speed;
-            observer.command(trial, step, &u)?;
-            plant.step(step, time, h, &u).map_err(|e| e.at(trial, step))?;
+            if remote {
+                observer.command(trial, step, &u)?;
+                plant.step(step, time, h, &u).map_err(|e| e.at(trial, step))?;
+            } else {
+                // A step that fails still leaves its sample and command recorded.
+                let stepped = plant.step(step, time, h, &u);
+                book(Some(&u), controller)?;
+                stepped.map_err(|e| e.at(trial, step))?;
+            }
         }
         let last = checked(plant.outputs(timing.steps)?, trial, timing.steps)?;
         outcome.watch_pitch(trial, timing.steps, &last.truth);
@@ -275,12 +309,13 @@ pub struct Learner<'a> {
     /// Where to keep what learning needs after each trial (`quadhil resume`).
     pub checkpoint: Option<CheckpointFile>,
     done: bool,
-    pending: [f64; 4],
+    /// What the controller computed for the step measured last, until the step is recorded.
+    pending: Option<StepOutput>,
 }
 
 impl<'a> Learner<'a> {
     pub fn new(controller: &'a mut LearningController, iterations: u32, epsilon: Option<f64>) -> Learner<'a> {
-        Learner { controller, iterations, epsilon, checkpoint: None, done: false, pending: [0.0; 4] }
+        Learner { controller, iterations, epsilon, checkpoint: None, done: false, pending: None }
     }
 
     /// The same, writing a checkpoint after each trial.
@@ -312,12 +347,25 @@ impl Controller for Learner<'_> {
 
     fn measure(&mut self, step: u64, sample: &Sample) -> Result<(), RunError> {
         // The controller sees the measurement, never the truth.
-        self.pending = self.controller.step(step as usize, &sample.measured).rotor_speed_command;
+        self.pending = Some(self.controller.command(step as usize, &sample.measured));
         Ok(())
     }
 
-    fn command(&mut self, _step: u64) -> Result<Command, RunError> {
-        Ok(Command { rotor_speed: self.pending })
+    fn command(&mut self, step: u64) -> Result<Command, RunError> {
+        match &self.pending {
+            Some(out) => Ok(Command { rotor_speed: out.rotor_speed_command }),
+            None => Err(RunError::other(format!("the runner asked for the command of step {step} before measuring it"))),
+        }
+    }
+
+    fn record(&mut self, step: u64, sample: &Sample) -> Result<(), RunError> {
+        match self.pending.take() {
+            Some(out) => {
+                self.controller.record_step(step as usize, &sample.measured, &out);
+                Ok(())
+            }
+            None => Err(RunError::other(format!("the runner recorded step {step} before measuring it"))),
+        }
     }
 
     fn end_trial(&mut self, last: &Sample, metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
@@ -357,6 +405,49 @@ mod tests {
         fn end_trial(&mut self, _: &Sample, _: Option<&TrialMetrics>) -> Result<(), RunError> {
             Ok(())
         }
+    }
+
+    /// The learning controller driven the old way: `step` (command and record at once) in
+    /// `measure`, nothing in `record`.
+    struct OneCall<'a>(Learner<'a>, [f64; 4]);
+
+    impl Controller for OneCall<'_> {
+        fn next_trial(&mut self) -> Result<Option<TrialStart>, RunError> {
+            self.0.next_trial()
+        }
+        fn attitude_reference(&self) -> Option<[f64; 2]> {
+            self.0.attitude_reference()
+        }
+        fn measure(&mut self, step: u64, sample: &Sample) -> Result<(), RunError> {
+            self.1 = self.0.controller.step(step as usize, &sample.measured).rotor_speed_command;
+            Ok(())
+        }
+        fn command(&mut self, _: u64) -> Result<Command, RunError> {
+            Ok(Command { rotor_speed: self.1 })
+        }
+        fn end_trial(&mut self, last: &Sample, metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
+            self.0.end_trial(last, metrics)
+        }
+    }
+
+    #[test]
+    fn command_then_record_is_the_one_call_step() {
+        use quadhil_controller::learning::Scheme;
+        let mut split = crate::session::Session::paper_with(Scheme::FuzzyPidIlc, 3000);
+        let mut whole = crate::session::Session::paper_with(Scheme::FuzzyPidIlc, 3000);
+        let reference = split.controller.trajectory.clone();
+        let a = run(&mut split.plant, &mut Learner::new(&mut split.controller, 3, None), split.timing, Some(&reference), &mut ());
+        let b = run(&mut whole.plant, &mut OneCall(Learner::new(&mut whole.controller, 3, None), [0.0; 4]), whole.timing, Some(&reference), &mut ());
+        assert!(a.failure.is_none() && b.failure.is_none(), "{a:?} {b:?}");
+        assert_eq!(a.metrics.len(), 3);
+        // Bit for bit: the same trials and the same learned inputs after them.
+        assert_eq!(a.metrics, b.metrics);
+        assert_eq!(split.controller.learned(), whole.controller.learned());
+        // A controller asked for a command it was never measured for says so.
+        let mut c = crate::session::Session::paper_with(Scheme::PidIlc, 10);
+        let mut learner = Learner::new(&mut c.controller, 1, None);
+        assert!(learner.command(0).is_err());
+        assert!(learner.record(0, &Sample::exact(PlantOutputs::default())).is_err());
     }
 
     #[test]

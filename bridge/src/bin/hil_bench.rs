@@ -57,7 +57,17 @@ enum Pong {
         wait: WaitMode,
         #[arg(long)]
         n: usize,
+        #[arg(long)]
+        shared_memory: bool,
     },
+}
+
+/// How a zenoh pair on one host is linked.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Link {
+    Tcp,
+    /// A Unix domain socket (`unixsock-stream/PATH`).
+    UnixSocket,
 }
 
 #[derive(Clone)]
@@ -65,6 +75,9 @@ struct Case {
     label: &'static str,
     kind: TransportKind,
     wait: WaitMode,
+    link: Link,
+    /// zenoh: every message through shared memory.
+    shared_memory: bool,
 }
 
 fn configure(base: &Scenario, case: &Case, endpoint: &str) -> Scenario {
@@ -72,13 +85,25 @@ fn configure(base: &Scenario, case: &Case, endpoint: &str) -> Scenario {
     s.transport.kind = case.kind;
     s.transport.iceoryx2.wait = case.wait;
     s.transport.zenoh.endpoint = endpoint.to_string();
+    s.transport.zenoh.shared_memory = case.shared_memory;
     s.transport.timeout_ms = 10_000;
     s
 }
 
-fn free_endpoint() -> String {
-    let port = std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map_or(7461, |a| a.port());
-    format!("tcp/127.0.0.1:{port}")
+fn free_endpoint(link: Link) -> String {
+    match link {
+        Link::Tcp => {
+            let port = std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map_or(7461, |a| a.port());
+            format!("tcp/127.0.0.1:{port}")
+        }
+        Link::UnixSocket => {
+            static NEXT: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+            let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            let path = std::env::temp_dir().join(format!("hil-bench-{}-{n}.sock", std::process::id()));
+            let _ = std::fs::remove_file(&path);
+            format!("unixsock-stream/{}", path.display())
+        }
+    }
 }
 
 fn echo(t: &mut dyn Transport, n: usize) -> Result<(), String> {
@@ -113,15 +138,16 @@ fn raw_ping_pong(base: &Scenario, case: &Case, n: usize) -> Result<Vec<f64>, Str
         pong.join().map_err(|_| "pong thread panicked".to_string())??;
         return Ok(times);
     }
-    let endpoint = free_endpoint();
+    let endpoint = free_endpoint(case.link);
     let s = configure(base, case, &endpoint);
     let exe = std::env::current_exe().map_err(|e| e.to_string())?;
     let (kind, wait) = (case.kind.to_string(), case.wait.to_string());
-    let mut child = Command::new(exe)
-        .args(["pong", "--transport", &kind, "--session", &session, "--endpoint", &endpoint, "--wait", &wait, "--n", &n.to_string()])
-        .stdout(Stdio::null())
-        .spawn()
-        .map_err(|e| e.to_string())?;
+    let mut pong = Command::new(exe);
+    pong.args(["pong", "--transport", &kind, "--session", &session, "--endpoint", &endpoint, "--wait", &wait, "--n", &n.to_string()]);
+    if case.shared_memory {
+        pong.arg("--shared-memory");
+    }
+    let mut child = pong.stdout(Stdio::null()).spawn().map_err(|e| e.to_string())?;
     let mut t = transport::open(&s, Side::Plant, &session)?;
     let times = ping(t.as_mut(), n);
     let _ = child.wait();
@@ -142,7 +168,7 @@ impl Observer for Marks {
 /// returns the wall time of each trial.
 fn lockstep(setup: &Setup, case: &Case) -> Result<Vec<f64>, String> {
     let session = format!("bench-lockstep-{}-{}", std::process::id(), setup.scenario.learning.iterations);
-    let endpoint = free_endpoint();
+    let endpoint = free_endpoint(case.link);
     let setup = Setup::from_scenario(configure(&setup.scenario, case, &endpoint)).map_err(|(f, m)| format!("{f}: {m}"))?;
     let opts = NodeOptions { timeout: Duration::from_secs(10), chaos: None, fault: None, ..NodeOptions::default() };
     let mut marks = Marks(vec![Instant::now()]);
@@ -230,8 +256,8 @@ fn stats(v: &[f64]) -> (f64, f64, f64) {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    if let Some(Pong::Pong { transport, session, endpoint, wait, n }) = &args.pong {
-        return pong(*transport, session, endpoint, *wait, *n);
+    if let Some(Pong::Pong { transport, session, endpoint, wait, n, shared_memory }) = &args.pong {
+        return pong(*transport, session, endpoint, *wait, *n, *shared_memory);
     }
     let base = match Setup::load(&args.scenario, &Default::default()) {
         Ok(s) => s.scenario,
@@ -240,11 +266,16 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    let case = |label, kind, wait| Case { label, kind, wait, link: Link::Tcp, shared_memory: false };
+    let zenoh = |label, link, shared_memory| Case { label, kind: TransportKind::Zenoh, wait: WaitMode::Event, link, shared_memory };
     let cases = [
-        Case { label: "in-process (std channel)", kind: TransportKind::InProcess, wait: WaitMode::Event },
-        Case { label: "iceoryx2, event wait", kind: TransportKind::Iceoryx2, wait: WaitMode::Event },
-        Case { label: "iceoryx2, spin then block", kind: TransportKind::Iceoryx2, wait: WaitMode::SpinThenBlock },
-        Case { label: "zenoh peer, tcp", kind: TransportKind::Zenoh, wait: WaitMode::Event },
+        case("in-process (std channel)", TransportKind::InProcess, WaitMode::Event),
+        case("iceoryx2, event wait", TransportKind::Iceoryx2, WaitMode::Event),
+        case("iceoryx2, spin then block", TransportKind::Iceoryx2, WaitMode::SpinThenBlock),
+        zenoh("zenoh peer, tcp", Link::Tcp, false),
+        zenoh("zenoh peer, tcp, shared memory", Link::Tcp, true),
+        zenoh("zenoh peer, unix socket", Link::UnixSocket, false),
+        zenoh("zenoh peer, unix socket, shared memory", Link::UnixSocket, true),
     ];
     let mut md = String::new();
     let _ = writeln!(
@@ -296,7 +327,7 @@ fn main() -> ExitCode {
     ExitCode::SUCCESS
 }
 
-fn pong(transport: TransportKind, session: &str, endpoint: &str, wait: WaitMode, n: usize) -> ExitCode {
+fn pong(transport: TransportKind, session: &str, endpoint: &str, wait: WaitMode, n: usize, shared_memory: bool) -> ExitCode {
     let mut s = match Scenario::parse(include_str!("../../../scenarios/paper-helix.toml"), "paper-helix.toml") {
         Ok(s) => s,
         Err(e) => {
@@ -307,6 +338,7 @@ fn pong(transport: TransportKind, session: &str, endpoint: &str, wait: WaitMode,
     s.transport.kind = transport;
     s.transport.iceoryx2.wait = wait;
     s.transport.zenoh.endpoint = endpoint.to_string();
+    s.transport.zenoh.shared_memory = shared_memory;
     let r = transport::open(&s, Side::Controller, session).and_then(|mut t| echo(t.as_mut(), n));
     match r {
         Ok(()) => ExitCode::SUCCESS,

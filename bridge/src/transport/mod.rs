@@ -76,7 +76,7 @@ pub fn open(scenario: &Scenario, side: Side, session: &str) -> Result<Box<dyn Tr
                 ZenohMode::Client => zenoh::Endpoints::Client { router: t.zenoh.router.clone() },
             };
             let patience = Duration::from_millis(t.timeout_ms);
-            Ok(Box::new(zenoh::ZenohTransport::open(side, session, &mode, t.zenoh.config_file.as_deref(), patience)?))
+            Ok(Box::new(zenoh::ZenohTransport::open(side, session, &mode, t.zenoh.config_file.as_deref(), t.zenoh.shared_memory, patience)?))
         }
     }
 }

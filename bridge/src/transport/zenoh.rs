@@ -31,16 +31,28 @@ pub fn set(config: &mut zenoh::Config, key: &str, value: &str) -> Result<(), Str
     config.insert_json5(key, value).map_err(|e| format!("zenoh config {key} = {value}: {e}"))
 }
 
-/// The zenoh config file `base` (TLS, credentials), or zenoh's defaults.
+/// The zenoh config file `base` (TLS, credentials), or zenoh's defaults; zenoh's shared memory
+/// off, whatever the file says (the lockstep turns it on only where the scenario asks, see
+/// [`config`]): a session that accepts shared-memory buffers takes them from any peer.
 pub fn base_config(base: Option<&str>) -> Result<zenoh::Config, String> {
-    match base {
-        Some(path) => zenoh::Config::from_file(path).map_err(|e| format!("zenoh config file {path}: {e}")),
-        None => Ok(zenoh::Config::default()),
-    }
+    let mut c = match base {
+        Some(path) => zenoh::Config::from_file(path).map_err(|e| format!("zenoh config file {path}: {e}"))?,
+        None => zenoh::Config::default(),
+    };
+    set(&mut c, "transport/shared_memory/enabled", "false")?;
+    Ok(c)
 }
 
-pub fn config(side: Side, mode: &Endpoints, base: Option<&str>) -> Result<zenoh::Config, String> {
+pub fn config(side: Side, mode: &Endpoints, base: Option<&str>, shared_memory: bool) -> Result<zenoh::Config, String> {
     let mut c = base_config(base)?;
+    if shared_memory {
+        set(&mut c, "transport/shared_memory/enabled", "true")?;
+        // Set up when the session opens, not at the first message (which would be late), and
+        // used for every message: ours are 56 and 152 bytes, below zenoh's default threshold.
+        set(&mut c, "transport/shared_memory/mode", r#""init""#)?;
+        set(&mut c, "transport/shared_memory/transport_optimization/enabled", "true")?;
+        set(&mut c, "transport/shared_memory/transport_optimization/message_size_threshold", "1")?;
+    }
     set(&mut c, "scouting/multicast/enabled", "false")?;
     set(&mut c, "scouting/gossip/enabled", "false")?;
     // Retry fast when the other side is not up yet (the default waits 1, 2, 4 s...).
@@ -73,10 +85,10 @@ pub fn config(side: Side, mode: &Endpoints, base: Option<&str>) -> Result<zenoh:
 
 impl ZenohTransport {
     /// In client mode a router that is not up yet is retried until `patience` runs out.
-    pub fn open(side: Side, session_name: &str, mode: &Endpoints, config_file: Option<&str>, patience: Duration) -> Result<Self, String> {
+    pub fn open(side: Side, session_name: &str, mode: &Endpoints, config_file: Option<&str>, shared_memory: bool, patience: Duration) -> Result<Self, String> {
         let deadline = Instant::now() + patience;
         let session = loop {
-            let cfg = config(side, mode, config_file)?;
+            let cfg = config(side, mode, config_file, shared_memory)?;
             match zenoh::open(cfg).wait() {
                 Ok(s) => break s,
                 Err(e) if Instant::now() >= deadline => return Err(format!("zenoh open ({mode:?}) for {patience:?}: {e}")),
@@ -120,6 +132,9 @@ impl Transport for ZenohTransport {
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, String> {
+        // No spinning here (unlike the channel and iceoryx2): zenoh's own threads take the
+        // message off the link after a kernel wake-up longer than `SPIN`, so a spin would only
+        // burn the core they need (measured no faster, docs/BENCHMARKS.md).
         match self.subscriber.recv_timeout(timeout) {
             Ok(Some(sample)) => Ok(Some(sample.payload().to_bytes().into_owned())),
             Ok(None) => Ok(None),
