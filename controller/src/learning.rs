@@ -328,30 +328,53 @@ impl LearningController {
         if self.errors[0].len() != self.steps + 1 {
             return; // an incomplete trial teaches nothing
         }
-        let l = &self.learning;
-        let scale = if self.trial < l.fast_updates { 1.0 } else { l.later_rate };
-        for c in 0..6 {
-            // The error record runs `sensor_delay_steps` behind the plant: look that much further.
-            let shift = l.shift[c] + l.sensor_delay_steps;
-            let law = ChannelLaw::scaled(self.inner.gains[c], l.base_rate[c] * scale, if fuzzy.is_some() { l.fuzzy_rate[c] * scale } else { 0.0 }, shift);
-            let rates = match l.error_rate {
-                ErrorRate::Measured => Some(self.rates[c].as_slice()),
-                ErrorRate::Differenced => None,
-            };
-            let next = if l.scheme == Scheme::NormOptimalIlc {
-                if l.base_rate[c] == 0.0 {
-                    continue;
-                }
-                let model = ChannelModel::backstepping(self.inner.gains[c], self.step_s, shift);
-                let du = norm_optimal::increment(&model, &self.errors[c], &l.norm_optimal);
-                self.learned[c].iter().zip(du).map(|(u, d)| u + scale * d).collect()
-            } else {
-                ilc::update(&self.learned[c], &self.errors[c], rates, self.step_s, &law, fuzzy)
-            };
-            self.learned[c] = match self.learning.q_filter_hz {
-                Some(hz) => ilc::zero_phase_lowpass(&next, hz, self.step_s),
-                None => next,
-            };
+        let scale = if self.trial < self.learning.fast_updates { 1.0 } else { self.learning.later_rate };
+        let this = &*self;
+        let update = |c: usize| this.channel_update(c, scale, fuzzy);
+        // The fuzzy update (one inference per sample and channel, about 5 ms per channel of a
+        // 45 s trial) is the only costly one: its channels are independent, so the odd ones go
+        // to a second thread where there is a second core. Same results bit for bit.
+        let parallel = fuzzy.is_some() && std::thread::available_parallelism().is_ok_and(|n| n.get() > 1);
+        let updates: [Option<Vec<f64>>; 6] = if parallel {
+            std::thread::scope(|scope| {
+                let odd = scope.spawn(|| [1, 3, 5].map(update));
+                let [u0, u2, u4] = [0, 2, 4].map(update);
+                let [u1, u3, u5] = odd.join().unwrap_or_else(|payload| std::panic::resume_unwind(payload));
+                [u0, u1, u2, u3, u4, u5]
+            })
+        } else {
+            std::array::from_fn(update)
+        };
+        for (learned, next) in self.learned.iter_mut().zip(updates) {
+            if let Some(next) = next {
+                *learned = next;
+            }
         }
+    }
+
+    /// Channel `c`'s learned input for the next trial, or None where it stays as it is.
+    fn channel_update(&self, c: usize, scale: f64, fuzzy: Option<(Defuzzification, FuzzySets)>) -> Option<Vec<f64>> {
+        let l = &self.learning;
+        // The error record runs `sensor_delay_steps` behind the plant: look that much further.
+        let shift = l.shift[c] + l.sensor_delay_steps;
+        let law = ChannelLaw::scaled(self.inner.gains[c], l.base_rate[c] * scale, if fuzzy.is_some() { l.fuzzy_rate[c] * scale } else { 0.0 }, shift);
+        let rates = match l.error_rate {
+            ErrorRate::Measured => Some(self.rates[c].as_slice()),
+            ErrorRate::Differenced => None,
+        };
+        let next = if l.scheme == Scheme::NormOptimalIlc {
+            if l.base_rate[c] == 0.0 {
+                return None;
+            }
+            let model = ChannelModel::backstepping(self.inner.gains[c], self.step_s, shift);
+            let du = norm_optimal::increment(&model, &self.errors[c], &l.norm_optimal);
+            self.learned[c].iter().zip(du).map(|(u, d)| u + scale * d).collect()
+        } else {
+            ilc::update(&self.learned[c], &self.errors[c], rates, self.step_s, &law, fuzzy)
+        };
+        Some(match l.q_filter_hz {
+            Some(hz) => ilc::zero_phase_lowpass(&next, hz, self.step_s),
+            None => next,
+        })
     }
 }

@@ -220,8 +220,8 @@ impl Plant for Encoded {
     }
 }
 
-/// The trace digest of every sample, as the plant node keeps it.
-struct Digest(TraceWriter);
+/// The trace digest of every sample, as the plant node keeps it, and when each trial ended.
+struct Digest(TraceWriter, Marks);
 
 impl Observer for Digest {
     fn state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
@@ -230,6 +230,10 @@ impl Observer for Digest {
 
     fn command(&mut self, _trial: u32, _step: u64, command: &[f64; 4]) -> Result<(), RunError> {
         self.0.record_command(command).map_err(RunError::other)
+    }
+
+    fn trial_ended(&mut self, trial: u32, metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
+        self.1.trial_ended(trial, metrics)
     }
 }
 
@@ -240,10 +244,16 @@ fn compute_per_step(setup: &Setup) -> Result<f64, String> {
     let mut controller = setup.controller();
     let trials = 3;
     let mut learner = Learner::new(&mut controller, trials, None);
-    let mut digest = Digest(TraceWriter::new(None, 1)?);
-    let start = Instant::now();
+    let mut digest = Digest(TraceWriter::new(None, 1)?, Marks(vec![Instant::now()]));
     quadhil_sim::run(&mut Encoded(fmu), &mut learner, setup.timing(), Some(&setup.trajectory), &mut digest).into_result().map_err(|e| e.message)?;
-    Ok(start.elapsed().as_secs_f64() / f64::from(trials) / (setup.steps + 1) as f64 * 1e6)
+    let trials: Vec<f64> = digest.1 .0.windows(2).map(|w| (w[1] - w[0]).as_secs_f64()).collect();
+    Ok(best(&trials) / (setup.steps + 1) as f64 * 1e6)
+}
+
+/// The fastest of several trials: this VM's speed drifts from second to second (other guests),
+/// and the lockstep and the compute are timed a few seconds apart, so each takes its best trial.
+fn best(trials: &[f64]) -> f64 {
+    trials.iter().copied().fold(f64::INFINITY, f64::min)
 }
 
 fn stats(v: &[f64]) -> (f64, f64, f64) {
@@ -289,7 +299,8 @@ fn main() -> ExitCode {
         let result = (|| -> Result<String, String> {
             let raw = raw_ping_pong(&base, case, args.round_trips)?;
             let (med, mean, p99) = stats(&raw);
-            // Lockstep: 4 trials of 5 s; the first includes start-up, so it is left out.
+            // Lockstep: 4 trials of 5 s; the first includes start-up, so it is left out; the
+            // best of the other three counts (as for the compute).
             let mut short = base.clone();
             short.timing.duration = 5.0;
             short.learning.iterations = 4;
@@ -299,7 +310,7 @@ fn main() -> ExitCode {
             short.controller.scheme = quadhil_scenario::Scheme::PidIlc;
             let setup = Setup::from_scenario(short).map_err(|(f, m)| format!("{f}: {m}"))?;
             let trials = lockstep(&setup, case)?;
-            let per_step = trials[1..].iter().sum::<f64>() / (trials.len() - 1) as f64 / setup.steps as f64 * 1e6;
+            let per_step = best(&trials[1..]) / setup.steps as f64 * 1e6;
             let compute = compute_per_step(&setup)?;
             let mut paper = base.clone();
             paper.learning.iterations = args.paper_iterations;
