@@ -237,6 +237,8 @@ fn run_trials(
     outcome: &mut RunOutcome,
 ) -> Result<(), RunError> {
     let h = timing.h();
+    // Where a step's bookkeeping goes (see below): a property of the controller, not of a step.
+    let remote = controller.computes_remotely();
     while let Some(TrialStart { trial, initial }) = controller.next_trial()? {
         plant.start_trial(trial, &initial)?;
         if let Some(e) = evaluator.as_deref_mut() {
@@ -268,7 +270,6 @@ fn run_trials(
                 }
                 controller.record(step, &y)
             };
-            let remote = controller.computes_remotely();
             if remote {
                 book(None, controller)?;
             }
