@@ -433,9 +433,22 @@ impl RemoteController<'_> {
             };
             match message {
                 Message::Command { trial: k, step: j, rotor_speed } if k == trial && j == step => {
-                    self.heard = Instant::now();
+                    let now = Instant::now();
+                    self.heard = now;
+                    // Read after its deadline (it came at the last moment, or this thread was
+                    // descheduled): the plant keeps its clock, so the held command flies and
+                    // this one is held from now on, as for any late command.
+                    if now > deadline {
+                        let flown = self.held;
+                        if let Some(p) = self.pacer.as_mut() {
+                            p.missed();
+                            p.arrived_late(step, now);
+                        }
+                        self.held = (Some(step), rotor_speed);
+                        return Ok((flown.1, flown.0));
+                    }
                     if let Some(p) = self.pacer.as_mut() {
-                        p.answered(step, self.heard);
+                        p.answered(step, now);
                     }
                     return Ok((rotor_speed, Some(step)));
                 }

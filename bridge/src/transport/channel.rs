@@ -33,6 +33,7 @@ impl Transport for ChannelTransport {
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, String> {
         let gone = || "the peer thread has gone".to_string();
+        let start = std::time::Instant::now();
         let polled = super::spin(timeout, || match self.rx.try_recv() {
             Ok(m) => Ok(Some(m)),
             Err(TryRecvError::Empty) => Ok(None),
@@ -41,7 +42,8 @@ impl Transport for ChannelTransport {
         if polled.is_some() {
             return Ok(polled);
         }
-        match self.rx.recv_timeout(timeout) {
+        // What is left of `timeout` after the spin: a free-running plant's deadline is this.
+        match self.rx.recv_timeout(timeout.saturating_sub(start.elapsed())) {
             Ok(m) => Ok(Some(m)),
             Err(RecvTimeoutError::Timeout) => Ok(None),
             Err(RecvTimeoutError::Disconnected) => Err("the peer thread has gone".into()),
