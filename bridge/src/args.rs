@@ -22,7 +22,7 @@ impl TransportArgs {
 }
 
 /// Whose controller flies the plant in a cross-process run.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ControllerKind {
     /// Our learning controller node, started by the launcher

@@ -192,14 +192,53 @@ impl Plant for FmuPlant {
     }
 }
 
-/// The FMU to host: the given path, or quadrotor.fmu packaged on the spot (next to the library)
-/// from the libquadrotor.so built with this executable.
+/// The FMU to host: the given path, or quadrotor.fmu packaged from the libquadrotor.so built
+/// with this executable ([`packaged_fmu`], falling back to the temporary directory).
 pub fn fmu_path(given: Option<&Path>) -> Result<PathBuf, String> {
-    if let Some(p) = given {
-        return if p.is_file() { Ok(p.to_path_buf()) } else { Err(format!("FMU {} does not exist", p.display())) };
+    match given {
+        Some(p) if p.is_file() => Ok(p.to_path_buf()),
+        Some(p) => Err(format!("FMU {} does not exist", p.display())),
+        None => packaged_fmu(&std::env::temp_dir().join(format!("quadhil-{}", std::env::var("USER").unwrap_or_else(|_| std::process::id().to_string())))),
     }
+}
+
+/// quadrotor.fmu packaged from the library of this build, never next to the executable (an
+/// install may be read-only): in the per-user cache ($XDG_CACHE_HOME/quadhil, else
+/// ~/.cache/quadhil), one folder per library (its SHA-256), reused while the FMU's own SHA-256
+/// still matches; where there is no cache to write, in `fallback` (a run directory).
+pub fn packaged_fmu(fallback: &Path) -> Result<PathBuf, String> {
+    use sha2::{Digest, Sha256};
     let lib = quadrotor::package::library_next_to_exe()?;
-    let out = lib.parent().map_or_else(|| PathBuf::from("quadrotor.fmu"), |d| d.join("quadrotor.fmu"));
-    quadrotor::package::write_fmu(&lib, &out)?;
-    Ok(out)
+    let bytes = std::fs::read(&lib).map_err(|e| format!("cannot read {}: {e}", lib.display()))?;
+    let key = quadhil_sim::trace::hex(&Sha256::digest(&bytes)[..8]);
+    let cache = std::env::var_os("XDG_CACHE_HOME")
+        .filter(|v| !v.is_empty())
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").filter(|v| !v.is_empty()).map(|h| PathBuf::from(h).join(".cache")))
+        .map(|c| c.join("quadhil").join(format!("fmu-{key}")));
+    let write_in = |dir: &Path| -> Result<PathBuf, String> {
+        std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+        let fmu = dir.join("quadrotor.fmu");
+        let sum = dir.join("quadrotor.fmu.sha256");
+        let hash = |p: &Path| std::fs::read(p).ok().map(|b| quadhil_sim::trace::hex(&Sha256::digest(&b)));
+        if let (Some(have), Ok(want)) = (hash(&fmu), std::fs::read_to_string(&sum)) {
+            if have == want.trim() {
+                return Ok(fmu);
+            }
+        }
+        // Written beside and renamed: a run reading the FMU meanwhile keeps the old file, and two
+        // runs packaging at once each rename a whole one.
+        let tmp = dir.join(format!("quadrotor.fmu.{}.partial", std::process::id()));
+        quadrotor::package::write_fmu(&lib, &tmp)?;
+        let have = hash(&tmp).ok_or_else(|| format!("cannot read {}", tmp.display()))?;
+        let tmp_sum = dir.join(format!("quadrotor.fmu.sha256.{}.partial", std::process::id()));
+        std::fs::write(&tmp_sum, have + "\n").map_err(|e| format!("cannot write {}: {e}", tmp_sum.display()))?;
+        std::fs::rename(&tmp, &fmu).map_err(|e| format!("cannot write {}: {e}", fmu.display()))?;
+        std::fs::rename(&tmp_sum, &sum).map_err(|e| format!("cannot write {}: {e}", sum.display()))?;
+        Ok(fmu)
+    };
+    match cache.as_deref().map(write_in) {
+        Some(Ok(fmu)) => Ok(fmu),
+        _ => write_in(fallback),
+    }
 }

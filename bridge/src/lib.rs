@@ -5,6 +5,8 @@ pub mod args;
 pub mod fmu_host;
 pub mod in_process;
 pub mod lab;
+pub mod lifeline;
+pub mod lock;
 pub mod lockstep;
 pub mod log_sink;
 pub mod node;

@@ -14,7 +14,7 @@ use quadhil_controller::learning::TrialMetrics;
 use quadhil_scenario::Setup;
 use quadhil_sim::checkpoint::{Checkpoint, CheckpointFile};
 use quadhil_sim::trace::TraceWriter;
-use quadhil_sim::{exit, Command, Controller, Learner, Observer, Plant, RunError, RunOutcome, Sample, Timing, TrialStart};
+use quadhil_sim::{Command, Controller, Exit, Learner, Observer, Plant, RunError, RunOutcome, Sample, Stop, StopReason, Timing, TrialStart};
 use quadrotor::disturbance::XorShift;
 use quadrotor::outputs::PlantOutputs;
 use std::cell::Cell;
@@ -22,11 +22,11 @@ use std::rc::Rc;
 use std::time::{Duration, Instant};
 
 fn silent(peer: &str, trial: u32, step: u64, timeout: Duration) -> RunError {
-    RunError { code: exit::PEER, message: format!("{peer} silent for {} ms at trial {trial}, step {step}", timeout.as_millis()) }
+    RunError::new(Exit::PeerSilent, format!("{peer} silent for {} ms at trial {trial}, step {step}", timeout.as_millis()))
 }
 
 fn protocol(message: String) -> RunError {
-    RunError { code: exit::PROTOCOL, message }
+    RunError::new(Exit::Protocol, message)
 }
 
 /// How long the plant waits, after a trial, for the next TrialStart while the controller learns:
@@ -109,6 +109,9 @@ pub struct NodeOptions {
     pub pacing: Option<Pacing>,
     /// Plant: how long to wait for a controller to say Hello (default: `timeout`).
     pub first_contact: Option<Duration>,
+    /// Ends the run at the next step boundary, or the wait under way (a signal, the launcher
+    /// gone); the peer is told why.
+    pub stop: Stop,
 }
 
 /// What one side's link saw besides the run's own messages: stale copies of the run dropped,
@@ -172,6 +175,20 @@ struct Link<'t> {
     resend_after: Duration,
     /// Times the last message was re-sent.
     pub resent: u64,
+    /// Checked between the slices of every wait (`STOP_POLL`).
+    stop: Stop,
+}
+
+/// The longest single wait on a transport: a stop request is seen within it, whatever the
+/// timeout of the wait it is part of.
+const STOP_POLL: Duration = Duration::from_millis(100);
+
+/// Fails with the interruption if a stop was asked for.
+fn check_stop(stop: &Stop) -> Result<(), RunError> {
+    match stop.requested() {
+        Some(why) => Err(RunError::interrupted(why)),
+        None => Ok(()),
+    }
 }
 
 /// How long a link may be quiet before the last message is re-sent: a tenth of the timeout,
@@ -195,9 +212,8 @@ impl<'t> Link<'t> {
         let bytes = m.encode(self.nonce);
         let sent = self.t.send(&bytes);
         self.last_sent = Some(bytes);
-        sent.map_err(|e| RunError {
-            code: exit::PEER,
-            message: format!("peer gone: cannot send {} at trial {trial}, step {step} over {}: {e}", m.name(), self.t.name()),
+        sent.map_err(|e| {
+            RunError::new(Exit::PeerSilent, format!("peer gone: cannot send {} at trial {trial}, step {step} over {}: {e}", m.name(), self.t.name()))
         })
     }
 
@@ -207,7 +223,7 @@ impl<'t> Link<'t> {
             return;
         }
         self.peer_knows = true;
-        let m = Message::Error { trial, step, code: e.code, reason: e.message.clone() };
+        let m = Message::Error { trial, step, code: e.exit.code(), reason: e.message.clone() };
         if self.t.send(&m.encode(self.nonce)).is_ok() {
             std::thread::sleep(ERROR_GRACE);
         }
@@ -230,30 +246,45 @@ impl<'t> Link<'t> {
     /// The next message of this run before `deadline`, or None. Every `resend_after` of
     /// silence the last message goes out again.
     fn poll(&mut self, deadline: Instant) -> Result<Option<Message>, RunError> {
+        let mut quiet_since = Instant::now();
         loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            let bytes = match self.t.recv(left.min(self.resend_after)) {
+            check_stop(&self.stop)?;
+            let now = Instant::now();
+            let left = deadline.saturating_duration_since(now);
+            let until_resend = (quiet_since + self.resend_after).saturating_duration_since(now);
+            let bytes = match self.t.recv(left.min(until_resend).min(STOP_POLL)) {
                 Ok(Some(b)) => b,
-                Ok(None) if Instant::now() >= deadline => return Ok(None),
                 Ok(None) => {
-                    if let Some(last) = &self.last_sent {
-                        // Best effort: while the link is down the send may fail; the deadline decides.
-                        if self.t.send(last).is_ok() {
-                            self.resent += 1;
+                    let now = Instant::now();
+                    if now >= deadline {
+                        return Ok(None);
+                    }
+                    if now >= quiet_since + self.resend_after {
+                        quiet_since = now;
+                        if let Some(last) = &self.last_sent {
+                            // Best effort: while the link is down the send may fail; the deadline decides.
+                            if self.t.send(last).is_ok() {
+                                self.resent += 1;
+                            }
                         }
                     }
                     continue;
                 }
-                Err(e) => return Err(RunError::other(format!("receiving from the {} over {}: {e}", self.peer(), self.t.name()))),
+                // A link that fails to receive is a peer gone (its shared memory, its session).
+                Err(e) => return Err(RunError::new(Exit::PeerSilent, format!("the {} is gone: receiving over {}: {e}", self.peer(), self.t.name()))),
             };
             match Message::decode(&bytes) {
                 Ok(Frame { nonce, message }) if nonce == self.nonce => {
                     if let Message::Error { code, reason, trial: k, step: j } = message {
                         self.peer_knows = true;
-                        // A divergence or a refusal keeps its meaning on this side too.
-                        let code = if code == exit::DIVERGED || code == exit::REFUSED { code } else { exit::OTHER };
+                        // A divergence, a refusal or an interruption keeps its meaning on this
+                        // side too; anything else is the peer's failure, not ours.
+                        let exit = match Exit::from_code(code) {
+                            e @ (Exit::Diverged | Exit::Refused | Exit::Interrupted(_)) => e,
+                            _ => Exit::Other,
+                        };
                         let at = if reason.starts_with("trial ") { String::new() } else { format!(" at trial {k}, step {j}") };
-                        return Err(RunError { code, message: format!("the {} stopped{at}: {reason}", self.peer()) });
+                        return Err(RunError::new(exit, format!("the {} stopped{at}: {reason}", self.peer())));
                     }
                     return Ok(Some(message));
                 }
@@ -262,7 +293,7 @@ impl<'t> Link<'t> {
                     let refusal = Message::Error {
                         trial: 0,
                         step: 0,
-                        code: exit::REFUSED,
+                        code: Exit::Refused.code(),
                         reason: "a run is already under way on this session: use another --session".into(),
                     };
                     let _ = self.t.send(&refusal.encode(nonce));
@@ -287,7 +318,7 @@ fn new_nonce() -> u64 {
 /// Whether the peer's terms fit ours: the same scenario digest and timing, where the peer
 /// states them (zeros: any). A zero digest is taken only when `any` says so.
 fn check_terms(peer: &str, theirs: &RunTerms, ours: &RunTerms, any: bool) -> Result<(), RunError> {
-    let refused = |message: String| Err(RunError { code: exit::REFUSED, message });
+    let refused = |message: String| Err(RunError::new(Exit::Refused, message));
     if theirs.any_scenario() {
         if !any {
             return refused(format!(
@@ -308,10 +339,22 @@ fn check_terms(peer: &str, theirs: &RunTerms, ours: &RunTerms, any: bool) -> Res
 
 /// Opens the run: the controller chooses the nonce and says Hello first; the plant answers the
 /// first controller that does, with its own terms. Each checks the other's (`check_terms`).
-fn handshake<'t>(t: &'t mut dyn Transport, me: Role, terms: RunTerms, any: bool, timeout: Duration) -> Result<Link<'t>, RunError> {
+fn handshake<'t>(t: &'t mut dyn Transport, me: Role, terms: RunTerms, any: bool, timeout: Duration, stop: &Stop) -> Result<Link<'t>, RunError> {
     let peer = if me == Role::Plant { "controller" } else { "plant" };
-    t.wait_for_peer(timeout).map_err(|e| RunError { code: exit::PEER, message: format!("the {peer} did not appear over {}: {e}", t.name()) })?;
-    let mut link = Link { t, me, nonce: 0, foreign: 0, peer_knows: false, last_sent: None, resend_after: resend_period(timeout), resent: 0 };
+    let deadline = Instant::now() + timeout;
+    loop {
+        check_stop(stop)?;
+        let left = deadline.saturating_duration_since(Instant::now());
+        match t.wait_for_peer(left.min(STOP_POLL)) {
+            Ok(()) => break,
+            Err(e) if Instant::now() >= deadline => {
+                return Err(RunError::new(Exit::PeerSilent, format!("the {peer} did not appear over {} within {timeout:?}: {e}", t.name())))
+            }
+            Err(_) => {}
+        }
+    }
+    let mut link =
+        Link { t, me, nonce: 0, foreign: 0, peer_knows: false, last_sent: None, resend_after: resend_period(timeout), resent: 0, stop: stop.clone() };
     let hello = Message::Hello { role: me, terms };
     let theirs = if me == Role::Controller {
         link.nonce = new_nonce();
@@ -325,19 +368,25 @@ fn handshake<'t>(t: &'t mut dyn Transport, me: Role, terms: RunTerms, any: bool,
         // first means another run already uses this session.
         let deadline = Instant::now() + timeout;
         loop {
+            check_stop(stop)?;
             let left = deadline.saturating_duration_since(Instant::now());
-            let bytes = link.t.recv(left).map_err(|e| RunError::other(format!("receiving from the controller: {e}")))?;
-            let Some(bytes) = bytes else { return Err(silent(peer, 0, 0, timeout)) };
+            let bytes = link.t.recv(left.min(STOP_POLL)).map_err(|e| RunError::other(format!("receiving from the controller: {e}")))?;
+            let Some(bytes) = bytes else {
+                if Instant::now() >= deadline {
+                    return Err(silent(peer, 0, 0, timeout));
+                }
+                continue;
+            };
             match Message::decode(&bytes) {
                 Ok(Frame { nonce, message: Message::Hello { role: Role::Controller, terms } }) if nonce != 0 => {
                     link.nonce = nonce;
                     break terms;
                 }
                 Ok(Frame { nonce, message }) if nonce != 0 => {
-                    return Err(RunError {
-                        code: exit::REFUSED,
-                        message: format!("a run is already under way on this session ({} under nonce {nonce:016x}): use another --session", message.name()),
-                    })
+                    return Err(RunError::new(
+                        Exit::Refused,
+                        format!("a run is already under way on this session ({} under nonce {nonce:016x}): use another --session", message.name()),
+                    ))
                 }
                 Ok(_) | Err(_) => link.foreign += 1,
             }
@@ -498,7 +547,9 @@ impl Controller for RemoteController<'_> {
             let left = deadline.saturating_duration_since(Instant::now());
             let message = match self.pending.take() {
                 Some(m) => m,
-                None => self.link.recv(self.next, 0, left).map_err(|e| if e.code == exit::PEER { silent("controller", self.next, 0, wait) } else { e })?,
+                None => {
+                    self.link.recv(self.next, 0, left).map_err(|e| if e.exit == Exit::PeerSilent { silent("controller", self.next, 0, wait) } else { e })?
+                }
             };
             match message {
                 Message::TrialStart { trial, initial } if trial == self.next => {
@@ -581,7 +632,7 @@ pub fn serve_plant(
 ) -> PlantReport {
     let timing = setup.timing();
     let terms = RunTerms { digest: setup.scenario.digest(), step_ns: timing.step_ns, steps: timing.steps };
-    let link = match handshake(t, Role::Plant, terms, opts.any_controller, opts.first_contact.unwrap_or(opts.timeout)) {
+    let link = match handshake(t, Role::Plant, terms, opts.any_controller, opts.first_contact.unwrap_or(opts.timeout), &opts.stop) {
         Ok(link) => link,
         Err(e) => {
             if let Some(tm) = telemetry.as_deref_mut() {
@@ -609,7 +660,7 @@ pub fn serve_plant(
         applied: applied.clone(),
         pending: None,
     };
-    let mut recorder = Recorder { trace, applied, telemetry: telemetry.as_deref_mut() };
+    let mut recorder = Recorder { trace, applied, telemetry: telemetry.as_deref_mut(), stop: opts.stop.clone() };
     let outcome = quadhil_sim::run(plant, &mut remote, timing, Some(&setup.trajectory), &mut recorder);
     if let Some(e) = &outcome.failure {
         let (trial, step) = (remote.trial, remote.step);
@@ -638,6 +689,7 @@ struct Recorder<'a> {
     trace: &'a mut TraceWriter,
     applied: Rc<Cell<(i64, u64)>>,
     telemetry: Option<&'a mut Telemetry>,
+    stop: Stop,
 }
 
 impl Observer for Recorder<'_> {
@@ -661,11 +713,39 @@ impl Observer for Recorder<'_> {
         self.trace.record_command(command).map_err(RunError::other)
     }
 
-    fn trial_ended(&mut self, trial: u32, _metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
+    fn trial_ended(&mut self, trial: u32, metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
         if let Some(t) = self.telemetry.as_deref_mut() {
             t.trial_ended(trial);
         }
-        self.trace.end_trial().map_err(RunError::other)
+        self.trace.end_trial(metrics).map_err(RunError::other)
+    }
+
+    fn stop_requested(&mut self) -> Option<StopReason> {
+        self.stop.requested()
+    }
+}
+
+/// The caller's observer, stopped also by `stop`.
+struct Stoppable<'a> {
+    inner: &'a mut dyn Observer,
+    stop: &'a Stop,
+}
+
+impl Observer for Stoppable<'_> {
+    fn trial_started(&mut self, trial: u32) -> Result<(), RunError> {
+        self.inner.trial_started(trial)
+    }
+    fn state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
+        self.inner.state(trial, step, time, sample)
+    }
+    fn command(&mut self, trial: u32, step: u64, command: &[f64; 4]) -> Result<(), RunError> {
+        self.inner.command(trial, step, command)
+    }
+    fn trial_ended(&mut self, trial: u32, metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
+        self.inner.trial_ended(trial, metrics)
+    }
+    fn stop_requested(&mut self) -> Option<StopReason> {
+        self.stop.requested().or_else(|| self.inner.stop_requested())
     }
 }
 
@@ -693,7 +773,7 @@ impl RemotePlant<'_> {
         let deadline = Instant::now() + self.opts.timeout * 2;
         while Instant::now() < deadline {
             if let Err(e) = self.link.recv(self.trial, step, self.opts.timeout) {
-                if e.code != exit::PEER {
+                if e.exit != Exit::PeerSilent {
                     return protocol(format!("fault injected: stopped answering at step {step}; then: {}", e.message));
                 }
             }
@@ -753,13 +833,12 @@ impl Plant for RemotePlant<'_> {
     }
 }
 
-/// The controller side's learning files: where to write the checkpoint after each trial, what to
-/// resume from, and the last completed trial's metrics before it (for the epsilon stop).
+/// The controller side's learning files: where to write the checkpoint after each trial, and
+/// the verified checkpoint to resume from.
 #[derive(Clone, Debug, Default)]
 pub struct LearningFiles {
     pub checkpoint: Option<CheckpointFile>,
     pub resume: Option<Checkpoint>,
-    pub last: Option<TrialMetrics>,
 }
 
 /// What the controller side did: the run's outcome and the foreign messages it dropped.
@@ -783,28 +862,26 @@ impl ControllerReport {
 pub fn drive_plant(setup: &Setup, t: &mut dyn Transport, opts: &NodeOptions, files: &LearningFiles, observer: &mut dyn Observer) -> ControllerReport {
     let failed = |e: RunError| ControllerReport { outcome: RunOutcome { failure: Some(e), ..RunOutcome::default() }, foreign: 0, resent: 0, stale: 0 };
     let mut controller = setup.controller();
+    let learning = &setup.scenario.learning;
+    let mut learner = Learner::new(&mut controller, learning.iterations, learning.epsilon);
+    learner.checkpoint = files.checkpoint.clone();
     if let Some(from) = &files.resume {
         if from.scenario_digest != setup.scenario.digest() {
-            return failed(RunError { code: exit::REFUSED, message: "the checkpoint belongs to another scenario".into() });
+            return failed(RunError::new(Exit::Refused, "the checkpoint belongs to another scenario"));
         }
-        if let Err(e) = controller.restore(from.trials, from.learned.clone()) {
-            return failed(RunError::other(format!("checkpoint: {e}")));
+        if let Err(e) = learner.resume(from) {
+            return failed(e);
         }
     }
     let timing = setup.timing();
     let terms = RunTerms { digest: setup.scenario.digest(), step_ns: timing.step_ns, steps: timing.steps };
-    let link = match handshake(t, Role::Controller, terms, false, opts.timeout) {
+    let link = match handshake(t, Role::Controller, terms, false, opts.timeout, &opts.stop) {
         Ok(link) => link,
         Err(e) => return failed(e),
     };
-    let learning = &setup.scenario.learning;
-    let mut learner = Learner::new(&mut controller, learning.iterations, learning.epsilon);
-    learner.checkpoint = files.checkpoint.clone();
-    if let Some(last) = &files.last {
-        learner.stop_after(last);
-    }
     let mut remote = RemotePlant { link, opts: opts.clone(), trial: 0, expected: 0, rng: opts.chaos.map(|c| (c, c.rng())), dropped: 0 };
-    let outcome = quadhil_sim::run(&mut remote, &mut learner, setup.timing(), Some(&setup.trajectory), observer);
+    let mut observer = Stoppable { inner: observer, stop: &opts.stop };
+    let outcome = quadhil_sim::run(&mut remote, &mut learner, setup.timing(), Some(&setup.trajectory), &mut observer);
     if let Some(e) = &outcome.failure {
         let (trial, step) = (remote.trial, remote.expected);
         remote.link.tell(trial, step, e);

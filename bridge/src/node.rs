@@ -10,8 +10,8 @@ use crate::telemetry::Telemetry;
 use crate::transport::{self, Side};
 use quadhil_controller::learning::TrialMetrics;
 use quadhil_sim::checkpoint::{Checkpoint, CheckpointFile};
-use quadhil_sim::trace::{metrics_header, metrics_row, unhex, ChainLog, TraceWriter};
-use quadhil_sim::{exit, Observer, RunError};
+use quadhil_sim::trace::{metrics_header, metrics_row, ChainEntry, ChainLog, TraceWriter};
+use quadhil_sim::{Exit, Observer, RunError, Stop};
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -38,12 +38,10 @@ pub struct PlantNodeArgs {
     /// Append the trace digest chain after each trial here ("TRIALS HEX" lines, for resume)
     #[arg(long)]
     pub chain_log: Option<PathBuf>,
-    /// Resume after this many complete trials (with --resume-chain; the trace is appended to)
-    #[arg(long, requires = "resume_chain")]
+    /// Resume after this many complete trials: the digest chain goes on from the verified
+    /// entry of --chain-log after them (the trace is appended to)
+    #[arg(long, requires = "chain_log")]
     pub resume_trials: Option<u32>,
-    /// The digest chain after the --resume-trials trials (64 hex digits)
-    #[arg(long, requires = "resume_trials")]
-    pub resume_chain: Option<String>,
     /// Slow the plant down: sleep a seeded random 0..N us before each step
     #[arg(long)]
     pub slow_us: Option<u64>,
@@ -76,7 +74,33 @@ pub struct PlantNodeArgs {
     #[command(flatten)]
     pub pacing: PacingArgs,
     #[command(flatten)]
+    pub life: NodeLife,
+    #[command(flatten)]
     pub transport: TransportArgs,
+}
+
+/// How a node started by a launcher stays tied to it and to its run directory (hidden: the
+/// launcher passes them; a node started by hand has neither and stops on its own signals).
+#[derive(Clone, Debug, Default, clap::Args)]
+pub struct NodeLife {
+    /// Stdin is the launcher's lifeline: a byte there is the signal to stop for, its end means
+    /// the launcher is gone; and SIGTERM comes when the launcher dies
+    #[arg(long, hide = true)]
+    pub lifeline: bool,
+    /// Hold this nodes lock (RUN/.quadhil-nodes.lock) while running
+    #[arg(long, hide = true, value_name = "FILE")]
+    pub run_lock: Option<PathBuf>,
+}
+
+impl NodeLife {
+    /// Takes the lifeline and the run directory's nodes lock, as asked; what is returned must
+    /// live as long as the node.
+    fn hold(&self, stop: &Stop) -> Result<Option<crate::lock::NodeHold>, RunError> {
+        if self.lifeline {
+            crate::lifeline::hold_lifeline(stop).map_err(|e| RunError::other(e.to_string()))?;
+        }
+        self.run_lock.as_deref().map(crate::lock::NodeHold::take).transpose().map_err(|e| RunError::new(Exit::Busy, e.to_string()))
+    }
 }
 
 /// `controller-node`: the learning controller in its own process, in lockstep with a plant node.
@@ -109,16 +133,20 @@ pub struct ControllerNodeArgs {
     #[arg(long)]
     pub link_report: Option<PathBuf>,
     #[command(flatten)]
+    pub life: NodeLife,
+    #[command(flatten)]
     pub transport: TransportArgs,
 }
 
-pub fn plant_main(args: &PlantNodeArgs) -> ExitCode {
+/// The plant node; `stop` is set by this process's signals (and its lifeline, if it has one).
+pub fn plant_main(args: &PlantNodeArgs, stop: &Stop) -> ExitCode {
     crate::log_sink::install("plant");
     let setup = match args.transport.load(&args.scenario) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("plant-node: {e}");
-            return ExitCode::from(2);
+            write_error(args.error_file.as_deref(), &RunError::new(Exit::Input, e.to_string()));
+            return Exit::Input.into();
         }
     };
     let scenario = &setup.scenario;
@@ -126,26 +154,30 @@ pub fn plant_main(args: &PlantNodeArgs) -> ExitCode {
         Ok(p) => p,
         Err(e) => {
             eprintln!("plant-node: {e}");
-            return ExitCode::from(2);
+            write_error(args.error_file.as_deref(), &RunError::new(Exit::Input, e.clone()));
+            return Exit::Input.into();
         }
     };
+    let hold = args.life.hold(stop);
     let result = (|| -> Result<_, RunError> {
+        let _hold = hold?;
         let fmu_path = fmu_path(args.fmu.as_deref()).map_err(RunError::other)?;
         let fmu = FmuPlant::load(&fmu_path, &FmuVariables::default(), &setup.fmu_parameters(), scenario.disturbance.wind()).map_err(RunError::other)?;
         let mut fmu = setup.instrumented(fmu);
-        let mut trace = match (args.resume_trials, args.resume_chain.as_deref()) {
-            (Some(k), Some(chain)) => {
-                let chain = unhex(chain).ok_or_else(|| RunError { code: exit::INPUT, message: "--resume-chain: want 64 hex digits".into() })?;
-                TraceWriter::resume(args.trace.as_deref(), scenario.output.decimation, k, chain)
-            }
-            _ => TraceWriter::new(args.trace.as_deref(), scenario.output.decimation),
+        let resumed = match (args.resume_trials, &args.chain_log) {
+            (Some(k), Some(log)) => Some((k, resume_entry(log, k)?)),
+            _ => None,
+        };
+        let mut trace = match &resumed {
+            Some((k, entry)) => TraceWriter::resume(args.trace.as_deref(), scenario.output.decimation, *k, entry.as_ref().map_or([0; 32], |e| e.chain)),
+            None => TraceWriter::new(args.trace.as_deref(), scenario.output.decimation),
         }
         .map_err(RunError::other)?;
         if pacing.is_some_and(|p| p.policy == Policy::FreeRun) {
             trace = trace.with_command_steps();
         }
         if let Some(log) = &args.chain_log {
-            trace.log_chain(ChainLog::new(log));
+            trace.log_chain(ChainLog::continuing(log, resumed.as_ref().and_then(|(_, e)| e.as_ref())));
         }
         let mut transport = transport::open(scenario, Side::Plant, &args.transport.session).map_err(RunError::other)?;
         let opts = NodeOptions {
@@ -155,6 +187,7 @@ pub fn plant_main(args: &PlantNodeArgs) -> ExitCode {
             any_controller: args.any_controller,
             pacing,
             first_contact: args.wait_ms.map(Duration::from_millis),
+            stop: stop.clone(),
         };
         // Telemetry is best effort: a run never fails for want of it.
         let own = match &args.telemetry_listen {
@@ -194,18 +227,18 @@ pub fn plant_main(args: &PlantNodeArgs) -> ExitCode {
             if let Some(p) = &args.digest_file {
                 if let Err(e) = std::fs::write(p, format!("{}\n", report.digest)) {
                     eprintln!("plant-node: cannot write {}: {e}", p.display());
-                    return ExitCode::FAILURE;
+                    return Exit::Other.into();
                 }
             }
-            ExitCode::SUCCESS
+            Exit::Done.into()
         }
         Some(e) => {
-            eprintln!("plant-node: error: {e}");
+            eprintln!("plant-node: {}: {e}", if e.is_interruption() { "stopped" } else { "error" });
             write_error(args.error_file.as_deref(), &e);
             if let Some(t) = &args.trace {
-                eprintln!("plant-node: the trace up to the error is in {}", t.display());
+                eprintln!("plant-node: the trace up to the {} is in {}", if e.is_interruption() { "stop" } else { "error" }, t.display());
             }
-            ExitCode::from(e.code)
+            e.exit.into()
         }
     }
 }
@@ -257,21 +290,37 @@ pub fn read_link(path: &std::path::Path) -> Option<crate::lockstep::LinkCounts> 
     serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()
 }
 
-/// The controller's learning files: write the checkpoint to `checkpoint`, resume from `resume`.
+/// The controller's learning files: write the checkpoint to `checkpoint`, resume from `resume`
+/// (verified).
 pub fn learning_files(
     setup: &quadhil_scenario::Setup,
     checkpoint: Option<&std::path::Path>,
     resume: Option<&std::path::Path>,
 ) -> Result<LearningFiles, String> {
-    let resume = resume.map(|p| Checkpoint::read(p, setup.steps)).transpose()?;
+    let resume = resume.map(|p| Checkpoint::read(p, setup.steps, setup.scenario.learning.iterations)).transpose()?;
     let checkpoint = checkpoint.map(|p| CheckpointFile { path: p.to_path_buf(), scenario_digest: setup.scenario.digest() });
-    Ok(LearningFiles { checkpoint, resume, last: None })
+    Ok(LearningFiles { checkpoint, resume })
+}
+
+/// The verified chain entry after `trials` trials of the log at `path` (None for 0 trials).
+fn resume_entry(path: &std::path::Path, trials: u32) -> Result<Option<ChainEntry>, RunError> {
+    if trials == 0 {
+        return Ok(None);
+    }
+    let (entries, damage) = ChainLog::verify(path).map_err(|e| RunError::new(Exit::Input, e.to_string()))?;
+    match entries.get(trials as usize - 1) {
+        Some(e) => Ok(Some(e.clone())),
+        None => Err(RunError::new(
+            Exit::Input,
+            damage.map_or_else(|| format!("{}: {} verified entries, {trials} needed", path.display(), entries.len()), |d| d.to_string()),
+        )),
+    }
 }
 
 /// "<exit code> <reason>" into `path` (best effort: the reason is on stderr too).
 fn write_error(path: Option<&std::path::Path>, e: &RunError) {
     if let Some(p) = path {
-        let _ = std::fs::write(p, format!("{} {}\n", e.code, e.message));
+        let _ = std::fs::write(p, format!("{} {}\n", e.exit.code(), e.message));
     }
 }
 
@@ -279,7 +328,7 @@ fn write_error(path: Option<&std::path::Path>, e: &RunError) {
 pub fn read_error(path: &std::path::Path) -> Option<RunError> {
     let text = std::fs::read_to_string(path).ok()?;
     let (code, message) = text.trim_end().split_once(' ')?;
-    Some(RunError { code: code.parse().ok()?, message: message.to_string() })
+    Some(RunError::new(Exit::from_code(code.parse().ok()?), message))
 }
 
 /// The controller node's observer: a line per trial on stdout, and in the metrics file.
@@ -313,21 +362,26 @@ impl Observer for MetricsLog {
     }
 }
 
-pub fn controller_main(args: &ControllerNodeArgs) -> ExitCode {
+/// The controller node; `stop` as for [`plant_main`].
+pub fn controller_main(args: &ControllerNodeArgs, stop: &Stop) -> ExitCode {
     let setup = match args.transport.load(&args.scenario) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("controller-node: {e}");
-            return ExitCode::from(2);
+            write_error(args.error_file.as_deref(), &RunError::new(Exit::Input, e.to_string()));
+            return Exit::Input.into();
         }
     };
+    let hold = args.life.hold(stop);
     let result = (|| -> Result<_, RunError> {
+        let _hold = hold?;
         let mut log = MetricsLog::create(args.metrics.as_deref()).map_err(RunError::other)?;
         let mut transport = transport::open(&setup.scenario, Side::Controller, &args.transport.session).map_err(RunError::other)?;
         let opts = NodeOptions {
             timeout: Duration::from_millis(setup.scenario.transport.timeout_ms),
             chaos: Chaos::new(args.chaos_seed, args.chaos_max_us),
             fault: args.fault,
+            stop: stop.clone(),
             ..NodeOptions::default()
         };
         let files = learning_files(&setup, args.checkpoint.as_deref(), args.resume.as_deref()).map_err(RunError::other)?;
@@ -342,11 +396,11 @@ pub fn controller_main(args: &ControllerNodeArgs) -> ExitCode {
         report.outcome.into_result()
     })();
     match result {
-        Ok(_) => ExitCode::SUCCESS,
+        Ok(_) => Exit::Done.into(),
         Err(e) => {
-            eprintln!("controller-node: error: {e}");
+            eprintln!("controller-node: {}: {e}", if e.is_interruption() { "stopped" } else { "error" });
             write_error(args.error_file.as_deref(), &e);
-            ExitCode::from(e.code)
+            e.exit.into()
         }
     }
 }

@@ -18,7 +18,7 @@ use serde::Serialize;
 use std::time::{Duration, Instant};
 
 /// What a paced plant does when a command is late.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Policy {
     /// Wait for every command (bit-identical traces); count the late ones
@@ -50,7 +50,8 @@ pub struct Pacing {
 
 /// The pacing flags of the plant node and of the launchers that pass them on (`hil`, `quadhil
 /// run`).
-#[derive(Clone, Debug, Default, clap::Args)]
+#[derive(Clone, Debug, Default, PartialEq, clap::Args, Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct PacingArgs {
     /// Pace the plant by the wall clock: 1.0 = real time, 0.5 = half speed, 2.0 = twice
     /// (default: as fast as the lockstep goes)

@@ -2,8 +2,11 @@
 //! the resolved scenario, and how they are supervised (one failing ends the other, nothing
 //! outlives a deadline).
 
+use crate::lifeline::{self, Lifeline};
+use quadhil_sim::Stop;
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus};
+use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 /// A sibling executable of the running one (cargo puts all of a workspace's binaries together).
@@ -43,37 +46,55 @@ impl NodePrograms {
 pub struct ChildResult {
     pub name: &'static str,
     pub status: Option<ExitStatus>,
-    /// It had to be killed because it outlived its peer or the deadline.
+    /// It had to be killed because it outlived its peer, the deadline or a stop's grace.
     pub killed: bool,
 }
 
-/// Waits for both children; once one has failed, the other gets `grace` to end on its own before
-/// it is killed, and nothing outlives `deadline`.
-pub fn supervise(mut children: Vec<(&'static str, Child)>, grace: Duration, deadline: Duration) -> Vec<ChildResult> {
+/// A started node: the process and the launcher's end of its lifeline.
+pub struct Spawned {
+    pub name: &'static str,
+    pub child: Child,
+    pub lifeline: Lifeline,
+}
+
+/// Waits for the children; once one has failed, the others get `grace` to end on their own
+/// before they are killed, and nothing outlives `deadline`. A stop request is passed down each
+/// lifeline (the children stop at a step boundary and write their files); a child still there
+/// `lifeline::GRACE` later is killed.
+pub fn supervise(mut children: Vec<Spawned>, grace: Duration, deadline: Duration, stop: &Stop) -> Vec<ChildResult> {
     let start = Instant::now();
     let mut results: Vec<Option<ChildResult>> = children.iter().map(|_| None).collect();
     let mut failed_at: Option<Instant> = None;
+    let mut stopped_at: Option<Instant> = None;
     loop {
-        for (i, (name, child)) in children.iter_mut().enumerate() {
+        for (i, c) in children.iter_mut().enumerate() {
             if results[i].is_none() {
-                if let Ok(Some(status)) = child.try_wait() {
+                if let Ok(Some(status)) = c.child.try_wait() {
                     if !status.success() && failed_at.is_none() {
                         failed_at = Some(Instant::now());
                     }
-                    results[i] = Some(ChildResult { name, status: Some(status), killed: false });
+                    results[i] = Some(ChildResult { name: c.name, status: Some(status), killed: false });
                 }
             }
         }
         if results.iter().all(Option::is_some) {
             break;
         }
-        let overdue = failed_at.is_some_and(|t| t.elapsed() > grace) || start.elapsed() > deadline;
+        if let (Some(why), None) = (stop.requested(), stopped_at) {
+            stopped_at = Some(Instant::now());
+            for c in &mut children {
+                c.lifeline.stop(why);
+            }
+        }
+        // The children's own watchdog ends them at GRACE; this is for one that cannot.
+        let stop_overdue = stopped_at.is_some_and(|t| t.elapsed() > lifeline::GRACE + Duration::from_millis(300));
+        let overdue = failed_at.is_some_and(|t| t.elapsed() > grace) || start.elapsed() > deadline || stop_overdue;
         if overdue {
-            for (i, (name, child)) in children.iter_mut().enumerate() {
+            for (i, c) in children.iter_mut().enumerate() {
                 if results[i].is_none() {
-                    let _ = child.kill();
-                    let status = child.wait().ok();
-                    results[i] = Some(ChildResult { name, status, killed: true });
+                    let _ = c.child.kill();
+                    let status = c.child.wait().ok();
+                    results[i] = Some(ChildResult { name: c.name, status, killed: true });
                 }
             }
             break;
@@ -112,8 +133,18 @@ fn signal_name(sig: i32) -> Option<&'static str> {
     })
 }
 
-pub fn spawn(name: &'static str, exe: &Path, args: &[String]) -> Result<(&'static str, Child), String> {
-    Command::new(exe).args(args).spawn().map(|c| (name, c)).map_err(|e| format!("cannot start {}: {e}", exe.display()))
+/// Starts a node in a process group of its own (a Ctrl-C at the terminal reaches the launcher
+/// only, which stops the node at a step boundary), with its lifeline on stdin (`--lifeline`).
+pub fn spawn(name: &'static str, exe: &Path, args: &[String]) -> Result<Spawned, String> {
+    let mut child = Command::new(exe)
+        .args(args)
+        .arg("--lifeline")
+        .stdin(Stdio::piped())
+        .process_group(0)
+        .spawn()
+        .map_err(|e| format!("cannot start {}: {e}", exe.display()))?;
+    let lifeline = Lifeline::new(child.stdin.take());
+    Ok(Spawned { name, child, lifeline })
 }
 
 /// What `run_processes` starts.
@@ -131,17 +162,22 @@ pub struct Nodes<'a> {
     pub controller_extra: Vec<String>,
     /// Start only the plant node, for a controller someone else starts (`--controller external`).
     pub external_controller: bool,
+    /// The plant writes trace.csv (its digest needs none).
+    pub trace: bool,
 }
 
-/// Runs a plant node and a controller node as child processes and waits for both; returns the
-/// worst exit code (0 = both succeeded).
-pub fn run_processes(nodes: &Nodes<'_>) -> Result<u8, String> {
+/// Runs a plant node and a controller node as child processes and waits for both (a stop
+/// request stops them); returns the worst exit code (0 = both succeeded).
+pub fn run_processes(nodes: &Nodes<'_>, stop: &Stop) -> Result<u8, String> {
     let (plant_exe, mut plant_args) = nodes.programs.plant.clone();
     let (controller_exe, mut controller_args) = nodes.programs.controller.clone();
     let common = ["--scenario".to_string(), nodes.scenario_file.display().to_string(), "--session".into(), nodes.session.to_string()];
     let out = |f: &str| nodes.out.join(f).display().to_string();
     plant_args.extend(common.iter().cloned());
-    plant_args.extend(["--trace".into(), out("trace.csv"), "--digest-file".into(), out("digest.txt"), "--error-file".into(), out("plant.error")]);
+    if nodes.trace {
+        plant_args.extend(["--trace".into(), out("trace.csv")]);
+    }
+    plant_args.extend(["--digest-file".into(), out("digest.txt"), "--error-file".into(), out("plant.error")]);
     if let Some(f) = nodes.fmu {
         plant_args.extend(["--fmu".into(), f.display().to_string()]);
     }
@@ -156,7 +192,7 @@ pub fn run_processes(nodes: &Nodes<'_>) -> Result<u8, String> {
     if !nodes.external_controller {
         children.push(spawn("controller", &controller_exe, &controller_args)?);
     }
-    let results = supervise(children, nodes.timeout * 3 + Duration::from_secs(2), Duration::from_secs(24 * 3600));
+    let results = supervise(children, nodes.timeout * 3 + Duration::from_secs(2), Duration::from_secs(24 * 3600), stop);
     let mut code = 0u8;
     for r in results {
         let c = r.status.and_then(|s| s.code()).map_or(1, |c| c.clamp(0, 255) as u8);

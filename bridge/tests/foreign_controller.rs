@@ -11,8 +11,8 @@ use quadhil_bridge::lockstep::{serve_plant, NodeOptions, PlantReport};
 use quadhil_bridge::protocol::{Message, Role, RunTerms};
 use quadhil_bridge::transport::{channel, Transport};
 use quadhil_scenario::Setup;
-use quadhil_sim::exit;
 use quadhil_sim::trace::TraceWriter;
+use quadhil_sim::Exit;
 use quadrotor::outputs::PlantOutputs;
 use std::time::Duration;
 
@@ -54,11 +54,11 @@ fn a_zero_digest_is_served_only_with_any_controller() {
     let refused = serve(&setup, false, |t| {
         hello(t, RunTerms::default());
         match recv(t) {
-            Message::Error { code, reason, .. } => assert!(code == exit::REFUSED && reason.contains("--any-controller"), "{reason}"),
+            Message::Error { code, reason, .. } => assert!(code == Exit::Refused.code() && reason.contains("--any-controller"), "{reason}"),
             other => panic!("{other:?}"),
         }
     });
-    assert_eq!(refused.failure.unwrap().code, exit::REFUSED);
+    assert_eq!(refused.failure.unwrap().exit, Exit::Refused);
 
     // Served: the plant's Hello tells the timing; one trial flown at hover speed from rest.
     let report = serve(&setup, true, |t| {
@@ -95,9 +95,9 @@ fn other_timing_is_refused() {
     let report = serve(&setup, true, |t| {
         hello(t, RunTerms { digest: [0; 32], step_ns: 2_000_000, steps: 0 });
         match recv(t) {
-            Message::Error { code, reason, .. } => assert!(code == exit::REFUSED && reason.contains("2000000 ns"), "{reason}"),
+            Message::Error { code, reason, .. } => assert!(code == Exit::Refused.code() && reason.contains("2000000 ns"), "{reason}"),
             other => panic!("{other:?}"),
         }
     });
-    assert_eq!(report.failure.unwrap().code, exit::REFUSED);
+    assert_eq!(report.failure.unwrap().exit, Exit::Refused);
 }

@@ -1,7 +1,9 @@
 //! `quadhil`: run scenario files end to end, check them, plot and compare runs.
 
+mod error;
 mod fleet;
 mod lab;
+mod orchestrate;
 mod plots;
 mod run;
 mod rundir;
@@ -9,6 +11,7 @@ mod sweep;
 mod watch;
 
 use clap::{Parser, Subcommand};
+use error::CliError;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -75,50 +78,60 @@ enum Cmd {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    match cli.command {
-        Cmd::Run(args) => run::run(&args),
-        Cmd::Sweep(args) => sweep::sweep(&args),
-        Cmd::Resume(args) => run::resume(&args),
+    // Signals are taken before any thread starts: every command ends cleanly on them.
+    quadhil_bridge::lifeline::with_signals(|stop| match cli.command {
+        Cmd::Run(args) => run::run(&args, stop),
+        Cmd::Sweep(args) => sweep::sweep(&args, stop),
+        Cmd::Resume(args) => run::resume(&args, stop),
         Cmd::Check { files } => check(&files),
         Cmd::List { dir } => list(&dir),
-        Cmd::Plot { run } => report(plots::plot_run(&run).map(|files| format!("wrote {} plots in {}", files.len(), run.join("plots").display()))),
+        Cmd::Plot { run } => report(locked(&run, "quadhil plot").and_then(|_lock| {
+            plots::plot_run(&run).map(|files| format!("wrote {} plots in {}", files.len(), run.join("plots").display())).map_err(CliError::Other)
+        })),
         Cmd::Compare { run_a, run_b, out } => {
             let out = out.unwrap_or_else(|| run_a.join("compare"));
-            report(plots::compare(&run_a, &run_b, &out).map(|files| format!("wrote {} plots in {}", files.len(), out.display())))
+            // The plots go into RUN_A unless told otherwise: it is written to, so it is locked.
+            let lock = if out.starts_with(&run_a) { locked(&run_a, "quadhil compare").map(Some) } else { Ok(None) };
+            report(lock.and_then(|_lock| {
+                plots::compare(&run_a, &run_b, &out).map(|files| format!("wrote {} plots in {}", files.len(), out.display())).map_err(CliError::Other)
+            }))
         }
-        Cmd::Watch(args) => watch::watch(&args),
+        Cmd::Watch(args) => watch::watch(&args, stop),
         Cmd::LabCerts(args) => lab::lab_certs(&args),
-        Cmd::PlantNode(args) => quadhil_bridge::node::plant_main(&args),
-        Cmd::ControllerNode(args) => quadhil_bridge::node::controller_main(&args),
+        Cmd::PlantNode(args) => quadhil_bridge::node::plant_main(&args, stop),
+        Cmd::ControllerNode(args) => quadhil_bridge::node::controller_main(&args, stop),
         Cmd::BuildFmu { package, out } => report(
             quadrotor::package::library_next_to_exe()
                 .and_then(|lib| quadrotor::package::write_fmu_with(&lib, &package, &out))
-                .map(|()| format!("wrote {}", out.display())),
+                .map(|()| format!("wrote {}", out.display()))
+                .map_err(CliError::Other),
         ),
-    }
+    })
 }
 
-fn report(r: Result<String, String>) -> ExitCode {
+/// The run directory `dir`, locked against runs and resumes while `what` writes in it.
+fn locked(dir: &std::path::Path, what: &str) -> Result<quadhil_bridge::lock::RunLock, CliError> {
+    if !dir.is_dir() {
+        return Err(CliError::file(dir, "not a run directory (no such directory, so no iterations.csv)"));
+    }
+    Ok(quadhil_bridge::lock::RunLock::acquire(dir, what)?)
+}
+
+fn report(r: Result<String, CliError>) -> ExitCode {
     match r {
         Ok(msg) => {
             println!("{msg}");
             ExitCode::SUCCESS
         }
-        Err(e) => {
-            eprintln!("quadhil: {e}");
-            ExitCode::FAILURE
-        }
+        Err(e) => error::report(&e),
     }
 }
 
 fn check(files: &[PathBuf]) -> ExitCode {
     for f in files {
         match quadhil_scenario::Setup::load(f, &Default::default()) {
-            Ok(s) => println!("{}: ok ({}, {})", f.display(), s.scenario.name, run::count(s.scenario.learning.iterations as usize, "iteration")),
-            Err(e) => {
-                eprintln!("quadhil: {e}");
-                return ExitCode::from(2);
-            }
+            Ok(s) => println!("{}: ok ({}, {})", f.display(), s.scenario.name, orchestrate::count(s.scenario.learning.iterations as usize, "iteration")),
+            Err(e) => return error::report(&e.into()),
         }
     }
     ExitCode::SUCCESS
@@ -127,10 +140,7 @@ fn check(files: &[PathBuf]) -> ExitCode {
 fn list(dir: &std::path::Path) -> ExitCode {
     let mut entries: Vec<PathBuf> = match std::fs::read_dir(dir) {
         Ok(rd) => rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|x| x == "toml")).collect(),
-        Err(e) => {
-            eprintln!("quadhil: cannot read {}: {e}", dir.display());
-            return ExitCode::from(2);
-        }
+        Err(e) => return error::report(&CliError::Flag(format!("cannot read {}: {e}", dir.display()))),
     };
     entries.sort();
     for p in entries {

@@ -5,10 +5,11 @@
 use quadhil_controller::learning::{Scheme, TrialMetrics, CHANNELS};
 use quadhil_controller::trajectory::Trajectory;
 use quadhil_scenario::TransportKind;
-use quadhil_sim::trace::{metrics_header, metrics_row, read_metrics, Table};
+use quadhil_sim::trace::{metrics_header, metrics_row, read_metrics, RowsDigest, Table};
 use quadhil_sim::Sample;
 use quadrotor::outputs::COMMAND_COLUMNS;
 use serde::Serialize;
+use sha2::Digest;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -24,10 +25,11 @@ pub fn trace_path(dir: &Path, trial: u32) -> PathBuf {
     dir.join("traces").join(format!("iteration-{trial:03}.csv"))
 }
 
-/// One iteration's trace file.
+/// One iteration's trace file; the digest of its rows goes into the run's chain log.
 pub struct TraceFile {
     w: BufWriter<File>,
     trajectory: Trajectory,
+    rows: RowsDigest,
 }
 
 impl TraceFile {
@@ -39,7 +41,7 @@ impl TraceFile {
         let f = File::create(&p).map_err(|e| format!("cannot create {}: {e}", p.display()))?;
         let mut w = BufWriter::new(f);
         writeln!(w, "{}", TRACE_COLUMNS.join(",")).map_err(|e| e.to_string())?;
-        Ok(TraceFile { w, trajectory: trajectory.clone() })
+        Ok(TraceFile { w, trajectory: trajectory.clone(), rows: RowsDigest::default() })
     }
 
     pub fn row(&mut self, time: f64, sample: &Sample, command: &[f64; 4]) -> Result<(), String> {
@@ -54,11 +56,16 @@ impl TraceFile {
             m[0], m[1], m[2], a[0], a[1], a[2], command[0], command[1], command[2], command[3],
         ];
         let text: Vec<String> = v.iter().map(|x| format!("{x:?}")).collect();
-        writeln!(self.w, "{}", text.join(",")).map_err(|e| format!("trace write: {e}"))
+        let line = text.join(",");
+        writeln!(self.w, "{line}").map_err(|e| format!("trace write: {e}"))?;
+        self.rows.add(&line);
+        Ok(())
     }
 
-    pub fn finish(mut self) -> Result<(), String> {
-        self.w.flush().map_err(|e| format!("trace flush: {e}"))
+    /// Flushes the file; the digest of the rows written (for the chain log).
+    pub fn finish(mut self) -> Result<[u8; 32], String> {
+        self.w.flush().map_err(|e| format!("trace flush: {e}"))?;
+        Ok(self.rows.take())
     }
 }
 
@@ -124,7 +131,7 @@ pub enum Verdict {
     NotConverged,
     /// The last trial's error is more than twice the best one's.
     Diverging,
-    /// Stopped by Ctrl-C.
+    /// Stopped by a signal (Ctrl-C, SIGTERM, SIGHUP) or its launcher's death.
     Interrupted,
     /// The plant's state became non-finite (NaN or infinity): the trial was stopped there.
     Diverged,
@@ -178,12 +185,13 @@ pub struct LinkSummary {
 }
 
 impl Summary {
+    /// The summary of a run that did `metrics` and ended with `failure` (an interruption is
+    /// one: verdict `interrupted`).
     pub fn new(
         scenario: &quadhil_scenario::Scenario,
         metrics: &[TrialMetrics],
         wall: f64,
         digest: Option<String>,
-        interrupted: bool,
         failure: Option<&quadhil_sim::RunError>,
     ) -> Summary {
         let errs: Vec<f64> = metrics.iter().map(TrialMetrics::max_position_error).collect();
@@ -194,11 +202,11 @@ impl Summary {
         let verdict = if let Some(e) = failure {
             if e.is_divergence() {
                 Verdict::Diverged
+            } else if e.is_interruption() {
+                Verdict::Interrupted
             } else {
                 Verdict::Failed
             }
-        } else if interrupted {
-            Verdict::Interrupted
         } else if to_eps.is_some() {
             Verdict::Converged
         } else if last > 2.0 * best {
@@ -266,9 +274,13 @@ pub struct Trace {
     pub error: Vec<[f64; 3]>,
 }
 
-/// Reads a traces/iteration-NNN.csv back by column name.
+/// Rows a plotted trace keeps: about the width of a figure in pixels, so a trace of any length
+/// plots in the same memory (a 10^7-row trace in a few MB).
+pub const PLOTTED_ROWS: usize = 4000;
+
+/// Reads a traces/iteration-NNN.csv back by column name, decimated to [`PLOTTED_ROWS`].
 pub fn read_trace(path: &Path) -> Result<Trace, String> {
-    let t = Table::read(path)?;
+    let t = Table::read_decimated(path, PLOTTED_ROWS)?;
     warn_truncated(path, &t);
     let col = |n: &str| t.column(n).map_err(|e| format!("{}: {e}", path.display()));
     let three = |names: [&str; 3]| -> Result<Vec<[f64; 3]>, String> {
@@ -298,4 +310,72 @@ pub fn traces(dir: &Path) -> Vec<(u32, PathBuf)> {
         .unwrap_or_default();
     v.sort();
     v
+}
+
+/// What launched a run, kept in its directory as run.json so that `quadhil resume` goes on the
+/// same way (whose controller, pacing, telemetry; a fleet's vehicles). Checked when read back:
+/// it carries the SHA-256 of its own record.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunRecord {
+    pub kind: RecordKind,
+    pub controller: quadhil_bridge::args::ControllerKind,
+    pub pacing: quadhil_bridge::pacing::PacingArgs,
+    pub telemetry_listen: Option<String>,
+    /// A fleet's vehicles (vehicles/v0 ...), each a run directory of its own.
+    pub vehicles: Option<u32>,
+}
+
+/// What a directory with a run.json is.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RecordKind {
+    /// One run: resumable.
+    #[default]
+    Run,
+    /// A fleet: every vehicle's run resumes.
+    Fleet,
+    /// A sweep or several files: its points are runs of their own.
+    Batch,
+}
+
+#[derive(Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RecordFile {
+    format: u32,
+    record: RunRecord,
+    /// SHA-256 (hex) of `record` as serialized.
+    sha256: String,
+}
+
+pub const RECORD: &str = "run.json";
+
+impl RunRecord {
+    pub fn write(&self, dir: &Path) -> Result<(), String> {
+        let record = serde_json::to_string(self).map_err(|e| e.to_string())?;
+        let sha256 = quadhil_sim::trace::hex(&sha2::Sha256::digest(record.as_bytes()));
+        let file = RecordFile { format: 1, record: self.clone(), sha256 };
+        let text = serde_json::to_string_pretty(&file).map_err(|e| e.to_string())?;
+        let path = dir.join(RECORD);
+        std::fs::write(&path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))
+    }
+
+    /// The record of `dir`, verified; None if it has none (a run of an older quadhil).
+    pub fn read(dir: &Path) -> Result<Option<RunRecord>, String> {
+        use std::io::Read;
+        let path = dir.join(RECORD);
+        let file = match File::open(&path) {
+            Ok(f) => f,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(format!("{}: {e}", path.display())),
+        };
+        let mut text = String::new();
+        file.take(64 * 1024).read_to_string(&mut text).map_err(|e| format!("{}: {e}", path.display()))?;
+        let parsed: RecordFile = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        let record = serde_json::to_string(&parsed.record).map_err(|e| e.to_string())?;
+        if parsed.format != 1 || quadhil_sim::trace::hex(&sha2::Sha256::digest(record.as_bytes())) != parsed.sha256 {
+            return Err(format!("{}: its checksum does not match its record (the file was edited)", path.display()));
+        }
+        Ok(Some(parsed.record))
+    }
 }

@@ -37,12 +37,12 @@ fn line(s: &Status) -> String {
     )
 }
 
-pub fn watch(args: &WatchArgs) -> ExitCode {
+pub fn watch(args: &WatchArgs, stop: &quadhil_sim::Stop) -> ExitCode {
     let watcher = match Watcher::connect(&args.connect, args.zenoh_config.as_deref(), &args.session) {
         Ok(w) => w,
         Err(e) => {
             eprintln!("quadhil watch: {e}");
-            return ExitCode::from(quadhil_sim::exit::PEER);
+            return quadhil_sim::Exit::PeerSilent.into();
         }
     };
     match watcher.status(Duration::from_secs(2)) {
@@ -55,9 +55,17 @@ pub fn watch(args: &WatchArgs) -> ExitCode {
     let every = if tty { Duration::from_millis(100) } else { Duration::from_secs(1) };
     let mut shown = Instant::now() - every;
     let silence = Duration::from_secs(args.silence);
+    let mut heard = Instant::now();
     loop {
-        match watcher.next(silence) {
+        if let Some(why) = stop.requested() {
+            println!();
+            return quadhil_sim::Exit::Interrupted(why).into();
+        }
+        // In slices, so that a signal is seen within one.
+        match watcher.next(silence.saturating_sub(heard.elapsed()).min(Duration::from_millis(200))) {
+            Ok(None) if heard.elapsed() < silence => continue,
             Ok(Some(s)) => {
+                heard = Instant::now();
                 let end = matches!(s.state, RunState::Done | RunState::Failed);
                 if end || shown.elapsed() >= every {
                     shown = Instant::now();
@@ -82,7 +90,7 @@ pub fn watch(args: &WatchArgs) -> ExitCode {
             }
             Ok(None) => {
                 eprintln!("\nquadhil watch: no telemetry from session {:?} for {} s", args.session, args.silence);
-                return ExitCode::from(quadhil_sim::exit::PEER);
+                return quadhil_sim::Exit::PeerSilent.into();
             }
             Err(e) => {
                 eprintln!("\nquadhil watch: {e}");

@@ -258,7 +258,7 @@ fn ctrl_c_stops_cleanly_and_keeps_what_was_written() {
     assert!(status.success());
     let o = child.wait_with_output().unwrap();
     assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
-    assert!(stderr(&o).contains("interrupted; what was done is in"));
+    assert!(stderr(&o).contains("interrupted (SIGINT); what was done is in"), "{}", stderr(&o));
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["verdict"], "interrupted");
     assert!(!summary["iterations"].as_array().unwrap().is_empty());
@@ -357,4 +357,21 @@ fn a_sweep_runs_every_point_and_tables_them_and_several_files_run_together() {
     let table = std::fs::read_to_string(both.join("sweep.csv")).unwrap();
     assert_eq!(table.lines().count(), 3, "{table}");
     assert!(both.join("000-sw/summary.json").is_file() && both.join("001-other/summary.json").is_file());
+}
+
+#[test]
+fn the_readme_exit_code_table_is_the_one_every_program_uses() {
+    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    let start = readme.find("| code | meaning |").unwrap();
+    let rows: Vec<(u8, String)> = readme[start..]
+        .lines()
+        .skip(2)
+        .take_while(|l| l.starts_with('|'))
+        .map(|l| {
+            let (code, meaning) = l.trim_matches('|').split_once('|').unwrap();
+            (code.trim().parse().unwrap(), meaning.trim().to_string())
+        })
+        .collect();
+    let table: Vec<(u8, String)> = quadhil_sim::Exit::TABLE.iter().map(|(c, m)| (*c, m.to_string())).collect();
+    assert_eq!(rows, table, "README.md's exit codes are not quadhil_sim::Exit::TABLE");
 }

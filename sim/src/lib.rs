@@ -5,13 +5,17 @@
 
 pub mod checkpoint;
 pub mod evaluate;
+pub mod exit;
 pub mod instrument;
 pub mod plant;
 pub mod report;
 pub mod run;
 pub mod session;
+pub mod stop;
 pub mod trace;
 
+pub use exit::Exit;
 pub use instrument::{Instrumented, Sample, SensorModel};
 pub use plant::{DirectPlant, Plant};
-pub use run::{exit, run, Command, Controller, Learner, Observer, RunError, RunOutcome, Singularity, Timing, TrialStart};
+pub use run::{run, Command, Controller, Learner, Observer, RunError, RunOutcome, Singularity, Timing, TrialStart};
+pub use stop::{Stop, StopReason};

@@ -4,49 +4,47 @@
 
 use crate::checkpoint::{Checkpoint, CheckpointFile};
 use crate::evaluate::Evaluator;
+pub use crate::exit::Exit;
 use crate::instrument::Sample;
 use crate::plant::Plant;
+use crate::stop::StopReason;
 use quadhil_controller::inner_loop::StepOutput;
 use quadhil_controller::learning::{LearningController, TrialMetrics};
 use quadhil_controller::trajectory::Trajectory;
 use quadrotor::outputs::PlantOutputs;
 
-/// The process exit codes of every node and of the CLI (README, "Exit codes").
-pub mod exit {
-    /// Anything else: the FMU, files.
-    pub const OTHER: u8 = 1;
-    /// Bad input (a scenario file, a flag): nothing was run.
-    pub const INPUT: u8 = 2;
-    /// The peer is silent or gone.
-    pub const PEER: u8 = 3;
-    /// The peer broke the protocol.
-    pub const PROTOCOL: u8 = 4;
-    /// The peer runs another scenario, or a run is already under way on the session.
-    pub const REFUSED: u8 = 5;
-    /// The plant's state became non-finite: verdict `diverged`.
-    pub const DIVERGED: u8 = 6;
-    /// Stopped by Ctrl-C.
-    pub const INTERRUPTED: u8 = 130;
-}
-
-/// Why a run stopped early; `code` is one of [`exit`].
+/// Why a run stopped early: what kind of end it is (`exit`, which decides the exit code) and
+/// the words for the user.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RunError {
-    pub code: u8,
+    pub exit: Exit,
     pub message: String,
 }
 
 impl RunError {
+    pub fn new(exit: Exit, message: impl Into<String>) -> RunError {
+        RunError { exit, message: message.into() }
+    }
+
     pub fn other(message: impl Into<String>) -> RunError {
-        RunError { code: exit::OTHER, message: message.into() }
+        RunError::new(Exit::Other, message)
     }
 
     pub fn diverged(message: impl Into<String>) -> RunError {
-        RunError { code: exit::DIVERGED, message: message.into() }
+        RunError::new(Exit::Diverged, message)
+    }
+
+    /// Stopped on request (a signal, the launcher gone): not a failure of the run's own.
+    pub fn interrupted(why: StopReason) -> RunError {
+        RunError::new(Exit::Interrupted(why), format!("interrupted ({why})"))
     }
 
     pub fn is_divergence(&self) -> bool {
-        self.code == exit::DIVERGED
+        self.exit == Exit::Diverged
+    }
+
+    pub fn is_interruption(&self) -> bool {
+        self.exit.is_interrupted()
     }
 
     fn at(self, trial: u32, step: u64) -> RunError {
@@ -148,9 +146,10 @@ pub trait Observer {
     fn trial_ended(&mut self, _trial: u32, _metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
         Ok(())
     }
-    /// Asked every 1000 steps: true stops the run between two steps (how Ctrl-C stops it).
-    fn should_stop(&mut self) -> bool {
-        false
+    /// Asked before every step: a reason stops the run there, between two steps (how a
+    /// signal or the launcher's lifeline ends it), as the failure `RunError::interrupted`.
+    fn stop_requested(&mut self) -> Option<StopReason> {
+        None
     }
 }
 
@@ -163,9 +162,8 @@ pub struct RunOutcome {
     pub trials: u32,
     /// Their metrics, where this side computes them (the controller's side).
     pub metrics: Vec<TrialMetrics>,
-    /// Stopped by the observer before the controller said the run was over.
-    pub interrupted: bool,
-    /// Why the run stopped early, if it failed; what completed before is kept above.
+    /// Why the run stopped early (a failure, or an interruption: `RunError::is_interruption`);
+    /// what completed before is kept above.
     pub failure: Option<RunError>,
     /// The first sample whose true pitch came within the singularity margin of 90 degrees: the
     /// run goes on, but its attitudes from there on are not meaningful (eq 7).
@@ -246,9 +244,8 @@ fn run_trials(
         }
         observer.trial_started(trial)?;
         for step in 0..timing.steps {
-            if step.is_multiple_of(1000) && observer.should_stop() {
-                outcome.interrupted = true;
-                return Ok(());
+            if let Some(why) = observer.stop_requested() {
+                return Err(RunError::interrupted(why));
             }
             let time = timing.time(step);
             let y = checked(plant.outputs(step)?, trial, step)?;
@@ -291,10 +288,13 @@ fn run_trials(
         }
         let metrics = evaluator.as_deref().map(|e| e.metrics(trial));
         // The plant hears first that the trial is over: it then waits while the controller
-        // learns (bounded by the learning allowance, not by a message timeout).
+        // learns (bounded by the learning allowance, not by a message timeout). The observers
+        // close the trial's records (the digest chain) before the controller's end of trial
+        // writes its checkpoint: a run killed between the two has its chain one trial ahead,
+        // which a resume cuts, never behind.
         plant.end_trial(trial)?;
-        controller.end_trial(&last, metrics.as_ref())?;
         observer.trial_ended(trial, metrics.as_ref())?;
+        controller.end_trial(&last, metrics.as_ref())?;
         outcome.trials += 1;
         outcome.metrics.extend(metrics);
     }
@@ -309,6 +309,9 @@ pub struct Learner<'a> {
     pub epsilon: Option<f64>,
     /// Where to keep what learning needs after each trial (`quadhil resume`).
     pub checkpoint: Option<CheckpointFile>,
+    /// The metrics of the trials so far (those of a resumed run's earlier trials first): the
+    /// checkpoint keeps them.
+    judged: Vec<TrialMetrics>,
     done: bool,
     /// What the controller computed for the step measured last, until the step is recorded.
     pending: Option<StepOutput>,
@@ -316,7 +319,7 @@ pub struct Learner<'a> {
 
 impl<'a> Learner<'a> {
     pub fn new(controller: &'a mut LearningController, iterations: u32, epsilon: Option<f64>) -> Learner<'a> {
-        Learner { controller, iterations, epsilon, checkpoint: None, done: false, pending: None }
+        Learner { controller, iterations, epsilon, checkpoint: None, judged: vec![], done: false, pending: None }
     }
 
     /// The same, writing a checkpoint after each trial.
@@ -325,9 +328,23 @@ impl<'a> Learner<'a> {
         self
     }
 
-    /// Whether a resumed run is already over: its last trial reached epsilon.
-    pub fn stop_after(&mut self, last: &TrialMetrics) {
+    /// Whether the run is over: its last trial reached epsilon.
+    fn stop_after(&mut self, last: &TrialMetrics) {
         self.done = self.epsilon.is_some_and(|eps| last.max_position_error() <= eps);
+    }
+
+    /// Continues after a verified checkpoint: its learned inputs and trials, their metrics,
+    /// and the epsilon stop if its last trial reached it.
+    pub fn resume(&mut self, from: &Checkpoint) -> Result<(), RunError> {
+        if from.metrics.len() != from.trials as usize {
+            return Err(RunError::other(format!("the checkpoint has {} trials but the metrics of {}", from.trials, from.metrics.len())));
+        }
+        self.controller.restore(from.trials, from.learned.clone()).map_err(|e| RunError::other(format!("checkpoint: {e}")))?;
+        self.judged = from.metrics.clone();
+        if let Some(last) = from.metrics.last() {
+            self.stop_after(last);
+        }
+        Ok(())
     }
 }
 
@@ -373,9 +390,15 @@ impl Controller for Learner<'_> {
         self.controller.end_trial(&last.measured);
         if let Some(m) = metrics {
             self.stop_after(m);
+            self.judged.push(m.clone());
         }
         if let Some(file) = &self.checkpoint {
-            let c = Checkpoint { scenario_digest: file.scenario_digest, trials: self.controller.trial(), learned: self.controller.learned().clone() };
+            let c = Checkpoint {
+                scenario_digest: file.scenario_digest,
+                trials: self.controller.trial(),
+                learned: self.controller.learned().clone(),
+                metrics: self.judged.clone(),
+            };
             c.write(&file.path).map_err(|e| RunError::other(format!("checkpoint: {e}")))?;
         }
         Ok(())

@@ -109,31 +109,180 @@ pub fn unhex(text: &str) -> Option<[u8; 32]> {
     Some(out)
 }
 
-/// The digest chain after each trial, one line "TRIALS HEX" per trial, appended as trials end:
-/// what a resumed run needs of the plant's side (docs/ARCHITECTURE.md, "Resume").
-pub struct ChainLog(std::path::PathBuf);
+/// The digest chain after each trial, one verified line per trial, appended as trials end: what
+/// a resumed run needs of the plant's side, and what binds the run's files together
+/// (docs/ARCHITECTURE.md, "Resume"). A line is
+///
+/// `TRIALS CHAIN ROWS JUDGEMENT ENTRY`
+///
+/// - TRIALS: trials complete after it (1 for the first line);
+/// - CHAIN: the trace digest chain then (hex; the samples' digest, [`TraceDigest`]);
+/// - ROWS: SHA-256 of the trial's trace rows exactly as written (each line with its newline;
+///   `0` x 64 when no row was written);
+/// - JUDGEMENT: the writer's judgement of the trial as a metrics row (`-` if none);
+/// - ENTRY: SHA-256 of the previous line's ENTRY (32 zero bytes for the first) and of this
+///   line's text before ENTRY, so an edited, reordered or dropped line is found.
+///
+/// It guards against damage and edits, not against a forger, who can recompute every hash
+/// (there is no key).
+pub struct ChainLog {
+    path: std::path::PathBuf,
+    last: [u8; 32],
+}
+
+/// One verified line of a digest chain log.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChainEntry {
+    pub trials: u32,
+    pub chain: [u8; 32],
+    pub rows: [u8; 32],
+    pub judgement: Option<TrialMetrics>,
+    pub entry: [u8; 32],
+}
+
+/// The longest line a chain log may hold: a judgement row is about 450 bytes.
+const MAX_CHAIN_LINE: usize = 4096;
+
+/// Why a chain log cannot be trusted, with where.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ChainError {
+    pub path: std::path::PathBuf,
+    /// The line (1-based), 0 for the file as a whole.
+    pub line: usize,
+    pub reason: String,
+}
+
+impl std::fmt::Display for ChainError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.line == 0 {
+            write!(f, "{}: {}", self.path.display(), self.reason)
+        } else {
+            write!(f, "{}:{}: {}", self.path.display(), self.line, self.reason)
+        }
+    }
+}
+
+impl std::error::Error for ChainError {}
+
+fn entry_hash(previous: &[u8; 32], text: &str) -> [u8; 32] {
+    let mut h = Sha256::new();
+    h.update(previous);
+    h.update(text.as_bytes());
+    h.finalize().into()
+}
+
+fn line_text(trials: u32, chain: &[u8; 32], rows: &[u8; 32], judgement: Option<&TrialMetrics>) -> String {
+    format!("{trials} {} {} {}", hex(chain), hex(rows), judgement.map_or_else(|| "-".to_string(), metrics_row))
+}
 
 impl ChainLog {
+    /// A new log (the run's first trial comes next).
     pub fn new(path: &Path) -> ChainLog {
-        ChainLog(path.to_path_buf())
+        ChainLog { path: path.to_path_buf(), last: [0; 32] }
     }
 
-    pub fn append(&self, trials: u32, chain: &[u8; 32]) -> Result<(), String> {
-        let mut f = std::fs::OpenOptions::new().create(true).append(true).open(&self.0).map_err(|e| format!("{}: {e}", self.0.display()))?;
-        writeln!(f, "{trials} {}", hex(chain)).and_then(|()| f.sync_data()).map_err(|e| format!("{}: {e}", self.0.display()))
+    /// A log that goes on after the verified entry `last` (a resumed run).
+    pub fn continuing(path: &Path, last: Option<&ChainEntry>) -> ChainLog {
+        ChainLog { path: path.to_path_buf(), last: last.map_or([0; 32], |e| e.entry) }
     }
 
-    /// The chain after `trials` trials, from a log (32 zero bytes for 0 trials).
-    pub fn read(path: &Path, trials: u32) -> Result<[u8; 32], String> {
-        if trials == 0 {
-            return Ok([0; 32]);
+    pub fn append(&mut self, trials: u32, chain: &[u8; 32], rows: &[u8; 32], judgement: Option<&TrialMetrics>) -> Result<(), String> {
+        let text = line_text(trials, chain, rows, judgement);
+        let entry = entry_hash(&self.last, &text);
+        let mut f = std::fs::OpenOptions::new().create(true).append(true).open(&self.path).map_err(|e| format!("{}: {e}", self.path.display()))?;
+        writeln!(f, "{text} {}", hex(&entry)).and_then(|()| f.sync_data()).map_err(|e| format!("{}: {e}", self.path.display()))?;
+        self.last = entry;
+        Ok(())
+    }
+
+    /// Reads and verifies a log: every entry in order, each bound to the one before. A last
+    /// line cut mid-write (no newline) is left out; any other damage ends the verified part,
+    /// and is returned with it (what a resume after that point must refuse). Streams the
+    /// file: each line is at most [`MAX_CHAIN_LINE`] bytes.
+    pub fn verify(path: &Path) -> Result<(Vec<ChainEntry>, Option<ChainError>), ChainError> {
+        use std::io::BufRead;
+        let whole = |reason: String| ChainError { path: path.to_path_buf(), line: 0, reason };
+        let file = match std::fs::File::open(path) {
+            Ok(f) => f,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((vec![], None)),
+            Err(e) => return Err(whole(format!("cannot read: {e}"))),
+        };
+        let mut reader = std::io::BufReader::new(file);
+        let mut entries: Vec<ChainEntry> = Vec::new();
+        let mut buf = Vec::new();
+        for number in 1.. {
+            buf.clear();
+            let n = std::io::Read::take(&mut reader, MAX_CHAIN_LINE as u64 + 1).read_until(b'\n', &mut buf).map_err(|e| whole(format!("cannot read: {e}")))?;
+            if n == 0 {
+                break;
+            }
+            let bad = |reason: String| Some(ChainError { path: path.to_path_buf(), line: number, reason });
+            if buf.last() != Some(&b'\n') {
+                if n > MAX_CHAIN_LINE {
+                    return Ok((entries, bad(format!("a line of more than {MAX_CHAIN_LINE} bytes"))));
+                }
+                // Cut mid-write: what a killed plant leaves. Nothing after it.
+                break;
+            }
+            let previous = entries.last().map_or([0; 32], |e| e.entry);
+            match parse_entry(&buf[..buf.len() - 1], &previous, entries.len() as u32 + 1) {
+                Ok(e) => entries.push(e),
+                Err(reason) => return Ok((entries, bad(reason))),
+            }
         }
-        let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-        text.lines()
-            .filter_map(|l| l.split_once(' '))
-            .filter(|(n, _)| n.parse::<u32>().ok() == Some(trials))
-            .find_map(|(_, h)| unhex(h))
-            .ok_or_else(|| format!("{}: no digest chain after {trials} trials", path.display()))
+        Ok((entries, None))
+    }
+}
+
+fn parse_entry(line: &[u8], previous: &[u8; 32], expected: u32) -> Result<ChainEntry, String> {
+    let line = std::str::from_utf8(line).map_err(|_| "not text".to_string())?;
+    let (text, entry) = line.rsplit_once(' ').ok_or("not a digest chain line (TRIALS CHAIN ROWS JUDGEMENT ENTRY)")?;
+    let fields: Vec<&str> = text.split(' ').collect();
+    let [trials, chain, rows, judgement] = fields[..] else {
+        return Err(format!("{} fields, a digest chain line has 5 (written by an older quadhil?)", fields.len() + 1));
+    };
+    let trials: u32 = trials.parse().map_err(|_| format!("trial count {trials:?} is not a number"))?;
+    if trials != expected {
+        return Err(format!("says {trials} trials where {expected} were due"));
+    }
+    let digest = |name: &str, v: &str| unhex(v).ok_or_else(|| format!("trial {}: {name} is not 64 hex digits", trials - 1));
+    let (chain, rows, entry) = (digest("the chain", chain)?, digest("the rows' digest", rows)?, digest("the entry", entry)?);
+    if entry_hash(previous, text) != entry {
+        return Err(format!("trial {}: the entry does not match its line and the line before (the file was edited)", trials - 1));
+    }
+    let judgement = match judgement {
+        "-" => None,
+        row => Some(parse_metrics_row(row).map_err(|e| format!("trial {}: judgement: {e}", trials - 1))?),
+    };
+    Ok(ChainEntry { trials, chain, rows, judgement, entry })
+}
+
+/// A metrics row (`metrics_row`) read back.
+pub fn parse_metrics_row(row: &str) -> Result<TrialMetrics, String> {
+    let mut fields = row.split(',');
+    let trial = fields.next().and_then(|t| t.parse::<u32>().ok()).ok_or("no trial number")?;
+    let values: Vec<f64> = fields.map(|v| v.parse::<f64>().map_err(|_| format!("{v:?} is not a number"))).collect::<Result<_, _>>()?;
+    if values.len() != 18 {
+        return Err(format!("{} values, a metrics row has 18", values.len()));
+    }
+    let six = |k: usize| std::array::from_fn(|c| values[6 * k + c]);
+    Ok(TrialMetrics { trial, max_abs: six(0), rms: six(1), max_at: six(2) })
+}
+
+/// SHA-256 of a trial's trace rows as they are written, for the chain log.
+#[derive(Clone, Default)]
+pub struct RowsDigest(Option<Sha256>);
+
+impl RowsDigest {
+    pub fn add(&mut self, line: &str) {
+        let h = self.0.get_or_insert_with(Sha256::new);
+        h.update(line.as_bytes());
+        h.update(b"\n");
+    }
+
+    /// The rows' digest so far (32 zero bytes for none), and a fresh start.
+    pub fn take(&mut self) -> [u8; 32] {
+        self.0.take().map_or([0; 32], |h| h.finalize().into())
     }
 }
 
@@ -159,6 +308,8 @@ pub fn csv_header() -> String {
 pub struct TraceWriter {
     csv: Option<BufWriter<File>>,
     chain_log: Option<ChainLog>,
+    /// The CSV rows of the open trial, for its chain entry.
+    rows: RowsDigest,
     decimation: u64,
     pub digest: TraceDigest,
     pub samples: u64,
@@ -193,6 +344,7 @@ impl TraceWriter {
         Ok(TraceWriter {
             csv,
             chain_log: None,
+            rows: RowsDigest::default(),
             decimation: u64::from(decimation.max(1)),
             digest: TraceDigest::default(),
             samples: 0,
@@ -243,6 +395,7 @@ impl TraceWriter {
         Ok(TraceWriter {
             csv,
             chain_log: None,
+            rows: RowsDigest::default(),
             decimation: u64::from(decimation.max(1)),
             digest: TraceDigest::resume(trials, chain),
             samples: 0,
@@ -259,12 +412,19 @@ impl TraceWriter {
         self.chain_log = Some(log);
     }
 
-    /// The trial is over: the CSV is flushed and the digest chain (logged, if asked) closed.
-    pub fn end_trial(&mut self) -> Result<(), String> {
+    /// The trial is over: the CSV is flushed and the digest chain closed, logged (if asked)
+    /// with the digest of this trace's rows and the writer's `judgement` of the trial.
+    pub fn end_trial(&mut self, judgement: Option<&TrialMetrics>) -> Result<(), String> {
         self.flush()?;
+        let rows = self.rows.take();
+        self.end_trial_with(&rows, judgement)
+    }
+
+    /// The same, for a trace whose rows someone else wrote (with their digest `rows`).
+    pub fn end_trial_with(&mut self, rows: &[u8; 32], judgement: Option<&TrialMetrics>) -> Result<(), String> {
         let (trials, chain) = self.digest.end_trial();
-        match &self.chain_log {
-            Some(log) => log.append(trials, &chain),
+        match &mut self.chain_log {
+            Some(log) => log.append(trials, &chain, rows, judgement),
             None => Ok(()),
         }
     }
@@ -313,6 +473,7 @@ impl TraceWriter {
             self.write_header()?;
             if let Some(w) = self.csv.as_mut() {
                 writeln!(w, "{line}").map_err(|e| format!("trace write: {e}"))?;
+                self.rows.add(&line);
             }
         }
         Ok(())
@@ -353,23 +514,111 @@ pub struct Table {
     pub truncated: Option<usize>,
 }
 
+/// The longest line a CSV file of ours may have (a trace row is about 800 bytes).
+pub const MAX_CSV_LINE: usize = 64 * 1024;
+
+/// Reads a file line by line, each line at most [`MAX_CSV_LINE`] bytes: never more than one line
+/// in memory, whatever the file's size.
+pub struct Lines<R> {
+    reader: R,
+    origin: String,
+    buf: Vec<u8>,
+    /// The number of the line read last (1-based).
+    pub number: usize,
+    /// Bytes read so far: the offset where the next line starts.
+    pub offset: u64,
+}
+
+impl Lines<std::io::BufReader<File>> {
+    pub fn open(path: &Path) -> Result<Self, String> {
+        let f = File::open(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+        Ok(Lines::new(std::io::BufReader::with_capacity(1 << 16, f), &path.display().to_string()))
+    }
+}
+
+impl<R: std::io::BufRead> Lines<R> {
+    pub fn new(reader: R, origin: &str) -> Self {
+        Lines { reader, origin: origin.to_string(), buf: Vec::new(), number: 0, offset: 0 }
+    }
+
+    /// The next line without its newline, its number, and whether it had one (a last line
+    /// cut mid-write has not); None at the end.
+    pub fn next_line(&mut self) -> Result<Option<Line<'_>>, String> {
+        use std::io::BufRead;
+        self.buf.clear();
+        let n = std::io::Read::take(&mut self.reader, MAX_CSV_LINE as u64 + 1)
+            .read_until(b'\n', &mut self.buf)
+            .map_err(|e| format!("cannot read {}: {e}", self.origin))?;
+        if n == 0 {
+            return Ok(None);
+        }
+        self.number += 1;
+        self.offset += n as u64;
+        let complete = self.buf.last() == Some(&b'\n');
+        if !complete && n > MAX_CSV_LINE {
+            return Err(format!("{}:{}: a line of more than {MAX_CSV_LINE} bytes", self.origin, self.number));
+        }
+        let text = if complete { &self.buf[..n - 1] } else { &self.buf[..] };
+        let text = std::str::from_utf8(text).map_err(|_| format!("{}:{}: not text", self.origin, self.number))?;
+        Ok(Some(Line { number: self.number, text, complete }))
+    }
+
+    pub fn origin(&self) -> &str {
+        &self.origin
+    }
+}
+
+/// One line of a [`Lines`] reader.
+pub struct Line<'a> {
+    pub number: usize,
+    pub text: &'a str,
+    /// It ended with a newline (a last line cut mid-write did not).
+    pub complete: bool,
+}
+
+/// Most rows a table is read into memory with (about 300 MB of a trace's 39 columns): beyond
+/// it, readers decimate ([`Table::read_decimated`]) or stream ([`Lines`]).
+pub const MAX_TABLE_ROWS: usize = 1_000_000;
+
 impl Table {
     /// Parses `text` (from `origin`, named in errors with the line): a header, then rows of as
     /// many numbers. A malformed row is an error naming its line, except an unfinished last
     /// row, which is left out and reported in `truncated`.
     pub fn parse(text: &str, origin: &str) -> Result<Table, String> {
-        let mut lines = text.lines();
-        let header = lines.next().filter(|h| !h.trim().is_empty()).ok_or_else(|| format!("{origin}: empty file, no header"))?;
-        if !text.contains('\n') {
+        Table::from_lines(&mut Lines::new(text.as_bytes(), origin), 1, MAX_TABLE_ROWS)
+    }
+
+    /// Reads a whole table; one of more than [`MAX_TABLE_ROWS`] rows is refused.
+    pub fn read(path: &Path) -> Result<Table, String> {
+        Table::from_lines(&mut Lines::open(path)?, 1, MAX_TABLE_ROWS)
+    }
+
+    /// Reads every row if there are at most `rows`, else every k-th (k = rows in the file /
+    /// `rows`, rounded up) and the last: what a figure `rows` points wide can show, in memory
+    /// of that size whatever the file's. Two passes over the file.
+    pub fn read_decimated(path: &Path, rows: usize) -> Result<Table, String> {
+        let mut lines = Lines::open(path)?;
+        while lines.next_line()?.is_some() {}
+        let data = lines.number.saturating_sub(1);
+        let stride = data.div_ceil(rows.max(1)).max(1);
+        Table::from_lines(&mut Lines::open(path)?, stride, rows.max(1) + 1)
+    }
+
+    fn from_lines<R: std::io::BufRead>(lines: &mut Lines<R>, stride: usize, max_rows: usize) -> Result<Table, String> {
+        let origin = lines.origin().to_string();
+        let Line { text: header, complete, .. } = lines.next_line()?.ok_or_else(|| format!("{origin}: empty file, no header"))?;
+        if header.trim().is_empty() {
+            return Err(format!("{origin}: empty file, no header"));
+        }
+        if !complete {
             return Err(format!("{origin}:1: the header is cut short (no end of line)"));
         }
         let columns: Vec<String> = header.split(',').map(|c| c.trim().to_string()).collect();
-        let unfinished = !text.ends_with('\n');
-        let count = text.lines().count();
         let mut rows = Vec::new();
         let mut truncated = None;
-        for (i, line) in lines.enumerate() {
-            let number = i + 2;
+        let mut last: Option<Vec<f64>> = None;
+        let mut index = 0usize;
+        while let Some(Line { number, text: line, complete }) = lines.next_line()? {
             let row =
                 line.split(',').map(|x| x.trim().parse::<f64>().map_err(|e| format!("{origin}:{number}: {e}"))).collect::<Result<Vec<f64>, String>>().and_then(
                     |r| {
@@ -381,17 +630,25 @@ impl Table {
                     },
                 );
             match row {
-                Ok(r) => rows.push(r),
-                Err(_) if unfinished && number == count => truncated = Some(number),
+                Ok(r) => {
+                    if index.is_multiple_of(stride) {
+                        if rows.len() >= max_rows {
+                            return Err(format!("{origin}: more than {max_rows} rows"));
+                        }
+                        rows.push(r);
+                        last = None;
+                    } else {
+                        last = Some(r);
+                    }
+                    index += 1;
+                }
+                Err(_) if !complete => truncated = Some(number),
                 Err(e) => return Err(e),
             }
         }
+        // A decimated table ends where the file does.
+        rows.extend(last);
         Ok(Table { columns, rows, truncated })
-    }
-
-    pub fn read(path: &Path) -> Result<Table, String> {
-        let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-        Table::parse(&text, &path.display().to_string())
     }
 
     /// The index of column `name`.

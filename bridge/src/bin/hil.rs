@@ -11,7 +11,7 @@ use quadhil_bridge::pacing::PacingArgs;
 use quadhil_bridge::supervise::{run_processes, NodePrograms, Nodes};
 use quadhil_scenario::{Setup, TransportKind};
 use quadhil_sim::trace::TraceWriter;
-use quadhil_sim::{Learner, Observer, RunError};
+use quadhil_sim::{Learner, Observer, RunError, Stop};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -49,6 +49,10 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
+    quadhil_bridge::lifeline::with_signals(|stop| hil(&args, stop))
+}
+
+fn hil(args: &Args, stop: &Stop) -> ExitCode {
     quadhil_bridge::log_sink::install("hil");
     let setup = match args.transport.load(&args.scenario) {
         Ok(s) => s,
@@ -83,9 +87,9 @@ fn main() -> ExitCode {
     }
     let start = Instant::now();
     let code = match kind {
-        TransportKind::Direct => direct(&args, &setup),
-        TransportKind::InProcess => in_process(&args, &setup),
-        TransportKind::Iceoryx2 | TransportKind::Zenoh => processes(&args, &setup, &resolved),
+        TransportKind::Direct => direct(args, &setup, stop),
+        TransportKind::InProcess => in_process(args, &setup, stop),
+        TransportKind::Iceoryx2 | TransportKind::Zenoh => processes(args, &setup, &resolved, stop),
     };
     let digest = std::fs::read_to_string(args.out.join("digest.txt")).unwrap_or_default();
     println!(
@@ -102,13 +106,13 @@ fn report(side: &str, r: Result<(), RunError>) -> u8 {
         Ok(()) => 0,
         Err(e) => {
             eprintln!("hil: {side}: {e}");
-            e.code
+            e.exit.code()
         }
     }
 }
 
 /// Both observers of a direct run: the plant's trace and the controller's metrics.
-struct Both<'a>(&'a mut TraceWriter, &'a mut MetricsLog);
+struct Both<'a>(&'a mut TraceWriter, &'a mut MetricsLog, &'a Stop);
 
 impl Observer for Both<'_> {
     fn state(&mut self, trial: u32, step: u64, time: f64, sample: &quadhil_sim::Sample) -> Result<(), RunError> {
@@ -118,12 +122,15 @@ impl Observer for Both<'_> {
         self.0.record_command(command).map_err(RunError::other)
     }
     fn trial_ended(&mut self, trial: u32, metrics: Option<&quadhil_controller::learning::TrialMetrics>) -> Result<(), RunError> {
-        self.0.end_trial().map_err(RunError::other)?;
+        self.0.end_trial(metrics).map_err(RunError::other)?;
         self.1.trial_ended(trial, metrics)
+    }
+    fn stop_requested(&mut self) -> Option<quadhil_sim::StopReason> {
+        self.2.requested()
     }
 }
 
-fn direct(args: &Args, setup: &Setup) -> u8 {
+fn direct(args: &Args, setup: &Setup, stop: &Stop) -> u8 {
     report(
         "direct",
         (|| {
@@ -132,18 +139,24 @@ fn direct(args: &Args, setup: &Setup) -> u8 {
             let mut controller = setup.controller();
             let l = &setup.scenario.learning;
             let mut learner = Learner::new(&mut controller, l.iterations, l.epsilon);
-            quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), Some(&setup.trajectory), &mut Both(&mut trace, &mut log))
+            quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), Some(&setup.trajectory), &mut Both(&mut trace, &mut log, stop))
                 .into_result()?;
             std::fs::write(args.out.join("digest.txt"), format!("{}\n", trace.digest.hex())).map_err(|e| RunError::other(e.to_string()))
         })(),
     )
 }
 
-fn in_process(args: &Args, setup: &Setup) -> u8 {
+fn in_process(args: &Args, setup: &Setup, stop: &Stop) -> u8 {
     let timeout = Duration::from_millis(setup.scenario.transport.timeout_ms);
-    let controller_opts = NodeOptions { timeout, chaos: Chaos::new(args.chaos_seed, args.chaos_max_us), fault: args.fault, ..NodeOptions::default() };
-    let plant_opts =
-        NodeOptions { timeout, chaos: Chaos::new(args.chaos_seed, args.slow_us), pacing: args.pacing.pacing().ok().flatten(), ..NodeOptions::default() };
+    let controller_opts =
+        NodeOptions { timeout, chaos: Chaos::new(args.chaos_seed, args.chaos_max_us), fault: args.fault, stop: stop.clone(), ..NodeOptions::default() };
+    let plant_opts = NodeOptions {
+        timeout,
+        chaos: Chaos::new(args.chaos_seed, args.slow_us),
+        pacing: args.pacing.pacing().ok().flatten(),
+        stop: stop.clone(),
+        ..NodeOptions::default()
+    };
     let fmu = match fmu_path(args.fmu.as_deref()) {
         Ok(f) => f,
         Err(e) => return report("plant", Err(RunError::other(e))),
@@ -177,7 +190,7 @@ fn in_process(args: &Args, setup: &Setup) -> u8 {
     controller.max(plant)
 }
 
-fn processes(args: &Args, setup: &Setup, resolved: &std::path::Path) -> u8 {
+fn processes(args: &Args, setup: &Setup, resolved: &std::path::Path, stop: &Stop) -> u8 {
     let mut plant_extra = args.pacing.to_args();
     plant_extra.extend(["--deadlines".into(), args.out.join("deadlines.json").display().to_string()]);
     let external = args.controller == ControllerKind::External;
@@ -216,8 +229,9 @@ fn processes(args: &Args, setup: &Setup, resolved: &std::path::Path) -> u8 {
         plant_extra,
         controller_extra,
         external_controller: external,
+        trace: true,
     };
-    run_processes(&nodes).unwrap_or_else(|e| {
+    run_processes(&nodes, stop).unwrap_or_else(|e| {
         eprintln!("hil: {e}");
         1
     })

@@ -11,5 +11,6 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    quadhil_bridge::node::plant_main(&Args::parse().node)
+    let args = Args::parse();
+    quadhil_bridge::lifeline::with_signals(|stop| quadhil_bridge::node::plant_main(&args.node, stop))
 }

@@ -1,0 +1,84 @@
+//! The command line's errors: one enum, each variant one kind of end (`exit()`, mapped to a code
+//! by `quadhil_sim::Exit`, the only table of codes). Lower layers' errors come in whole.
+
+use quadhil_bridge::lock::LockError;
+use quadhil_scenario::ScenarioError;
+use quadhil_sim::{Exit, RunError};
+use std::path::PathBuf;
+
+#[derive(Debug)]
+pub enum CliError {
+    /// A scenario file (or a swept or derived scenario) is bad.
+    Scenario(ScenarioError),
+    /// A flag, or a combination of flags, cannot be honoured.
+    Flag(String),
+    /// The run directory is another process's.
+    Locked(LockError),
+    /// A run directory cannot be resumed: the file (and line or trial) that says why.
+    Resume { path: PathBuf, reason: String },
+    /// A file or directory could not be read or written.
+    File { path: PathBuf, reason: String },
+    /// The run itself ended early (a node, the FMU, a divergence, a signal).
+    Run(RunError),
+    /// Anything else, in words (a lower layer that reports only text).
+    Other(String),
+}
+
+impl CliError {
+    pub fn exit(&self) -> Exit {
+        match self {
+            CliError::Scenario(_) | CliError::Flag(_) | CliError::Resume { .. } => Exit::Input,
+            CliError::Locked(LockError::Io { .. }) => Exit::Other,
+            CliError::Locked(_) => Exit::Busy,
+            CliError::File { .. } | CliError::Other(_) => Exit::Other,
+            CliError::Run(e) => e.exit,
+        }
+    }
+
+    pub fn file(path: impl Into<PathBuf>, reason: impl std::fmt::Display) -> CliError {
+        CliError::File { path: path.into(), reason: reason.to_string() }
+    }
+
+    pub fn resume(path: impl Into<PathBuf>, reason: impl std::fmt::Display) -> CliError {
+        CliError::Resume { path: path.into(), reason: reason.to_string() }
+    }
+}
+
+impl std::fmt::Display for CliError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            CliError::Scenario(e) => write!(f, "{e}"),
+            CliError::Flag(e) | CliError::Other(e) => f.write_str(e),
+            CliError::Locked(e) => write!(f, "{e}"),
+            CliError::Resume { path, reason } => write!(f, "cannot resume: {}: {reason}", path.display()),
+            CliError::File { path, reason } => write!(f, "{}: {reason}", path.display()),
+            CliError::Run(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl std::error::Error for CliError {}
+
+impl From<ScenarioError> for CliError {
+    fn from(e: ScenarioError) -> CliError {
+        CliError::Scenario(e)
+    }
+}
+
+impl From<LockError> for CliError {
+    fn from(e: LockError) -> CliError {
+        CliError::Locked(e)
+    }
+}
+
+impl From<RunError> for CliError {
+    fn from(e: RunError) -> CliError {
+        CliError::Run(e)
+    }
+}
+
+/// Says what went wrong on stderr and gives the exit code.
+pub fn report(e: &CliError) -> std::process::ExitCode {
+    eprintln!("quadhil: {e}");
+    e.exit().into()
+}
