@@ -5,7 +5,7 @@
 //! Wall-clock bounds here are generous (5 s where the promise is 2 s): they catch a hang, not
 //! a slow machine.
 // Test helpers: a failed unwrap here is a failed test.
-#![allow(clippy::unwrap_used)]
+#![allow(clippy::unwrap_used, clippy::panic)]
 
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
