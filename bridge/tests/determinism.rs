@@ -41,23 +41,10 @@ fn every_transport_gives_the_reference_digest() {
         assert_eq!(digest, reference, "zenoh peer, run {run}: {endpoint}, shared memory {shared_memory}");
     }
 
-    // Client mode through a router: the real zenohd when it is installed (CI installs it and sets
-    // QUADHIL_REQUIRE_ZENOHD), else our library-built router.
+    // Client mode through the real zenoh router.
     let router_endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let zenohd = which("zenohd");
-    if std::env::var_os("QUADHIL_REQUIRE_ZENOHD").is_some() {
-        assert!(zenohd.is_some(), "QUADHIL_REQUIRE_ZENOHD is set but zenohd is not on PATH");
-    }
-    let mut router = match &zenohd {
-        Some(path) => {
-            eprintln!("client mode through {}", path.display());
-            Command::new(path).args(["-l", &router_endpoint, "--no-multicast-scouting"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap()
-        }
-        None => {
-            eprintln!("client mode through the library-built zenoh-router (zenohd not installed)");
-            Command::new(ROUTER).args(["--listen", &router_endpoint, "--lifetime-s", "600"]).stdout(Stdio::null()).spawn().unwrap()
-        }
-    };
+    let mut router =
+        Command::new(zenohd()).args(["-l", &router_endpoint, "--no-multicast-scouting"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
     let addr = router_endpoint.trim_start_matches("tcp/").to_string();
     let up = std::time::Instant::now();
     while std::net::TcpStream::connect(&addr).is_err() {
@@ -69,10 +56,6 @@ fn every_transport_gives_the_reference_digest() {
     let _ = router.wait();
     assert!(o.status.success(), "{}", text(&o));
     assert_eq!(digest, reference, "zenoh client through a router");
-}
-
-fn which(name: &str) -> Option<std::path::PathBuf> {
-    std::env::var_os("PATH").and_then(|paths| std::env::split_paths(&paths).map(|d| d.join(name)).find(|p| p.is_file()))
 }
 
 #[test]

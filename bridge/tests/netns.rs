@@ -1,6 +1,6 @@
 //! Plant and controller on two emulated hosts: Linux network namespaces joined by a veth pair,
 //! each with its own addresses, talking over zenoh (peer to peer, then through zenohd on host A).
-//! Needs root and iproute2; CI sets QUADHIL_NETNS=1 to run it.
+//! Needs root and iproute2 (scripts/test installs iproute2; without them the test fails).
 // Test helpers: a failed unwrap here is a failed test.
 #![allow(clippy::unwrap_used, clippy::panic)]
 
@@ -16,10 +16,7 @@ fn node_args(c: &mut Command, scenario: &std::path::Path, session: &str, extra: 
 
 #[test]
 fn plant_and_controller_on_separate_hosts_over_zenoh() {
-    if std::env::var_os("QUADHIL_NETNS").is_none() {
-        eprintln!("skipped: set QUADHIL_NETNS=1 to run (needs root and iproute2)");
-        return;
-    }
+    require_netns();
     let d = dir("netns");
     let s = scenario(&d, "netns", 2.0, 2, 5000);
     let reference = reference_digest(&s);
@@ -40,9 +37,7 @@ fn plant_and_controller_on_separate_hosts_over_zenoh() {
     assert_eq!(std::fs::read_to_string(&digest_file).unwrap().trim(), reference);
 
     // Client mode: zenohd on host A; the plant (host A) and the controller (host B) connect to it.
-    let Some(zenohd) = std::env::var_os("PATH").and_then(|p| std::env::split_paths(&p).map(|d| d.join("zenohd")).find(|p| p.is_file())) else {
-        panic!("QUADHIL_NETNS is set but zenohd is not on PATH");
-    };
+    let zenohd = zenohd();
     let router = format!("tcp/{}:7447", hosts.addr(1));
     let mut zenohd = Command::new("ip")
         .args(["netns", "exec", &hosts.a])

@@ -10,8 +10,8 @@
 //!     reach the plant and are dropped and counted, and the digest is the clean run's;
 //! (d) over TLS the digest is the plain run's, through the router and peer to peer (mutual TLS,
 //!     where a client without a certificate is refused too).
-//! Every run asserts the digest and the counts. On one host always (when zenohd is installed);
-//! across two network namespaces with QUADHIL_NETNS=1 (root), as netns.rs.
+//! Every run asserts the digest and the counts. On one host with the real zenohd (required);
+//! across two network namespaces (root), as netns.rs.
 // Test helpers: a failed unwrap here is a failed test.
 #![allow(clippy::unwrap_used, clippy::panic)]
 
@@ -24,14 +24,6 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
-
-fn zenohd() -> Option<PathBuf> {
-    let found = std::env::var_os("PATH").and_then(|p| std::env::split_paths(&p).map(|d| d.join("zenohd")).find(|p| p.is_file()));
-    if found.is_none() && std::env::var_os("QUADHIL_REQUIRE_ZENOHD").is_some() {
-        panic!("QUADHIL_REQUIRE_ZENOHD is set but zenohd is not on PATH");
-    }
-    found
-}
 
 /// Where a process runs: this host, or a network namespace.
 #[derive(Clone, Copy)]
@@ -121,10 +113,7 @@ fn kill(mut c: Child) {
 
 /// The whole lab: (a), (b), (d) through the TLS router; (c) peer to peer in plain TCP.
 fn lab(hosts: Option<&Hosts>, tag: &str) {
-    let Some(zenohd) = zenohd() else {
-        eprintln!("skipped: zenohd is not installed (cargo install zenohd --version 1.10.2)");
-        return;
-    };
+    let zenohd = zenohd();
     let d = dir(tag);
     let s = scenario(&d, tag, 2.0, 2, 5000);
     let reference = reference_digest(&s);
@@ -209,10 +198,7 @@ fn a_secure_lab_on_one_host() {
 
 #[test]
 fn a_secure_lab_across_two_hosts() {
-    if std::env::var_os("QUADHIL_NETNS").is_none() {
-        eprintln!("skipped: set QUADHIL_NETNS=1 to run (needs root and iproute2)");
-        return;
-    }
+    require_netns();
     let hosts = Hosts::new();
     lab(Some(&hosts), "secure-netns");
 }

@@ -59,11 +59,7 @@ fn check_fleet(d: &Path, out: &Path, n: usize) {
 #[test]
 fn a_fleet_through_one_router() {
     let zenohd = std::env::var_os("PATH").and_then(|p| std::env::split_paths(&p).map(|d| d.join("zenohd")).find(|p| p.is_file()));
-    let Some(zenohd) = zenohd else {
-        assert!(std::env::var_os("QUADHIL_REQUIRE_ZENOHD").is_none(), "QUADHIL_REQUIRE_ZENOHD is set but zenohd is not on PATH");
-        eprintln!("skipped: zenohd is not installed");
-        return;
-    };
+    let zenohd = zenohd.unwrap_or_else(|| panic!("zenohd is not on PATH: scripts/test installs it (cargo install zenohd --version 1.10.2 --locked)"));
     let d = dir("router");
     let s = scenario(&d);
     let port = free_port();

@@ -4,7 +4,6 @@ reference result, platform folders, and OSP's libcosim running the FMI 2.0 FMU."
 
 import ctypes
 import math
-import os
 import subprocess
 import zipfile
 
@@ -401,12 +400,8 @@ def test_fmi2_state_save_restore_replays_bit_identically(fmu2):
 # ----- OSP libcosim, an importer with no FMI 3.0 -----
 
 def libcosim():
-    try:
-        from libcosimpy.CosimExecution import CosimExecution  # noqa: F401
-    except ImportError:
-        if os.environ.get("QUADHIL_REQUIRE_LIBCOSIM"):
-            raise
-        pytest.skip("libcosimpy is not installed (it installs from PyPI on Linux x86_64 with CPython 3.11)")
+    # scripts/test installs it; without it this test fails (it never passes unrun).
+    from libcosimpy.CosimExecution import CosimExecution  # noqa: F401
     import libcosimpy
     return libcosimpy
 

@@ -27,6 +27,25 @@ pub struct IceoryxTransport {
     wait: Wait,
 }
 
+/// iceoryx2's default root, shared by every user of a host; the first user's directories are
+/// owner-only (0750), so a second user could not run at all. Each user gets a root and a file
+/// prefix of their own instead (`/tmp/iceoryx2-<uid>/`, `/dev/shm/iox2_<uid>_*`), unless a config
+/// file of iceoryx2's own set another root.
+const DEFAULT_ROOT: &str = "/tmp/iceoryx2/";
+
+/// The iceoryx2 config every node of this user uses (docs/PROTOCOL.md, "iceoryx2").
+pub fn config() -> Result<Config, String> {
+    let mut c = Config::global_config().clone();
+    if c.global.root_path().to_string() == DEFAULT_ROOT {
+        let uid = nix::unistd::getuid();
+        let root = format!("/tmp/iceoryx2-{uid}/");
+        c.global.set_root_path(&Path::new(root.as_bytes()).map_err(|e| format!("iceoryx2 root {root}: {e:?}"))?);
+        let prefix = format!("iox2_{uid}_");
+        c.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| format!("iceoryx2 prefix {prefix}: {e:?}"))?;
+    }
+    Ok(c)
+}
+
 fn name(s: &str) -> Result<ServiceName, String> {
     ServiceName::new(s).map_err(|e| format!("iceoryx2 service name {s:?}: {e:?}"))
 }
@@ -35,7 +54,7 @@ impl IceoryxTransport {
     pub fn open(side: Side, session: &str, wait: Wait) -> Result<Self, String> {
         // Its default config notice is noise here; real problems come back as errors.
         set_log_level_from_env_or(LogLevel::Error);
-        let node = NodeBuilder::new().create::<ipc::Service>().map_err(|e| format!("iceoryx2 node: {e:?}"))?;
+        let node = NodeBuilder::new().config(&config()?).create::<ipc::Service>().map_err(|e| format!("iceoryx2 node: {e:?}"))?;
         let (tx, rx) = side.topics(session);
         let pubsub = |topic: &str| {
             node.service_builder(&name(topic)?)

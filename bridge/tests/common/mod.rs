@@ -16,6 +16,19 @@ pub const PLANT: &str = env!("CARGO_BIN_EXE_plant-node");
 pub const CONTROLLER: &str = env!("CARGO_BIN_EXE_controller-node");
 pub const ROUTER: &str = env!("CARGO_BIN_EXE_zenoh-router");
 
+/// The real zenoh router. A test that needs it fails without it: scripts/test installs it.
+pub fn zenohd() -> PathBuf {
+    let found = std::env::var_os("PATH").and_then(|p| std::env::split_paths(&p).map(|d| d.join("zenohd")).find(|p| p.is_file()));
+    found.unwrap_or_else(|| panic!("zenohd is not on PATH: scripts/test installs it (cargo install zenohd --version 1.10.2 --locked)"))
+}
+
+/// Emulated hosts need network namespaces: root and iproute2 (scripts/test installs iproute2).
+pub fn require_netns() {
+    let root = Command::new("id").arg("-u").output().is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0");
+    assert!(root, "the emulated-host tests make network namespaces: run them as root (CI does)");
+    assert!(Command::new("ip").arg("-V").output().is_ok_and(|o| o.status.success()), "iproute2's ip is missing: scripts/test installs it");
+}
+
 pub fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
