@@ -36,7 +36,7 @@ const DEFAULT_ROOT: &str = "/tmp/iceoryx2/";
 /// The iceoryx2 config every node of this user uses (docs/PROTOCOL.md, "iceoryx2").
 pub fn config() -> Result<Config, String> {
     let mut c = Config::global_config().clone();
-    if c.global.root_path().to_string() == DEFAULT_ROOT {
+    if c.global.root_path().as_bytes() == DEFAULT_ROOT.as_bytes() {
         let uid = nix::unistd::getuid();
         let root = format!("/tmp/iceoryx2-{uid}/");
         c.global.set_root_path(&Path::new(root.as_bytes()).map_err(|e| format!("iceoryx2 root {root}: {e:?}"))?);
