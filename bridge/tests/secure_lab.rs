@@ -20,7 +20,7 @@ mod common;
 use common::*;
 use quadhil_bridge::protocol::{Message, Role, RunTerms};
 use quadrotor::outputs::PlantOutputs;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
