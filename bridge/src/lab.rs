@@ -25,9 +25,49 @@ fn write(path: &Path, text: &str, secret: bool) -> Result<(), String> {
     f.write_all(text.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))
 }
 
+/// Why a lab was not made.
+#[derive(Debug)]
+pub enum LabError {
+    /// What was asked cannot be made (a template missing): nothing was written.
+    Input(String),
+    /// Making it failed part way (a file, the certificate library).
+    Make(String),
+}
+
+impl std::fmt::Display for LabError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            LabError::Input(e) | LabError::Make(e) => f.write_str(e),
+        }
+    }
+}
+
+impl std::error::Error for LabError {}
+
+/// The config template of identity `id` in `templates`.
+fn template_name(id: &str) -> String {
+    if id == "router" {
+        "zenohd.json5".to_string()
+    } else {
+        format!("{id}.json5")
+    }
+}
+
 /// Writes the lab into `out` for `san` (plus localhost and 127.0.0.1), filling the configs of
 /// `templates`; returns the lab directory (absolute) and the names the certificates are valid for.
-pub fn make(out: &Path, san: &[String], templates: &Path) -> Result<(PathBuf, Vec<String>), String> {
+/// Every template is read before anything is written.
+pub fn make(out: &Path, san: &[String], templates: &Path) -> Result<(PathBuf, Vec<String>), LabError> {
+    let mut texts = vec![];
+    for id in IDENTITIES {
+        let template = templates.join(template_name(id));
+        let text = std::fs::read_to_string(&template)
+            .map_err(|e| LabError::Input(format!("{}: {e} (--templates names the folder of zenohd.json5, plant.json5, ...)", template.display())))?;
+        texts.push(text);
+    }
+    make_from(out, san, &texts).map_err(LabError::Make)
+}
+
+fn make_from(out: &Path, san: &[String], templates: &[String]) -> Result<(PathBuf, Vec<String>), String> {
     let cert_err = |e: rcgen::Error| format!("certificate: {e}");
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let lab = std::fs::canonicalize(out).map_err(|e| format!("{}: {e}", out.display()))?;
@@ -64,13 +104,10 @@ pub fn make(out: &Path, san: &[String], templates: &Path) -> Result<(PathBuf, Ve
     write(&lab.join("users.txt"), &users, true)?;
 
     let lab_text = lab.display().to_string();
-    for (id, pw) in &passwords {
-        let template_name = if *id == "router" { "zenohd.json5".to_string() } else { format!("{id}.json5") };
-        let template = templates.join(&template_name);
-        let text = std::fs::read_to_string(&template).map_err(|e| format!("{}: {e}", template.display()))?;
+    for ((id, pw), text) in passwords.iter().zip(templates) {
         let filled = text.replace("@LAB@", &lab_text).replace("@PASSWORD@", pw);
         // Configs hold a password: owner-only.
-        write(&lab.join(&template_name), &filled, true)?;
+        write(&lab.join(template_name(id)), &filled, true)?;
     }
     Ok((lab, names))
 }
@@ -100,6 +137,10 @@ mod tests {
         // Fresh randomness each time: two labs share no password.
         let (again, _) = make(&out.join("again"), &[], &templates).unwrap();
         assert_ne!(users, std::fs::read_to_string(again.join("users.txt")).unwrap());
+        // Without its templates nothing is written, not even the keys.
+        let none = out.join("no-templates");
+        assert!(matches!(make(&none, &[], &out.join("nowhere")), Err(LabError::Input(_))));
+        assert!(!none.exists());
         let _ = std::fs::remove_dir_all(&out);
     }
 }

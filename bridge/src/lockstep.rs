@@ -799,7 +799,9 @@ impl Plant for RemotePlant<'_> {
                 // The plant re-sends its Hello while it waits on a quiet link.
                 Message::Hello { role: Role::Plant, .. } => self.dropped += 1,
                 Message::State { trial: k, step: j, .. } => {
-                    return Err(self.fail(protocol(format!("state for trial {k}, step {j} while waiting for trial {trial}, step {step}"))))
+                    return Err(self.fail(protocol(format!(
+                        "state for trial {k}, step {j} while waiting for trial {trial}, step {step}: States were lost (a free-running plant ran ahead of this controller: lower its --real-time) or the plant broke the protocol"
+                    ))))
                 }
                 other => return Err(self.fail(protocol(format!("expected State {step} of trial {trial}, got {}", other.name())))),
             }

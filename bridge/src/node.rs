@@ -150,7 +150,7 @@ pub fn plant_main(args: &PlantNodeArgs, stop: &Stop) -> ExitCode {
         }
     };
     let scenario = &setup.scenario;
-    let pacing = match args.pacing.pacing() {
+    let pacing = match args.pacing.pacing_for(setup.step_ns) {
         Ok(p) => p,
         Err(e) => {
             eprintln!("plant-node: {e}");

@@ -38,6 +38,9 @@ impl Policy {
 /// The slowest and fastest pacing accepted: beyond them a typo is more likely than an intent.
 pub const FACTOR_RANGE: (f64, f64) = (1e-3, 1e3);
 
+/// The shortest wall-clock step a free-running plant is paced to (see `PacingArgs::pacing_for`).
+pub const MIN_FREE_RUN_STEP: Duration = Duration::from_micros(20);
+
 /// How long before a deadline the pacer stops sleeping and spins.
 pub const SPIN: Duration = Duration::from_micros(200);
 
@@ -70,6 +73,27 @@ impl PacingArgs {
             Some(f) if f.is_finite() && (FACTOR_RANGE.0..=FACTOR_RANGE.1).contains(&f) => Ok(Some(Pacing { factor: f, policy: self.pacing })),
             Some(f) => Err(format!("--real-time {f}: want a factor in [{}, {}] (1.0 = real time)", FACTOR_RANGE.0, FACTOR_RANGE.1)),
         }
+    }
+
+    /// The pacing asked for, checked against a scenario's step of `step_ns`: a free-running plant
+    /// whose paced step is shorter than [`MIN_FREE_RUN_STEP`] is refused, since no link here
+    /// turns a command around that fast (docs/BENCHMARKS.md) and the controller would fall
+    /// behind for good (in lockstep the plant waits, so any factor runs, late).
+    pub fn pacing_for(&self, step_ns: u64) -> Result<Option<Pacing>, String> {
+        let pacing = self.pacing()?;
+        if let Some(p) = pacing.filter(|p| p.policy == Policy::FreeRun) {
+            let paced = Duration::from_nanos(step_ns).as_secs_f64() / p.factor;
+            if paced < MIN_FREE_RUN_STEP.as_secs_f64() {
+                return Err(format!(
+                    "--real-time {} --pacing free-run: a step of {step_ns} ns would last {:.1} us, shorter than the {} us a controller needs to answer on any link here; lower the factor (at most {:.0} for this step) or pace in lockstep",
+                    p.factor,
+                    paced * 1e6,
+                    MIN_FREE_RUN_STEP.as_micros(),
+                    Duration::from_nanos(step_ns).as_secs_f64() / MIN_FREE_RUN_STEP.as_secs_f64()
+                ));
+            }
+        }
+        Ok(pacing)
     }
 
     /// The same flags for a node started by a launcher.
@@ -345,6 +369,11 @@ mod tests {
             assert!(e.contains("--real-time"), "{e}");
         }
         assert_eq!(PacingArgs { real_time: Some(2.0), pacing: Policy::FreeRun }.pacing().unwrap(), Some(Pacing { factor: 2.0, policy: Policy::FreeRun }));
+        // Free-run at 1000x on a 1 ms step: 1 us steps, refused with the largest factor that runs.
+        let e = PacingArgs { real_time: Some(1000.0), pacing: Policy::FreeRun }.pacing_for(1_000_000).unwrap_err();
+        assert!(e.contains("1.0 us") && e.contains("at most 50"), "{e}");
+        assert!(PacingArgs { real_time: Some(1000.0), pacing: Policy::Lockstep }.pacing_for(1_000_000).is_ok());
+        assert!(PacingArgs { real_time: Some(50.0), pacing: Policy::FreeRun }.pacing_for(1_000_000).is_ok());
     }
 
     #[test]

@@ -31,9 +31,7 @@ pub fn lab_certs(args: &LabArgs) -> ExitCode {
             println!("quadhil lab-certs: valid for {}", names.join(", "));
             ExitCode::SUCCESS
         }
-        Err(e) => {
-            eprintln!("quadhil lab-certs: {e}");
-            ExitCode::FAILURE
-        }
+        Err(quadhil_bridge::lab::LabError::Input(e)) => crate::error::report(&crate::error::CliError::Flag(format!("lab-certs: {e}"))),
+        Err(e) => crate::error::report(&crate::error::CliError::Other(format!("lab-certs: {e}"))),
     }
 }

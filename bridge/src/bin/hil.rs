@@ -68,7 +68,7 @@ fn hil(args: &Args, stop: &Stop) -> ExitCode {
     }
     let _ = std::fs::remove_file(args.out.join("deadlines.json"));
     let kind = setup.scenario.transport.kind;
-    let pacing = match args.pacing.pacing() {
+    let pacing = match args.pacing.pacing_for(setup.step_ns) {
         Ok(p) => p,
         Err(e) => {
             eprintln!("hil: {e}");
@@ -153,7 +153,7 @@ fn in_process(args: &Args, setup: &Setup, stop: &Stop) -> u8 {
     let plant_opts = NodeOptions {
         timeout,
         chaos: Chaos::new(args.chaos_seed, args.slow_us),
-        pacing: args.pacing.pacing().ok().flatten(),
+        pacing: args.pacing.pacing_for(setup.step_ns).ok().flatten(),
         stop: stop.clone(),
         ..NodeOptions::default()
     };
