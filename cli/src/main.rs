@@ -36,8 +36,12 @@ enum Cmd {
     Resume(run::ResumeArgs),
     /// Validate scenario files without running them (exit 2 on the first bad one)
     Check {
-        #[arg(required = true)]
+        #[arg(required_unless_present = "fields")]
         files: Vec<PathBuf>,
+        /// Print the table of every scenario field (type, unit, accepted range, meaning) as
+        /// Markdown: docs/SCENARIOS.md is this
+        #[arg(long, conflicts_with = "files")]
+        fields: bool,
     },
     /// List the scenario files in a directory with their descriptions
     List {
@@ -83,7 +87,11 @@ fn main() -> ExitCode {
         Cmd::Run(args) => run::run(&args, stop),
         Cmd::Sweep(args) => sweep::sweep(&args, stop),
         Cmd::Resume(args) => run::resume(&args, stop),
-        Cmd::Check { files } => check(&files),
+        Cmd::Check { fields: true, .. } => {
+            print!("{}", quadhil_scenario::fields::markdown());
+            ExitCode::SUCCESS
+        }
+        Cmd::Check { files, .. } => check(&files),
         Cmd::List { dir } => list(&dir),
         Cmd::Plot { run } => report(locked(&run, "quadhil plot").and_then(|_lock| {
             plots::plot_run(&run).map(|files| format!("wrote {} plots in {}", files.len(), run.join("plots").display())).map_err(CliError::Other)

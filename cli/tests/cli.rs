@@ -56,7 +56,7 @@ fn bad_scenarios_get_one_clear_error_and_exit_2_and_nothing_is_written() {
             PAPER.replace("[controller]", "[plant]\nmax_rotor_speed = -5.0\n\n[controller]"),
             "plant.max_rotor_speed: max_rotor_speed must be finite and > 0",
         ),
-        ("zero-iterations", PAPER.replace("iterations = 10", "iterations = 0"), ":25: learning.iterations: must be at least 1"),
+        ("zero-iterations", PAPER.replace("iterations = 10", "iterations = 0"), ":25: learning.iterations: 0 trials is outside its range [1, 1e5] trials"),
         ("step-not-dividing", PAPER.replace("duration = 45.0", "duration = 45.0005"), "timing.step: 0.001 s does not divide timing.duration = 45.0005 s"),
         ("bad-kind", PAPER.replace("kind = \"paper-wind\"", "kind = \"hurricane\""), ":19:"),
     ];
@@ -374,4 +374,13 @@ fn the_readme_exit_code_table_is_the_one_every_program_uses() {
         .collect();
     let table: Vec<(u8, String)> = quadhil_sim::Exit::TABLE.iter().map(|(c, m)| (*c, m.to_string())).collect();
     assert_eq!(rows, table, "README.md's exit codes are not quadhil_sim::Exit::TABLE");
+}
+
+#[test]
+fn docs_scenarios_md_is_the_field_table_check_prints() {
+    let o = quadhil().args(["check", "--fields"]).output().unwrap();
+    assert!(o.status.success());
+    let doc = std::fs::read_to_string(root().join("docs/SCENARIOS.md")).unwrap();
+    assert_eq!(String::from_utf8_lossy(&o.stdout), doc, "docs/SCENARIOS.md is stale: quadhil check --fields > docs/SCENARIOS.md");
+    assert!(doc.contains("| `timing.step` |") && doc.contains("| `mass` |"), "the table and the FMU's parameters");
 }

@@ -147,6 +147,27 @@ fn finite(field: &str, values: &[f64]) -> Check {
     }
 }
 
+/// A zenoh endpoint this build can open: tcp/, tls/ or quic/HOST:PORT (port 1-65535) or
+/// unixsock-stream/PATH.
+fn endpoint(field: &str, e: &str) -> Check {
+    let bad = |why: &str| fail(field, format!("{e:?}: {why} (tcp/HOST:PORT, tls/HOST:PORT, quic/HOST:PORT or unixsock-stream/PATH)"));
+    let Some((proto, rest)) = e.split_once('/') else { return bad("no protocol") };
+    if rest.is_empty() || rest.chars().any(|c| c.is_whitespace() || c.is_control()) {
+        return bad("no address, or spaces in it");
+    }
+    match proto {
+        "unixsock-stream" => Ok(()),
+        "tcp" | "tls" | "quic" => {
+            let port = rest.rsplit_once(':').and_then(|(host, p)| (!host.is_empty()).then_some(p)).and_then(|p| p.split('#').next()?.parse::<u32>().ok());
+            match port {
+                Some(1..=65535) => Ok(()),
+                _ => bad("the port must be 1 to 65535"),
+            }
+        }
+        _ => bad("an unknown protocol"),
+    }
+}
+
 fn positive(field: &str, v: f64) -> Check {
     finite(field, &[v])?;
     if v > 0.0 {
@@ -158,9 +179,10 @@ fn positive(field: &str, v: f64) -> Check {
 
 impl Scenario {
     pub(crate) fn validate(&self) -> Check {
-        if self.name.trim().is_empty() {
-            return fail("name", "must not be empty");
-        }
+        self.validate_texts()?;
+        // Every number present against its range (fields.rs), used by this mode or not.
+        let value = toml::Value::try_from(self).map_err(|e| ("scenario".to_string(), e.to_string()))?;
+        crate::fields::check_ranges(&value)?;
         self.validate_trajectory()?;
         finite("heading.psi", &[self.heading.psi])?;
         finite("heading.psi_rate", &[self.heading.psi_rate])?;
@@ -190,6 +212,87 @@ impl Scenario {
         }
         if self.output.decimation == 0 {
             return fail("output.decimation", "must be at least 1");
+        }
+        Ok(())
+    }
+
+    /// The words of a scenario: a name that can name a directory, endpoints that are endpoints.
+    fn validate_texts(&self) -> Check {
+        let n = &self.name;
+        let ok = |c: char| c.is_ascii_alphanumeric() || "._-".contains(c);
+        if n.is_empty() || n.len() > 100 || n.starts_with('.') || !n.chars().all(ok) {
+            return fail("name", format!("{n:?}: a name is 1 to 100 of A-Z a-z 0-9 . _ - and does not start with a dot (run directories are named after it)"));
+        }
+        if self.description.chars().count() > 1000 || self.description.chars().any(|c| c.is_control() && c != '\n') {
+            return fail("description", "at most 1000 characters, no control characters");
+        }
+        let z = &self.transport.zenoh;
+        endpoint("transport.zenoh.endpoint", &z.endpoint)?;
+        endpoint("transport.zenoh.router", &z.router)?;
+        if z.config_file.as_deref().is_some_and(|f| f.trim().is_empty() || f.contains('\0')) {
+            return fail("transport.zenoh.config_file", "not a file name");
+        }
+        let dir = &self.output.dir;
+        if dir.trim().is_empty() || dir.contains('\0') || dir.len() > 4096 {
+            return fail("output.dir", format!("{dir:?} is not a directory name"));
+        }
+        Ok(())
+    }
+
+    /// What the physics (and the loop's discrete time) cannot honour, once the fields are in
+    /// their ranges: filters above Nyquist, gains beyond the step's, a shift as long as the
+    /// trial, a reference that leaves the workspace.
+    fn validate_physics(&self, steps: u64) -> Check {
+        let h = self.timing.step;
+        let nyquist = std::f64::consts::PI / h;
+        let c = &self.controller;
+        if let Some(w) = c.command_filter.filter(|&w| w >= nyquist) {
+            return fail("controller.command_filter", format!("{w} rad/s is at or above Nyquist ({nyquist:.1} rad/s at a step of {h} s)"));
+        }
+        if let Some(q) = c.q_filter_hz.filter(|&q| q >= 0.5 / h) {
+            return fail("controller.q_filter_hz", format!("{q} Hz is at or above Nyquist ({} Hz at a step of {h} s)", 0.5 / h));
+        }
+        if let Disturbance::Gust { bandwidth, .. } = &self.disturbance {
+            if *bandwidth >= nyquist {
+                return fail("disturbance.bandwidth", format!("{bandwidth} rad/s is at or above Nyquist ({nyquist:.1} rad/s at a step of {h} s)"));
+            }
+        }
+        let limit = crate::fields::MAX_GAIN_TIMES_STEP / h;
+        for (field, g) in
+            [("controller.position_gains", c.position_gains), ("controller.attitude_gains", c.attitude_gains), ("controller.yaw_gains", c.yaw_gains)]
+        {
+            if let Some(k) = g.and_then(|g| g.into_iter().find(|&k| k > limit)) {
+                return fail(
+                    field,
+                    format!(
+                        "a gain of {k} 1/s at a step of {h} s is beyond the stable range (at most {} / step = {limit} 1/s)",
+                        crate::fields::MAX_GAIN_TIMES_STEP
+                    ),
+                );
+            }
+        }
+        if let Some(s) = c.shift.and_then(|s| s.into_iter().find(|&s| s as u64 >= steps)) {
+            return fail("controller.shift", format!("{s} steps is as long as the trial ({steps} steps) or longer"));
+        }
+        // The reference, at up to 10^4 instants spread over the trial and at its end.
+        let trajectory = Trajectory { path: self.trajectory.clone(), yaw: self.heading.psi, yaw_rate: self.heading.psi_rate };
+        let samples = steps.min(10_000);
+        for i in 0..=samples {
+            let t = self.timing.duration * i as f64 / samples as f64;
+            let r = trajectory.sample(t);
+            if let Some(x) = r.position.iter().find(|x| x.is_nan() || x.abs() > crate::fields::WORKSPACE_M) {
+                return fail(
+                    "trajectory",
+                    format!("the reference reaches {x:.3} m at t = {t:.3} s, outside the workspace (+-{} m)", crate::fields::WORKSPACE_M),
+                );
+            }
+            let speed = r.velocity.iter().map(|v| v * v).sum::<f64>().sqrt();
+            if speed.is_nan() || speed > crate::fields::MAX_REFERENCE_SPEED {
+                return fail(
+                    "trajectory",
+                    format!("the reference moves at {speed:.3} m/s at t = {t:.3} s, faster than {} m/s", crate::fields::MAX_REFERENCE_SPEED),
+                );
+            }
         }
         Ok(())
     }
@@ -224,7 +327,7 @@ impl Scenario {
         if !exact {
             return fail("timing.step", format!("{} s does not divide timing.duration = {} s", t.step, t.duration));
         }
-        Ok(())
+        self.validate_physics(steps as u64)
     }
 
     fn validate_instruments(&self) -> Check {
@@ -295,8 +398,14 @@ impl Scenario {
             ));
         }
         let h = model.internal_step;
-        let per_step = (self.timing.step / h).ceil();
         let field = if self.plant.0.contains_key("internal_step") { "plant.internal_step" } else { "timing.step" };
+        if h > self.timing.step {
+            return Err((
+                field.into(),
+                format!("the FMU's internal step of {h} s is longer than the step of {} s: it would never be taken whole", self.timing.step),
+            ));
+        }
+        let per_step = (self.timing.step / h).ceil();
         if per_step > quadrotor::model::MAX_INTERNAL_STEPS_PER_DO_STEP as f64 {
             return Err((
                 field.into(),
@@ -453,6 +562,10 @@ impl Setup {
 
     /// Parses and checks `text`; `origin` names the file in errors.
     pub fn parse(text: &str, origin: &str, overrides: &Overrides) -> Result<Setup, ScenarioError> {
+        // The numbers are checked on the file as written first: a NaN seed or a fractional
+        // iteration count is refused with its field named (serde would lose where it was).
+        let raw: toml::Table = toml::from_str(text).map_err(|e| ScenarioError::parse(origin, text, &e))?;
+        crate::fields::check_ranges(&toml::Value::Table(raw)).map_err(|(field, message)| ScenarioError::invalid(origin, text, &field, message))?;
         let mut scenario: Scenario = toml::from_str(text).map_err(|e| ScenarioError::parse(origin, text, &e))?;
         overrides.apply(&mut scenario);
         Setup::from_scenario(scenario).map_err(|(field, message)| ScenarioError::invalid(origin, text, &field, message))

@@ -5,6 +5,7 @@
 //! file, line and field.
 
 mod build;
+pub mod fields;
 mod spec;
 
 pub use build::{ScenarioError, Setup};

@@ -53,7 +53,7 @@ fn wrong_type_and_missing_section() {
 #[test]
 fn out_of_range_values_name_the_field_and_line() {
     let e = err(&PAPER.replace("iterations = 10", "iterations = 0"));
-    assert_eq!(e.to_string(), "bad.toml:25: learning.iterations: must be at least 1");
+    assert!(e.to_string().starts_with("bad.toml:25: learning.iterations: 0 trials is outside its range [1, 1e5] trials"), "{e}");
     let e = err(&PAPER.replace("step = 0.001", "step = 0.0007")).to_string();
     assert!(e.contains("bad.toml:16: timing.step") && e.contains("does not divide"), "{e}");
     let e = err(&PAPER.replace("duration = 45.0", "duration = nan")).to_string();
