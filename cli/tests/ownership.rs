@@ -303,3 +303,47 @@ fn peak_rss_kib(c: &mut Command) -> u64 {
         std::thread::sleep(Duration::from_millis(5));
     }
 }
+
+#[test]
+fn exit_2_means_nothing_was_written_and_a_node_that_cannot_start_leaves_a_summary() {
+    let d = common::fresh_dir("own", "exit2");
+    let f = scenario(&d, "short", 2.0, 2);
+    let fs = f.display().to_string();
+    let cases: Vec<(Vec<String>, PathBuf)> = vec![
+        // A sweep whose later value is bad.
+        (["sweep", &fs, "--set", "plant.mass=1.0,-5.0", "--out"].iter().map(|s| s.to_string()).collect(), d.join("sweep")),
+        // A fleet whose last vehicle's port would pass 65535.
+        (
+            ["run", &fs, "--transport", "zenoh", "--zenoh-endpoint", "tcp/127.0.0.1:65534", "--vehicles", "3", "--out"].iter().map(|s| s.to_string()).collect(),
+            d.join("fleet"),
+        ),
+        // Several files, the second bad.
+        (["run", &fs, "/nonexistent/x.toml", "--out"].iter().map(|s| s.to_string()).collect(), d.join("files")),
+        // lab-certs without its templates.
+        (["lab-certs", "--templates", "/nonexistent", "--out"].iter().map(|s| s.to_string()).collect(), d.join("lab")),
+        // Free-run paced beyond what any link turns around.
+        (
+            ["run", &fs, "--transport", "iceoryx2", "--real-time", "1000", "--pacing", "free-run", "--out"].iter().map(|s| s.to_string()).collect(),
+            d.join("free-run"),
+        ),
+    ];
+    for (args, out) in cases {
+        let o = quadhil().args(&args).arg(&out).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        assert!(!out.exists(), "{args:?} exited 2 but wrote {}", out.display());
+    }
+    // A plant node that cannot open its link (an address not of this host): the run fails with
+    // a summary that says why.
+    let out = d.join("no-link");
+    let o = quadhil()
+        .args(["run", "--quiet", "--transport", "zenoh", "--zenoh-endpoint", "tcp/192.0.2.1:7461", "--timeout-ms", "1000"])
+        .arg(&f)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let s = summary(&out);
+    assert_eq!(s["verdict"], "failed", "{s}");
+    assert!(s["error"].as_str().is_some_and(|e| !e.is_empty()), "{s}");
+}
