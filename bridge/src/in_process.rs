@@ -38,7 +38,7 @@ pub fn run(
             let mut report = serve_plant(setup, &mut fmu, &mut plant_end, &mut trace, plant_opts, None);
             // Whatever happened, what was recorded stays on disk.
             if let Err(e) = trace.flush() {
-                report.failure.get_or_insert(RunError::other(e));
+                report.failure.get_or_insert(e.into());
             }
             report
         });

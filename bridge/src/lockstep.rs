@@ -701,7 +701,7 @@ impl Observer for Recorder<'_> {
     }
 
     fn state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
-        self.trace.record_state(trial, step, time, sample).map_err(RunError::other)?;
+        self.trace.record_state(trial, step, time, sample).map_err(RunError::from)?;
         if let Some(t) = self.telemetry.as_deref_mut() {
             t.sample(trial, step, &sample.truth, self.applied.get().1);
         }
@@ -710,14 +710,14 @@ impl Observer for Recorder<'_> {
 
     fn command(&mut self, _trial: u32, _step: u64, command: &[f64; 4]) -> Result<(), RunError> {
         self.trace.record_applied(self.applied.get().0);
-        self.trace.record_command(command).map_err(RunError::other)
+        self.trace.record_command(command).map_err(RunError::from)
     }
 
     fn trial_ended(&mut self, trial: u32, metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
         if let Some(t) = self.telemetry.as_deref_mut() {
             t.trial_ended(trial);
         }
-        self.trace.end_trial(metrics).map_err(RunError::other)
+        self.trace.end_trial(metrics).map_err(RunError::from)
     }
 
     fn stop_requested(&mut self) -> Option<StopReason> {

@@ -171,8 +171,7 @@ pub fn plant_main(args: &PlantNodeArgs, stop: &Stop) -> ExitCode {
         let mut trace = match &resumed {
             Some((k, entry)) => TraceWriter::resume(args.trace.as_deref(), scenario.output.decimation, *k, entry.as_ref().map_or([0; 32], |e| e.chain)),
             None => TraceWriter::new(args.trace.as_deref(), scenario.output.decimation),
-        }
-        .map_err(RunError::other)?;
+        }?;
         if pacing.is_some_and(|p| p.policy == Policy::FreeRun) {
             trace = trace.with_command_steps();
         }
@@ -203,7 +202,7 @@ pub fn plant_main(args: &PlantNodeArgs, stop: &Stop) -> ExitCode {
         let mut report = serve_plant(&setup, &mut fmu, transport.as_mut(), &mut trace, &opts, telemetry.as_mut());
         // Whatever happened, what was recorded stays on disk.
         if let Err(e) = trace.flush() {
-            report.failure.get_or_insert(RunError::other(e));
+            report.failure.get_or_insert(e.into());
         }
         Ok(report)
     })();
@@ -296,7 +295,7 @@ pub fn learning_files(
     setup: &quadhil_scenario::Setup,
     checkpoint: Option<&std::path::Path>,
     resume: Option<&std::path::Path>,
-) -> Result<LearningFiles, String> {
+) -> Result<LearningFiles, quadhil_sim::FileError> {
     let resume = resume.map(|p| Checkpoint::read(p, setup.steps, setup.scenario.learning.iterations)).transpose()?;
     let checkpoint = checkpoint.map(|p| CheckpointFile { path: p.to_path_buf(), scenario_digest: setup.scenario.digest() });
     Ok(LearningFiles { checkpoint, resume })
@@ -384,7 +383,7 @@ pub fn controller_main(args: &ControllerNodeArgs, stop: &Stop) -> ExitCode {
             stop: stop.clone(),
             ..NodeOptions::default()
         };
-        let files = learning_files(&setup, args.checkpoint.as_deref(), args.resume.as_deref()).map_err(RunError::other)?;
+        let files = learning_files(&setup, args.checkpoint.as_deref(), args.resume.as_deref())?;
         let report = drive_plant(&setup, transport.as_mut(), &opts, &files, &mut log);
         println!(
             "controller: {} trials, {} stale and {} foreign messages dropped, {} re-sent",

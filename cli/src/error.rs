@@ -20,6 +20,8 @@ pub enum CliError {
     File { path: PathBuf, reason: String },
     /// The run itself ended early (a node, the FMU, a divergence, a signal).
     Run(RunError),
+    /// A file of the run could not be written or read back (sim's file layer).
+    Data(quadhil_sim::FileError),
     /// Anything else, in words (a lower layer that reports only text).
     Other(String),
 }
@@ -30,7 +32,7 @@ impl CliError {
             CliError::Scenario(_) | CliError::Flag(_) | CliError::Resume { .. } => Exit::Input,
             CliError::Locked(LockError::Io { .. }) => Exit::Other,
             CliError::Locked(_) => Exit::Busy,
-            CliError::File { .. } | CliError::Other(_) => Exit::Other,
+            CliError::File { .. } | CliError::Data(_) | CliError::Other(_) => Exit::Other,
             CliError::Run(e) => e.exit,
         }
     }
@@ -53,6 +55,7 @@ impl std::fmt::Display for CliError {
             CliError::Resume { path, reason } => write!(f, "cannot resume: {}: {reason}", path.display()),
             CliError::File { path, reason } => write!(f, "{}: {reason}", path.display()),
             CliError::Run(e) => write!(f, "{e}"),
+            CliError::Data(e) => write!(f, "{e}"),
         }
     }
 }
@@ -68,6 +71,18 @@ impl From<ScenarioError> for CliError {
 impl From<LockError> for CliError {
     fn from(e: LockError) -> CliError {
         CliError::Locked(e)
+    }
+}
+
+impl From<quadhil_sim::FileError> for CliError {
+    fn from(e: quadhil_sim::FileError) -> CliError {
+        CliError::Data(e)
+    }
+}
+
+impl From<String> for CliError {
+    fn from(e: String) -> CliError {
+        CliError::Other(e)
     }
 }
 

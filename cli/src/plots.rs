@@ -237,13 +237,13 @@ fn points(p: &[[f64; 3]]) -> Vec<(f64, f64, f64)> {
 /// Writes the three figures of one run into RUN/plots; returns the files.
 pub fn plot_run(run: &Path) -> Result<Vec<PathBuf>, String> {
     font()?;
-    let ms = read_iterations(run)?;
+    let ms = read_iterations(run).map_err(|e| e.to_string())?;
     let traces = traces(run);
     let (Some(first), Some(last)) = (traces.first(), traces.last()) else {
         return Err(format!("{} has no traces/iteration-*.csv", run.display()));
     };
-    let first_rows = read_trace(&first.1)?;
-    let last_rows = read_trace(&last.1)?;
+    let first_rows = read_trace(&first.1).map_err(|e| e.to_string())?;
+    let last_rows = read_trace(&last.1).map_err(|e| e.to_string())?;
     let out = run.join("plots");
     let mut files = Vec::new();
 
@@ -275,11 +275,11 @@ pub fn compare(a: &Path, b: &Path, out: &Path) -> Result<Vec<PathBuf>, String> {
     font()?;
     let name = |p: &Path| p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned());
     let (na, nb) = (name(a), name(b));
-    let (ma, mb) = (read_iterations(a)?, read_iterations(b)?);
+    let (ma, mb) = (read_iterations(a).map_err(|e| e.to_string())?, read_iterations(b).map_err(|e| e.to_string())?);
     let last = |p: &Path| -> Result<Trace, String> {
         let t = traces(p);
         let (_, path) = t.last().ok_or_else(|| format!("{} has no traces", p.display()))?;
-        read_trace(path)
+        read_trace(path).map_err(|e| e.to_string())
     };
     let (la, lb) = (last(a)?, last(b)?);
     let mut series = max_error_series(&ma, &format!("{na}: "), false);

@@ -6,7 +6,7 @@ use quadhil_controller::learning::{Scheme, TrialMetrics, CHANNELS};
 use quadhil_controller::trajectory::Trajectory;
 use quadhil_scenario::TransportKind;
 use quadhil_sim::trace::{metrics_header, metrics_row, read_metrics, RowsDigest, Table};
-use quadhil_sim::Sample;
+use quadhil_sim::{FileError, Sample};
 use quadrotor::outputs::COMMAND_COLUMNS;
 use serde::Serialize;
 use sha2::Digest;
@@ -28,23 +28,24 @@ pub fn trace_path(dir: &Path, trial: u32) -> PathBuf {
 /// One iteration's trace file; the digest of its rows goes into the run's chain log.
 pub struct TraceFile {
     w: BufWriter<File>,
+    path: PathBuf,
     trajectory: Trajectory,
     rows: RowsDigest,
 }
 
 impl TraceFile {
-    pub fn create(dir: &Path, trial: u32, trajectory: &Trajectory) -> Result<TraceFile, String> {
+    pub fn create(dir: &Path, trial: u32, trajectory: &Trajectory) -> Result<TraceFile, FileError> {
         let p = trace_path(dir, trial);
         if let Some(d) = p.parent() {
-            std::fs::create_dir_all(d).map_err(|e| format!("cannot create {}: {e}", d.display()))?;
+            std::fs::create_dir_all(d).map_err(|e| FileError::io("cannot create", d, e))?;
         }
-        let f = File::create(&p).map_err(|e| format!("cannot create {}: {e}", p.display()))?;
+        let f = File::create(&p).map_err(|e| FileError::io("cannot create", &p, e))?;
         let mut w = BufWriter::new(f);
-        writeln!(w, "{}", TRACE_COLUMNS.join(",")).map_err(|e| e.to_string())?;
-        Ok(TraceFile { w, trajectory: trajectory.clone(), rows: RowsDigest::default() })
+        writeln!(w, "{}", TRACE_COLUMNS.join(",")).map_err(|e| FileError::io("cannot write", &p, e))?;
+        Ok(TraceFile { w, path: p, trajectory: trajectory.clone(), rows: RowsDigest::default() })
     }
 
-    pub fn row(&mut self, time: f64, sample: &Sample, command: &[f64; 4]) -> Result<(), String> {
+    pub fn row(&mut self, time: f64, sample: &Sample, command: &[f64; 4]) -> Result<(), FileError> {
         let r = self.trajectory.sample(time);
         let p = sample.truth.position;
         let m = sample.measured.position;
@@ -57,41 +58,41 @@ impl TraceFile {
         ];
         let text: Vec<String> = v.iter().map(|x| format!("{x:?}")).collect();
         let line = text.join(",");
-        writeln!(self.w, "{line}").map_err(|e| format!("trace write: {e}"))?;
+        writeln!(self.w, "{line}").map_err(|e| FileError::io("cannot write", &self.path, e))?;
         self.rows.add(&line);
         Ok(())
     }
 
     /// Flushes the file; the digest of the rows written (for the chain log).
-    pub fn finish(mut self) -> Result<[u8; 32], String> {
-        self.w.flush().map_err(|e| format!("trace flush: {e}"))?;
+    pub fn finish(mut self) -> Result<[u8; 32], FileError> {
+        self.w.flush().map_err(|e| FileError::io("cannot write", &self.path, e))?;
         Ok(self.rows.take())
     }
 }
 
-pub struct IterationsFile(BufWriter<File>);
+pub struct IterationsFile(BufWriter<File>, PathBuf);
 
 impl IterationsFile {
-    pub fn create(dir: &Path) -> Result<IterationsFile, String> {
+    pub fn create(dir: &Path) -> Result<IterationsFile, FileError> {
         let p = dir.join("iterations.csv");
-        let f = File::create(&p).map_err(|e| format!("cannot create {}: {e}", p.display()))?;
+        let f = File::create(&p).map_err(|e| FileError::io("cannot create", &p, e))?;
         let mut w = BufWriter::new(f);
-        writeln!(w, "{}", metrics_header()).map_err(|e| e.to_string())?;
-        Ok(IterationsFile(w))
+        writeln!(w, "{}", metrics_header()).map_err(|e| FileError::io("cannot write", &p, e))?;
+        Ok(IterationsFile(w, p))
     }
 
     /// Appends to the run's iterations.csv (created with its header if there is none).
-    pub fn append(dir: &Path) -> Result<IterationsFile, String> {
+    pub fn append(dir: &Path) -> Result<IterationsFile, FileError> {
         let p = dir.join("iterations.csv");
         if !p.is_file() {
             return IterationsFile::create(dir);
         }
-        let f = std::fs::OpenOptions::new().append(true).open(&p).map_err(|e| format!("cannot append to {}: {e}", p.display()))?;
-        Ok(IterationsFile(BufWriter::new(f)))
+        let f = std::fs::OpenOptions::new().append(true).open(&p).map_err(|e| FileError::io("cannot append to", &p, e))?;
+        Ok(IterationsFile(BufWriter::new(f), p))
     }
 
-    pub fn add(&mut self, m: &TrialMetrics) -> Result<(), String> {
-        writeln!(self.0, "{}", metrics_row(m)).and_then(|_| self.0.flush()).map_err(|e| format!("iterations.csv: {e}"))
+    pub fn add(&mut self, m: &TrialMetrics) -> Result<(), FileError> {
+        writeln!(self.0, "{}", metrics_row(m)).and_then(|_| self.0.flush()).map_err(|e| FileError::io("cannot write", &self.1, e))
     }
 }
 
@@ -244,14 +245,15 @@ impl Summary {
         }
     }
 
-    pub fn write(&self, dir: &Path) -> Result<(), String> {
-        let text = serde_json::to_string_pretty(self).map_err(|e| e.to_string())?;
-        std::fs::write(dir.join("summary.json"), text + "\n").map_err(|e| format!("summary.json: {e}"))
+    pub fn write(&self, dir: &Path) -> Result<(), FileError> {
+        let path = dir.join("summary.json");
+        let text = serde_json::to_string_pretty(self).map_err(|e| FileError::content(path.display(), None, e.to_string()))?;
+        std::fs::write(&path, text + "\n").map_err(|e| FileError::io("cannot write", &path, e))
     }
 }
 
 /// Reads iterations.csv back.
-pub fn read_iterations(dir: &Path) -> Result<Vec<TrialMetrics>, String> {
+pub fn read_iterations(dir: &Path) -> Result<Vec<TrialMetrics>, FileError> {
     let path = dir.join("iterations.csv");
     if let Ok(t) = Table::read(&path) {
         warn_truncated(&path, &t);
@@ -279,11 +281,11 @@ pub struct Trace {
 pub const PLOTTED_ROWS: usize = 4000;
 
 /// Reads a traces/iteration-NNN.csv back by column name, decimated to [`PLOTTED_ROWS`].
-pub fn read_trace(path: &Path) -> Result<Trace, String> {
+pub fn read_trace(path: &Path) -> Result<Trace, FileError> {
     let t = Table::read_decimated(path, PLOTTED_ROWS)?;
     warn_truncated(path, &t);
-    let col = |n: &str| t.column(n).map_err(|e| format!("{}: {e}", path.display()));
-    let three = |names: [&str; 3]| -> Result<Vec<[f64; 3]>, String> {
+    let col = |n: &str| t.column(n);
+    let three = |names: [&str; 3]| -> Result<Vec<[f64; 3]>, FileError> {
         let idx = [col(names[0])?, col(names[1])?, col(names[2])?];
         Ok(t.rows.iter().map(|r| [r[idx[0]], r[idx[1]], r[idx[2]]]).collect())
     };
@@ -351,30 +353,32 @@ struct RecordFile {
 pub const RECORD: &str = "run.json";
 
 impl RunRecord {
-    pub fn write(&self, dir: &Path) -> Result<(), String> {
-        let record = serde_json::to_string(self).map_err(|e| e.to_string())?;
+    pub fn write(&self, dir: &Path) -> Result<(), FileError> {
+        let path = dir.join(RECORD);
+        let json = |e: serde_json::Error| FileError::content(path.display(), None, e.to_string());
+        let record = serde_json::to_string(self).map_err(json)?;
         let sha256 = quadhil_sim::trace::hex(&sha2::Sha256::digest(record.as_bytes()));
         let file = RecordFile { format: 1, record: self.clone(), sha256 };
-        let text = serde_json::to_string_pretty(&file).map_err(|e| e.to_string())?;
-        let path = dir.join(RECORD);
-        std::fs::write(&path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))
+        let text = serde_json::to_string_pretty(&file).map_err(json)?;
+        std::fs::write(&path, text + "\n").map_err(|e| FileError::io("cannot write", &path, e))
     }
 
     /// The record of `dir`, verified; None if it has none (a run of an older quadhil).
-    pub fn read(dir: &Path) -> Result<Option<RunRecord>, String> {
+    pub fn read(dir: &Path) -> Result<Option<RunRecord>, FileError> {
         use std::io::Read;
         let path = dir.join(RECORD);
         let file = match File::open(&path) {
             Ok(f) => f,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-            Err(e) => return Err(format!("{}: {e}", path.display())),
+            Err(e) => return Err(FileError::io("cannot read", &path, e)),
         };
         let mut text = String::new();
-        file.take(64 * 1024).read_to_string(&mut text).map_err(|e| format!("{}: {e}", path.display()))?;
-        let parsed: RecordFile = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-        let record = serde_json::to_string(&parsed.record).map_err(|e| e.to_string())?;
+        file.take(64 * 1024).read_to_string(&mut text).map_err(|e| FileError::io("cannot read", &path, e))?;
+        let bad = |reason: String| FileError::content(path.display(), None, reason);
+        let parsed: RecordFile = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+        let record = serde_json::to_string(&parsed.record).map_err(|e| bad(e.to_string()))?;
         if parsed.format != 1 || quadhil_sim::trace::hex(&sha2::Sha256::digest(record.as_bytes())) != parsed.sha256 {
-            return Err(format!("{}: its checksum does not match its record (the file was edited)", path.display()));
+            return Err(bad("its checksum does not match its record (the file was edited)".into()));
         }
         Ok(Some(parsed.record))
     }

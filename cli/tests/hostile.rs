@@ -40,7 +40,7 @@ fn files_that_cannot_run_or_would_be_ignored_are_refused_with_their_field() {
         ("key-under-paper-wind", PAPER.replace("kind = \"paper-wind\"", "kind = \"paper-wind\"\nforce = [1.0, 0.0, 0.0]"), "unknown field `force`"),
         ("key-under-none", PAPER.replace("kind = \"paper-wind\"", "kind = \"none\"\nseed = 3"), "unknown field `seed`"),
         ("too-many-steps", PAPER.replace("duration = 45.0", "duration = 1e7").replace("step = 0.001", "step = 1e-9"), "a trial has at most 10000000"),
-        ("astronomic", PAPER.replace("duration = 45.0", "duration = 1e300"), "a trial has at most 10000000"),
+        ("astronomic", PAPER.replace("duration = 45.0", "duration = 1e300"), "timing.duration: 1e300 s is outside its range (0, 1e7] s"),
         ("inexact", PAPER.replace("duration = 45.0", "duration = 10000.0004"), "timing.step: 0.001 s does not divide timing.duration = 10000.0004 s"),
         ("tiny-internal-step", with_plant("internal_step = 1e-300"), "plant.internal_step: internal_step = 1e-300 is outside its range"),
         ("cannot-hover", with_plant("max_rotor_speed = 90.0"), "plant.max_rotor_speed: the vehicle cannot hover: it needs 100.0 rad/s"),

@@ -218,7 +218,7 @@ pub fn check_ranges(value: &toml::Value) -> Result<(), (String, String)> {
                 } else if integer && x.fract() != 0.0 {
                     format!("{x} is not a whole number (its range is {range})")
                 } else {
-                    format!("{x}{unit} is outside its range {range}: {}", f.meaning)
+                    format!("{}{unit} is outside its range {range}: {}", show(x), f.meaning)
                 };
                 return Err((f.path.to_string(), why));
             }

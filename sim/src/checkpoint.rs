@@ -16,6 +16,7 @@
 //! signature (anyone can recompute it). The metrics are what iterations.csv and summary.json
 //! are rebuilt from on resume.
 
+use crate::error::FileError;
 use quadhil_controller::learning::TrialMetrics;
 use sha2::{Digest, Sha256};
 use std::io::Read;
@@ -67,7 +68,11 @@ impl Checkpoint {
 
     /// Reads `bytes` back, refusing anything that is not exactly an intact checkpoint of `steps`
     /// steps with finite inputs and one metrics record per trial, in order.
-    pub fn decode(bytes: &[u8], steps: usize) -> Result<Checkpoint, String> {
+    pub fn decode(bytes: &[u8], steps: usize) -> Result<Checkpoint, FileError> {
+        Checkpoint::decode_bytes(bytes, steps).map_err(|reason| FileError::content("learning.bin", None, reason))
+    }
+
+    fn decode_bytes(bytes: &[u8], steps: usize) -> Result<Checkpoint, String> {
         if bytes.len() < HEADER + CHECKSUM || &bytes[..8] != MAGIC {
             let old = bytes.starts_with(b"QHLEARN1");
             return Err(if old {
@@ -121,25 +126,25 @@ impl Checkpoint {
     }
 
     /// Writes to a temporary file and renames it over `path`: a crash leaves the old one.
-    pub fn write(&self, path: &Path) -> Result<(), String> {
+    pub fn write(&self, path: &Path) -> Result<(), FileError> {
         let tmp = path.with_extension("bin.partial");
-        std::fs::write(&tmp, self.encode()).map_err(|e| format!("{}: {e}", tmp.display()))?;
-        std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))
+        std::fs::write(&tmp, self.encode()).map_err(|e| FileError::io("cannot write", &tmp, e))?;
+        std::fs::rename(&tmp, path).map_err(|e| FileError::io("cannot replace", path, e))
     }
 
     /// Reads and verifies `path`; a file larger than any checkpoint of `steps` steps (at most
     /// `max_trials` trials) is refused before it is read.
-    pub fn read(path: &Path, steps: usize, max_trials: u32) -> Result<Checkpoint, String> {
-        let fail = |e: String| format!("{}: {e}", path.display());
+    pub fn read(path: &Path, steps: usize, max_trials: u32) -> Result<Checkpoint, FileError> {
+        let fail = |reason: String| FileError::content(path.display(), None, reason);
         let limit = Checkpoint::size(steps, max_trials).ok_or_else(|| fail("checkpoint size overflows".into()))?;
-        let file = std::fs::File::open(path).map_err(|e| fail(format!("cannot read: {e}")))?;
-        let len = file.metadata().map_err(|e| fail(format!("cannot read: {e}")))?.len();
+        let file = std::fs::File::open(path).map_err(|e| FileError::io("cannot read", path, e))?;
+        let len = file.metadata().map_err(|e| FileError::io("cannot read", path, e))?.len();
         if len > limit as u64 {
             return Err(fail(format!("{len} bytes, more than a checkpoint of this scenario can have ({limit})")));
         }
         let mut bytes = Vec::with_capacity(len as usize);
-        file.take(limit as u64).read_to_end(&mut bytes).map_err(|e| fail(format!("cannot read: {e}")))?;
-        Checkpoint::decode(&bytes, steps).map_err(fail)
+        file.take(limit as u64).read_to_end(&mut bytes).map_err(|e| FileError::io("cannot read", path, e))?;
+        Checkpoint::decode_bytes(&bytes, steps).map_err(fail)
     }
 }
 
@@ -159,7 +164,7 @@ mod tests {
     }
 
     #[test]
-    fn a_checkpoint_round_trips_and_damage_is_refused() -> Result<(), String> {
+    fn a_checkpoint_round_trips_and_damage_is_refused() -> Result<(), FileError> {
         let c = Checkpoint {
             scenario_digest: [9; 32],
             trials: 2,
@@ -169,15 +174,15 @@ mod tests {
         let bytes = c.encode();
         assert_eq!(bytes.len(), 52 + 6 * 5 * 8 + 2 * 148 + 32);
         assert_eq!(Checkpoint::decode(&bytes, 5)?, c);
-        assert!(Checkpoint::decode(&bytes, 4).unwrap_err().contains("5 steps"));
+        assert!(Checkpoint::decode(&bytes, 4).unwrap_err().to_string().contains("5 steps"));
         assert!(Checkpoint::decode(&bytes[..bytes.len() - 1], 5).is_err());
         // Any changed byte, the trial count among them, breaks the checksum.
         for at in [40, 60, bytes.len() - 40, bytes.len() - 1] {
             let mut bad = bytes.clone();
             bad[at] ^= 1;
-            assert!(Checkpoint::decode(&bad, 5).unwrap_err().contains("checksum"), "byte {at}");
+            assert!(Checkpoint::decode(&bad, 5).unwrap_err().to_string().contains("checksum"), "byte {at}");
         }
-        assert!(Checkpoint::decode(b"QHLEARN1 and some more bytes than a header has, say fifty-two or so!!", 5).unwrap_err().contains("older"));
+        assert!(Checkpoint::decode(b"QHLEARN1 and some more bytes than a header has, say fifty-two or so!!", 5).unwrap_err().to_string().contains("older"));
         Ok(())
     }
 }

@@ -4,6 +4,7 @@
 //! behind them (the dynamics, the FMU, a transport to another process) is the caller's choice.
 
 pub mod checkpoint;
+pub mod error;
 pub mod evaluate;
 pub mod exit;
 pub mod instrument;
@@ -14,6 +15,7 @@ pub mod session;
 pub mod stop;
 pub mod trace;
 
+pub use error::FileError;
 pub use exit::Exit;
 pub use instrument::{Instrumented, Sample, SensorModel};
 pub use plant::{DirectPlant, Plant};

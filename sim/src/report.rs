@@ -2,25 +2,29 @@
 //! `<!-- begin NAME -->` and `<!-- end NAME -->`) and leaves the rest, so that two generators can
 //! share docs/RESULTS.md and the prose around them stays hand-written.
 
+use crate::error::FileError;
 use std::path::Path;
 
 /// Replaces section `name` of the Markdown file at `path` with `body` (appending the section if
 /// the file has none, creating the file if it does not exist). Written to a temporary file and
 /// renamed, so an interrupted write leaves the old file.
-pub fn write_section(path: &Path, name: &str, body: &str) -> Result<(), String> {
+pub fn write_section(path: &Path, name: &str, body: &str) -> Result<(), FileError> {
     let old = match std::fs::read_to_string(path) {
         Ok(text) => text,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
-        Err(e) => return Err(format!("cannot read {}: {e}", path.display())),
+        Err(e) => return Err(FileError::io("cannot read", path, e)),
     };
-    let new = replace_section(&old, name, body).map_err(|e| format!("{}: {e}", path.display()))?;
+    let new = replace_section(&old, name, body).map_err(|e| match e {
+        FileError::Content { reason, .. } => FileError::content(path.display(), None, reason),
+        other => other,
+    })?;
     let tmp = path.with_extension("md.tmp");
-    std::fs::write(&tmp, new).map_err(|e| format!("cannot write {}: {e}", tmp.display()))?;
-    std::fs::rename(&tmp, path).map_err(|e| format!("cannot replace {}: {e}", path.display()))
+    std::fs::write(&tmp, new).map_err(|e| FileError::io("cannot write", &tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| FileError::io("cannot replace", path, e))
 }
 
 /// `text` with section `name` replaced by `body`.
-pub fn replace_section(text: &str, name: &str, body: &str) -> Result<String, String> {
+pub fn replace_section(text: &str, name: &str, body: &str) -> Result<String, FileError> {
     let (begin, end) = (format!("<!-- begin {name} -->"), format!("<!-- end {name} -->"));
     let section = format!("{begin}\n{}\n{end}", body.trim_end());
     match (text.find(&begin), text.find(&end)) {
@@ -35,7 +39,7 @@ pub fn replace_section(text: &str, name: &str, body: &str) -> Result<String, Str
             };
             Ok(format!("{text}{sep}{section}\n"))
         }
-        _ => Err(format!("the markers of section {name} are damaged (expected {begin} ... {end})")),
+        _ => Err(FileError::content("the document", None, format!("the markers of section {name} are damaged (expected {begin} ... {end})"))),
     }
 }
 

@@ -7,6 +7,7 @@
 //!
 //! The CSV reader here is the one every reader of these files uses.
 
+use crate::error::FileError;
 use crate::instrument::Sample;
 use quadhil_controller::learning::{TrialMetrics, CHANNELS};
 use quadrotor::outputs::{PlantOutputs, COMMAND_COLUMNS};
@@ -186,11 +187,11 @@ impl ChainLog {
         ChainLog { path: path.to_path_buf(), last: last.map_or([0; 32], |e| e.entry) }
     }
 
-    pub fn append(&mut self, trials: u32, chain: &[u8; 32], rows: &[u8; 32], judgement: Option<&TrialMetrics>) -> Result<(), String> {
+    pub fn append(&mut self, trials: u32, chain: &[u8; 32], rows: &[u8; 32], judgement: Option<&TrialMetrics>) -> Result<(), FileError> {
         let text = line_text(trials, chain, rows, judgement);
         let entry = entry_hash(&self.last, &text);
-        let mut f = std::fs::OpenOptions::new().create(true).append(true).open(&self.path).map_err(|e| format!("{}: {e}", self.path.display()))?;
-        writeln!(f, "{text} {}", hex(&entry)).and_then(|()| f.sync_data()).map_err(|e| format!("{}: {e}", self.path.display()))?;
+        let mut f = std::fs::OpenOptions::new().create(true).append(true).open(&self.path).map_err(|e| FileError::io("cannot append to", &self.path, e))?;
+        writeln!(f, "{text} {}", hex(&entry)).and_then(|()| f.sync_data()).map_err(|e| FileError::io("cannot write", &self.path, e))?;
         self.last = entry;
         Ok(())
     }
@@ -258,12 +259,13 @@ fn parse_entry(line: &[u8], previous: &[u8; 32], expected: u32) -> Result<ChainE
 }
 
 /// A metrics row (`metrics_row`) read back.
-pub fn parse_metrics_row(row: &str) -> Result<TrialMetrics, String> {
+pub fn parse_metrics_row(row: &str) -> Result<TrialMetrics, FileError> {
+    let bad = |why: String| FileError::content("a metrics row", None, why);
     let mut fields = row.split(',');
-    let trial = fields.next().and_then(|t| t.parse::<u32>().ok()).ok_or("no trial number")?;
-    let values: Vec<f64> = fields.map(|v| v.parse::<f64>().map_err(|_| format!("{v:?} is not a number"))).collect::<Result<_, _>>()?;
+    let trial = fields.next().and_then(|t| t.parse::<u32>().ok()).ok_or_else(|| bad("no trial number".into()))?;
+    let values: Vec<f64> = fields.map(|v| v.parse::<f64>().map_err(|_| bad(format!("{v:?} is not a number")))).collect::<Result<_, _>>()?;
     if values.len() != 18 {
-        return Err(format!("{} values, a metrics row has 18", values.len()));
+        return Err(bad(format!("{} values, a metrics row has 18", values.len())));
     }
     let six = |k: usize| std::array::from_fn(|c| values[6 * k + c]);
     Ok(TrialMetrics { trial, max_abs: six(0), rms: six(1), max_at: six(2) })
@@ -307,6 +309,8 @@ pub fn csv_header() -> String {
 
 pub struct TraceWriter {
     csv: Option<BufWriter<File>>,
+    /// The CSV's path (for errors).
+    path: std::path::PathBuf,
     chain_log: Option<ChainLog>,
     /// The CSV rows of the open trial, for its chain entry.
     rows: RowsDigest,
@@ -330,19 +334,20 @@ pub struct TraceWriter {
 pub const COMMAND_STEP_COLUMN: &str = "command_step";
 
 impl TraceWriter {
-    pub fn new(path: Option<&Path>, decimation: u32) -> Result<Self, String> {
+    pub fn new(path: Option<&Path>, decimation: u32) -> Result<Self, FileError> {
         let csv = match path {
             Some(p) => {
                 if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
-                    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+                    std::fs::create_dir_all(dir).map_err(|e| FileError::io("cannot create", dir, e))?;
                 }
-                let f = File::create(p).map_err(|e| format!("cannot create trace {}: {e}", p.display()))?;
+                let f = File::create(p).map_err(|e| FileError::io("cannot create trace", p, e))?;
                 Some(BufWriter::new(f))
             }
             None => None,
         };
         Ok(TraceWriter {
             csv,
+            path: path.map(Path::to_path_buf).unwrap_or_default(),
             chain_log: None,
             rows: RowsDigest::default(),
             decimation: u64::from(decimation.max(1)),
@@ -367,10 +372,10 @@ impl TraceWriter {
         self.applied = step;
     }
 
-    fn write_header(&mut self) -> Result<(), String> {
+    fn write_header(&mut self) -> Result<(), FileError> {
         if let (true, Some(w)) = (self.header_due, self.csv.as_mut()) {
             let extra = if self.command_steps { format!(",{COMMAND_STEP_COLUMN}") } else { String::new() };
-            writeln!(w, "{}{extra}", csv_header()).map_err(|e| format!("trace header: {e}"))?;
+            writeln!(w, "{}{extra}", csv_header()).map_err(|e| FileError::io("cannot write the header of", &self.path, e))?;
         }
         self.header_due = false;
         Ok(())
@@ -378,10 +383,10 @@ impl TraceWriter {
 
     /// A trace that continues a run after `trials` complete trials: the CSV is appended to (a
     /// header first if it is new) and the digest continues the chain.
-    pub fn resume(path: Option<&Path>, decimation: u32, trials: u32, chain: [u8; 32]) -> Result<Self, String> {
+    pub fn resume(path: Option<&Path>, decimation: u32, trials: u32, chain: [u8; 32]) -> Result<Self, FileError> {
         let csv = match path {
             Some(p) if p.is_file() => {
-                let f = std::fs::OpenOptions::new().append(true).open(p).map_err(|e| format!("cannot append to trace {}: {e}", p.display()))?;
+                let f = std::fs::OpenOptions::new().append(true).open(p).map_err(|e| FileError::io("cannot append to trace", p, e))?;
                 Some(BufWriter::new(f))
             }
             Some(p) => {
@@ -394,6 +399,7 @@ impl TraceWriter {
         };
         Ok(TraceWriter {
             csv,
+            path: path.map(Path::to_path_buf).unwrap_or_default(),
             chain_log: None,
             rows: RowsDigest::default(),
             decimation: u64::from(decimation.max(1)),
@@ -414,14 +420,14 @@ impl TraceWriter {
 
     /// The trial is over: the CSV is flushed and the digest chain closed, logged (if asked)
     /// with the digest of this trace's rows and the writer's `judgement` of the trial.
-    pub fn end_trial(&mut self, judgement: Option<&TrialMetrics>) -> Result<(), String> {
+    pub fn end_trial(&mut self, judgement: Option<&TrialMetrics>) -> Result<(), FileError> {
         self.flush()?;
         let rows = self.rows.take();
         self.end_trial_with(&rows, judgement)
     }
 
     /// The same, for a trace whose rows someone else wrote (with their digest `rows`).
-    pub fn end_trial_with(&mut self, rows: &[u8; 32], judgement: Option<&TrialMetrics>) -> Result<(), String> {
+    pub fn end_trial_with(&mut self, rows: &[u8; 32], judgement: Option<&TrialMetrics>) -> Result<(), FileError> {
         let (trials, chain) = self.digest.end_trial();
         match &mut self.chain_log {
             Some(log) => log.append(trials, &chain, rows, judgement),
@@ -429,16 +435,16 @@ impl TraceWriter {
         }
     }
 
-    pub fn record(&mut self, trial: u32, step: u64, time: f64, sample: &Sample, command: &[f64; 4]) -> Result<(), String> {
+    pub fn record(&mut self, trial: u32, step: u64, time: f64, sample: &Sample, command: &[f64; 4]) -> Result<(), FileError> {
         self.record_state(trial, step, time, sample)?;
         self.record_command(command)
     }
 
     /// The state half of a sample. The plant records it after publishing the state, while the
     /// controller computes, so the digest and the CSV formatting stay off the lockstep's path.
-    pub fn record_state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), String> {
+    pub fn record_state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), FileError> {
         if self.awaiting_command {
-            return Err(format!("trace: state of trial {trial}, step {step} recorded before the previous sample's command"));
+            return Err(FileError::Order(format!("trace: state of trial {trial}, step {step} recorded before the previous sample's command")));
         }
         self.digest.add_state(trial, time, sample);
         self.awaiting_command = true;
@@ -456,9 +462,9 @@ impl TraceWriter {
     }
 
     /// Completes the sample `record_state` began.
-    pub fn record_command(&mut self, command: &[f64; 4]) -> Result<(), String> {
+    pub fn record_command(&mut self, command: &[f64; 4]) -> Result<(), FileError> {
         if !self.awaiting_command {
-            return Err("trace: a command recorded without its state".into());
+            return Err(FileError::Order("trace: a command recorded without its state".into()));
         }
         self.awaiting_command = false;
         self.digest.add_command(command);
@@ -472,17 +478,17 @@ impl TraceWriter {
             }
             self.write_header()?;
             if let Some(w) = self.csv.as_mut() {
-                writeln!(w, "{line}").map_err(|e| format!("trace write: {e}"))?;
+                writeln!(w, "{line}").map_err(|e| FileError::io("cannot write", &self.path, e))?;
                 self.rows.add(&line);
             }
         }
         Ok(())
     }
 
-    pub fn flush(&mut self) -> Result<(), String> {
+    pub fn flush(&mut self) -> Result<(), FileError> {
         self.write_header()?;
         match self.csv.as_mut() {
-            Some(w) => w.flush().map_err(|e| format!("trace flush: {e}")),
+            Some(w) => w.flush().map_err(|e| FileError::io("cannot write", &self.path, e)),
             None => Ok(()),
         }
     }
@@ -507,6 +513,8 @@ pub fn metrics_row(m: &TrialMetrics) -> String {
 /// A CSV file of numbers read back by column name.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Table {
+    /// The file it was read from (for errors).
+    pub origin: String,
     pub columns: Vec<String>,
     pub rows: Vec<Vec<f64>>,
     /// The line of a last row cut mid-write (no newline at its end, and incomplete), left out:
@@ -530,8 +538,8 @@ pub struct Lines<R> {
 }
 
 impl Lines<std::io::BufReader<File>> {
-    pub fn open(path: &Path) -> Result<Self, String> {
-        let f = File::open(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    pub fn open(path: &Path) -> Result<Self, FileError> {
+        let f = File::open(path).map_err(|e| FileError::io("cannot read", path, e))?;
         Ok(Lines::new(std::io::BufReader::with_capacity(1 << 16, f), &path.display().to_string()))
     }
 }
@@ -543,12 +551,12 @@ impl<R: std::io::BufRead> Lines<R> {
 
     /// The next line without its newline, its number, and whether it had one (a last line
     /// cut mid-write has not); None at the end.
-    pub fn next_line(&mut self) -> Result<Option<Line<'_>>, String> {
+    pub fn next_line(&mut self) -> Result<Option<Line<'_>>, FileError> {
         use std::io::BufRead;
         self.buf.clear();
         let n = std::io::Read::take(&mut self.reader, MAX_CSV_LINE as u64 + 1)
             .read_until(b'\n', &mut self.buf)
-            .map_err(|e| format!("cannot read {}: {e}", self.origin))?;
+            .map_err(|e| FileError::io("cannot read", &self.origin, e))?;
         if n == 0 {
             return Ok(None);
         }
@@ -556,10 +564,10 @@ impl<R: std::io::BufRead> Lines<R> {
         self.offset += n as u64;
         let complete = self.buf.last() == Some(&b'\n');
         if !complete && n > MAX_CSV_LINE {
-            return Err(format!("{}:{}: a line of more than {MAX_CSV_LINE} bytes", self.origin, self.number));
+            return Err(FileError::content(&self.origin, Some(self.number), format!("a line of more than {MAX_CSV_LINE} bytes")));
         }
         let text = if complete { &self.buf[..n - 1] } else { &self.buf[..] };
-        let text = std::str::from_utf8(text).map_err(|_| format!("{}:{}: not text", self.origin, self.number))?;
+        let text = std::str::from_utf8(text).map_err(|_| FileError::content(&self.origin, Some(self.number), "not text"))?;
         Ok(Some(Line { number: self.number, text, complete }))
     }
 
@@ -584,19 +592,19 @@ impl Table {
     /// Parses `text` (from `origin`, named in errors with the line): a header, then rows of as
     /// many numbers. A malformed row is an error naming its line, except an unfinished last
     /// row, which is left out and reported in `truncated`.
-    pub fn parse(text: &str, origin: &str) -> Result<Table, String> {
+    pub fn parse(text: &str, origin: &str) -> Result<Table, FileError> {
         Table::from_lines(&mut Lines::new(text.as_bytes(), origin), 1, MAX_TABLE_ROWS)
     }
 
     /// Reads a whole table; one of more than [`MAX_TABLE_ROWS`] rows is refused.
-    pub fn read(path: &Path) -> Result<Table, String> {
+    pub fn read(path: &Path) -> Result<Table, FileError> {
         Table::from_lines(&mut Lines::open(path)?, 1, MAX_TABLE_ROWS)
     }
 
     /// Reads every row if there are at most `rows`, else every k-th (k = rows in the file /
     /// `rows`, rounded up) and the last: what a figure `rows` points wide can show, in memory
     /// of that size whatever the file's. Two passes over the file.
-    pub fn read_decimated(path: &Path, rows: usize) -> Result<Table, String> {
+    pub fn read_decimated(path: &Path, rows: usize) -> Result<Table, FileError> {
         let mut lines = Lines::open(path)?;
         while lines.next_line()?.is_some() {}
         let data = lines.number.saturating_sub(1);
@@ -604,14 +612,14 @@ impl Table {
         Table::from_lines(&mut Lines::open(path)?, stride, rows.max(1) + 1)
     }
 
-    fn from_lines<R: std::io::BufRead>(lines: &mut Lines<R>, stride: usize, max_rows: usize) -> Result<Table, String> {
+    fn from_lines<R: std::io::BufRead>(lines: &mut Lines<R>, stride: usize, max_rows: usize) -> Result<Table, FileError> {
         let origin = lines.origin().to_string();
-        let Line { text: header, complete, .. } = lines.next_line()?.ok_or_else(|| format!("{origin}: empty file, no header"))?;
+        let Line { text: header, complete, .. } = lines.next_line()?.ok_or_else(|| FileError::content(&origin, None, "empty file, no header"))?;
         if header.trim().is_empty() {
-            return Err(format!("{origin}: empty file, no header"));
+            return Err(FileError::content(&origin, None, "empty file, no header"));
         }
         if !complete {
-            return Err(format!("{origin}:1: the header is cut short (no end of line)"));
+            return Err(FileError::content(&origin, Some(1), "the header is cut short (no end of line)"));
         }
         let columns: Vec<String> = header.split(',').map(|c| c.trim().to_string()).collect();
         let mut rows = Vec::new();
@@ -619,21 +627,22 @@ impl Table {
         let mut last: Option<Vec<f64>> = None;
         let mut index = 0usize;
         while let Some(Line { number, text: line, complete }) = lines.next_line()? {
-            let row =
-                line.split(',').map(|x| x.trim().parse::<f64>().map_err(|e| format!("{origin}:{number}: {e}"))).collect::<Result<Vec<f64>, String>>().and_then(
-                    |r| {
-                        if r.len() == columns.len() {
-                            Ok(r)
-                        } else {
-                            Err(format!("{origin}:{number}: {} values, the header has {} columns", r.len(), columns.len()))
-                        }
-                    },
-                );
+            let row = line
+                .split(',')
+                .map(|x| x.trim().parse::<f64>().map_err(|e| FileError::content(&origin, Some(number), e.to_string())))
+                .collect::<Result<Vec<f64>, FileError>>()
+                .and_then(|r| {
+                    if r.len() == columns.len() {
+                        Ok(r)
+                    } else {
+                        Err(FileError::content(&origin, Some(number), format!("{} values, the header has {} columns", r.len(), columns.len())))
+                    }
+                });
             match row {
                 Ok(r) => {
                     if index.is_multiple_of(stride) {
                         if rows.len() >= max_rows {
-                            return Err(format!("{origin}: more than {max_rows} rows"));
+                            return Err(FileError::content(&origin, None, format!("more than {max_rows} rows")));
                         }
                         rows.push(r);
                         last = None;
@@ -648,22 +657,25 @@ impl Table {
         }
         // A decimated table ends where the file does.
         rows.extend(last);
-        Ok(Table { columns, rows, truncated })
+        Ok(Table { origin, columns, rows, truncated })
     }
 
     /// The index of column `name`.
-    pub fn column(&self, name: &str) -> Result<usize, String> {
-        self.columns.iter().position(|c| c == name).ok_or_else(|| format!("no column {name:?} (columns: {})", self.columns.join(",")))
+    pub fn column(&self, name: &str) -> Result<usize, FileError> {
+        self.columns
+            .iter()
+            .position(|c| c == name)
+            .ok_or_else(|| FileError::content(&self.origin, None, format!("no column {name:?} (columns: {})", self.columns.join(","))))
     }
 
     /// Indices of several columns, in the order asked.
-    pub fn columns_of<'a>(&self, names: impl IntoIterator<Item = &'a str>) -> Result<Vec<usize>, String> {
+    pub fn columns_of<'a>(&self, names: impl IntoIterator<Item = &'a str>) -> Result<Vec<usize>, FileError> {
         names.into_iter().map(|n| self.column(n)).collect()
     }
 }
 
 /// Reads a metrics CSV back (by column name).
-pub fn read_metrics(path: &Path) -> Result<Vec<TrialMetrics>, String> {
+pub fn read_metrics(path: &Path) -> Result<Vec<TrialMetrics>, FileError> {
     let t = Table::read(path)?;
     let at = |prefix: &str| t.columns_of(CHANNELS.iter().map(|c| format!("{prefix}_{c}")).collect::<Vec<_>>().iter().map(String::as_str));
     let (trial, max, rms, t_max) = (t.column("trial")?, at("max")?, at("rms")?, at("t_max")?);
@@ -680,7 +692,7 @@ mod tests {
     }
 
     #[test]
-    fn split_samples_give_the_same_digest_and_csv_as_whole_ones() -> Result<(), String> {
+    fn split_samples_give_the_same_digest_and_csv_as_whole_ones() -> Result<(), Box<dyn std::error::Error>> {
         let dir = std::env::temp_dir().join(format!("quadhil-trace-{}", std::process::id()));
         let (whole_path, split_path) = (dir.join("whole.csv"), dir.join("split.csv"));
         let mut whole = TraceWriter::new(Some(&whole_path), 2)?;
@@ -695,7 +707,7 @@ mod tests {
         split.flush()?;
         assert_eq!(whole.digest.hex(), split.digest.hex());
         assert_eq!((whole.samples, split.samples), (5, 5));
-        let read = |p: &Path| std::fs::read_to_string(p).map_err(|e| e.to_string());
+        let read = |p: &Path| std::fs::read_to_string(p);
         let text = read(&whole_path)?;
         assert_eq!(text, read(&split_path)?);
         // Header plus steps 0, 2, 4, each with trial, step, time, 16 true and 16 measured outputs, 4 commands.
@@ -712,7 +724,7 @@ mod tests {
     }
 
     #[test]
-    fn halves_out_of_order_are_an_error() -> Result<(), String> {
+    fn halves_out_of_order_are_an_error() -> Result<(), Box<dyn std::error::Error>> {
         let mut t = TraceWriter::new(None, 1)?;
         assert!(t.record_command(&[0.0; 4]).is_err());
         t.record_state(0, 0, 0.0, &Sample::default())?;
@@ -721,21 +733,21 @@ mod tests {
     }
 
     #[test]
-    fn metrics_round_trip_through_their_csv_including_max_at() -> Result<(), String> {
+    fn metrics_round_trip_through_their_csv_including_max_at() -> Result<(), Box<dyn std::error::Error>> {
         let m = TrialMetrics { trial: 3, max_abs: [1.0, 2.0, 3.0, 4.0, 5.0, 6.0], max_at: [0.5, 1.5, 2.5, 3.5, 4.5, 5.5], rms: [0.1; 6] };
         let text = format!("{}\n{}\n", metrics_header(), metrics_row(&m));
         let p = std::env::temp_dir().join(format!("quadhil-metrics-{}.csv", std::process::id()));
-        std::fs::write(&p, text).map_err(|e| e.to_string())?;
+        std::fs::write(&p, text)?;
         assert_eq!(read_metrics(&p)?, vec![m]);
         let _ = std::fs::remove_file(&p);
-        assert!(Table::parse("a,b\n1,2\n3\n", "x.csv").unwrap_err().contains("x.csv:3"));
+        assert!(Table::parse("a,b\n1,2\n3\n", "x.csv").unwrap_err().to_string().contains("x.csv:3"));
         // A row cut mid-write at the end is left out and named; in the middle it is an error.
         let cut = Table::parse("a,b\n1,2\n3,4", "x.csv")?;
         assert_eq!((cut.rows.len(), cut.truncated), (2, None), "a complete last row without a newline is kept");
         let cut = Table::parse("a,b\n1,2\n3,", "x.csv")?;
         assert_eq!((cut.rows.len(), cut.truncated), (1, Some(3)));
-        assert!(Table::parse("a,b\n1,\n3,4\n", "x.csv").unwrap_err().contains("x.csv:2"));
-        assert!(Table::parse("a,", "x.csv").unwrap_err().contains("cut short"));
+        assert!(Table::parse("a,b\n1,\n3,4\n", "x.csv").unwrap_err().to_string().contains("x.csv:2"));
+        assert!(Table::parse("a,", "x.csv").unwrap_err().to_string().contains("cut short"));
         Ok(())
     }
 }

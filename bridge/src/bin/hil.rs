@@ -116,13 +116,13 @@ struct Both<'a>(&'a mut TraceWriter, &'a mut MetricsLog, &'a Stop);
 
 impl Observer for Both<'_> {
     fn state(&mut self, trial: u32, step: u64, time: f64, sample: &quadhil_sim::Sample) -> Result<(), RunError> {
-        self.0.record_state(trial, step, time, sample).map_err(RunError::other)
+        self.0.record_state(trial, step, time, sample).map_err(RunError::from)
     }
     fn command(&mut self, _trial: u32, _step: u64, command: &[f64; 4]) -> Result<(), RunError> {
-        self.0.record_command(command).map_err(RunError::other)
+        self.0.record_command(command).map_err(RunError::from)
     }
     fn trial_ended(&mut self, trial: u32, metrics: Option<&quadhil_controller::learning::TrialMetrics>) -> Result<(), RunError> {
-        self.0.end_trial(metrics).map_err(RunError::other)?;
+        self.0.end_trial(metrics)?;
         self.1.trial_ended(trial, metrics)
     }
     fn stop_requested(&mut self) -> Option<quadhil_sim::StopReason> {
@@ -134,7 +134,7 @@ fn direct(args: &Args, setup: &Setup, stop: &Stop) -> u8 {
     report(
         "direct",
         (|| {
-            let mut trace = TraceWriter::new(Some(&args.out.join("trace.csv")), setup.scenario.output.decimation).map_err(RunError::other)?;
+            let mut trace = TraceWriter::new(Some(&args.out.join("trace.csv")), setup.scenario.output.decimation)?;
             let mut log = MetricsLog::create(Some(&args.out.join("metrics.csv"))).map_err(RunError::other)?;
             let mut controller = setup.controller();
             let l = &setup.scenario.learning;
@@ -170,7 +170,7 @@ fn in_process(args: &Args, setup: &Setup, stop: &Stop) -> u8 {
     let trace = match TraceWriter::new(Some(&args.out.join("trace.csv")), setup.scenario.output.decimation) {
         Ok(t) if free_run => t.with_command_steps(),
         Ok(t) => t,
-        Err(e) => return report("plant", Err(RunError::other(e))),
+        Err(e) => return report("plant", Err(e.into())),
     };
     let outcome = quadhil_bridge::in_process::run(setup, &fmu, trace, &plant_opts, &controller_opts, &Default::default(), &mut log);
     if let Some(d) = &outcome.plant.deadlines {

@@ -174,7 +174,7 @@ fn lockstep(setup: &Setup, case: &Case) -> Result<Vec<f64>, String> {
     let mut marks = Marks(vec![Instant::now()]);
     if case.kind == TransportKind::InProcess {
         let fmu = fmu_path(None)?;
-        let trace = TraceWriter::new(None, 1)?;
+        let trace = TraceWriter::new(None, 1).map_err(|e| e.to_string())?;
         let outcome = quadhil_bridge::in_process::run(&setup, &fmu, trace, &opts, &opts, &Default::default(), &mut marks);
         outcome.controller.outcome.into_result().map_err(|e| e.message)?;
         if let Some(e) = outcome.plant.failure {
@@ -225,11 +225,11 @@ struct Digest(TraceWriter, Marks);
 
 impl Observer for Digest {
     fn state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
-        self.0.record_state(trial, step, time, sample).map_err(RunError::other)
+        self.0.record_state(trial, step, time, sample).map_err(RunError::from)
     }
 
     fn command(&mut self, _trial: u32, _step: u64, command: &[f64; 4]) -> Result<(), RunError> {
-        self.0.record_command(command).map_err(RunError::other)
+        self.0.record_command(command).map_err(RunError::from)
     }
 
     fn trial_ended(&mut self, trial: u32, metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
@@ -244,7 +244,7 @@ fn compute_per_step(setup: &Setup) -> Result<f64, String> {
     let mut controller = setup.controller();
     let trials = 3;
     let mut learner = Learner::new(&mut controller, trials, None);
-    let mut digest = Digest(TraceWriter::new(None, 1)?, Marks(vec![Instant::now()]));
+    let mut digest = Digest(TraceWriter::new(None, 1).map_err(|e| e.to_string())?, Marks(vec![Instant::now()]));
     quadhil_sim::run(&mut Encoded(fmu), &mut learner, setup.timing(), Some(&setup.trajectory), &mut digest).into_result().map_err(|e| e.message)?;
     let trials: Vec<f64> = digest.1 .0.windows(2).map(|w| (w[1] - w[0]).as_secs_f64()).collect();
     Ok(best(&trials) / (setup.steps + 1) as f64 * 1e6)

@@ -130,7 +130,7 @@ pub fn run_batch(batch: Batch, show: Show, stop: &Stop) -> ExitCode {
         Err(e) => return crate::error::report(&e.into()),
     };
     if let Err(e) = batch.record.write(dir) {
-        return crate::error::report(&CliError::Other(e));
+        return crate::error::report(&e.into());
     }
     if let Kind::Fleet { scenario } = &batch.kind {
         let file = dir.join("scenario.toml");

@@ -155,7 +155,7 @@ pub fn execute(planned: &Planned, show: Show, stop: &Stop, slot: u32) -> Result<
             resume::clean(dir)?;
             let resolved = dir.join("scenario.toml");
             std::fs::write(&resolved, setup.scenario.to_toml()).map_err(|e| CliError::file(&resolved, e))?;
-            record.write(dir).map_err(CliError::Other)?;
+            record.write(dir)?;
             (setup, record.clone(), Start::default())
         }
         Work::Resume => {
@@ -207,7 +207,7 @@ pub fn execute(planned: &Planned, show: Show, stop: &Stop, slot: u32) -> Result<
         eprintln!("quadhil: warning: {s}");
         summary.warnings.push(s.to_string());
     }
-    summary.write(dir).map_err(CliError::Other)?;
+    summary.write(dir)?;
     let interrupted = failure.as_ref().is_some_and(RunError::is_interruption);
     if !metrics.is_empty() && !show.no_plots && !interrupted {
         // A plotting failure must not cost the results: say so, and `quadhil plot` can redo them.

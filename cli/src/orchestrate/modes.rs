@@ -16,7 +16,7 @@ use quadhil_controller::learning::TrialMetrics;
 use quadhil_scenario::{Setup, TransportKind, ZenohMode};
 use quadhil_sim::checkpoint::{Checkpoint, CheckpointFile};
 use quadhil_sim::trace::{hex, ChainLog, Line, Lines, TraceWriter, MEASURED_SUFFIX};
-use quadhil_sim::{Exit, Learner, Observer, RunError, Sample, Stop, StopReason};
+use quadhil_sim::{Exit, FileError, Learner, Observer, RunError, Sample, Stop, StopReason};
 use quadrotor::outputs::{PlantOutputs, COMMAND_COLUMNS};
 use std::path::Path;
 use std::time::Duration;
@@ -45,8 +45,8 @@ pub fn fly(setup: &Setup, dir: &Path, show: Show, record: &RunRecord, session: &
     outcome
 }
 
-fn file_err(e: String) -> CliError {
-    CliError::Other(e)
+fn file_err(e: impl Into<CliError>) -> CliError {
+    e.into()
 }
 
 /// The learning files of a run in `dir`, resuming from `start`.
@@ -80,7 +80,7 @@ impl Observer for Iterations<'_> {
 
     fn trial_ended(&mut self, _trial: u32, metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
         if let Some(m) = metrics {
-            self.file.add(m).map_err(RunError::other)?;
+            self.file.add(m)?;
             self.progress.iteration(m);
             self.last = Some(m.max_position_error());
         }
@@ -107,7 +107,7 @@ struct Traces {
     pending: Option<(u32, u64, f64, Sample)>,
     to_writer: Option<std::sync::mpsc::SyncSender<TraceEvent>>,
     closed: std::sync::mpsc::Receiver<()>,
-    writer: Option<std::thread::JoinHandle<Result<TraceWriter, String>>>,
+    writer: Option<std::thread::JoinHandle<Result<TraceWriter, FileError>>>,
 }
 
 /// One step as the trace records it.
@@ -135,7 +135,7 @@ impl Traces {
         let (tx, rx) = std::sync::mpsc::sync_channel::<TraceEvent>(4);
         let (closed_tx, closed) = std::sync::mpsc::sync_channel::<()>(1);
         let (dir, trajectory, decimation) = (dir.to_path_buf(), setup.trajectory.clone(), u64::from(setup.scenario.output.decimation));
-        let writer = std::thread::spawn(move || -> Result<TraceWriter, String> {
+        let writer = std::thread::spawn(move || -> Result<TraceWriter, FileError> {
             let mut file: Option<TraceFile> = None;
             for event in rx {
                 match event {
@@ -179,7 +179,7 @@ impl Traces {
             return Ok(());
         }
         // The writer stopped: its error says why.
-        Err(RunError::other(self.join().err().unwrap_or_else(|| "the trace writer stopped".into())))
+        Err(self.join().err().unwrap_or_else(|| RunError::other("the trace writer stopped")))
     }
 
     fn flush(&mut self) -> Result<(), RunError> {
@@ -191,17 +191,17 @@ impl Traces {
     }
 
     /// Hands over what is left, waits for the writer, and returns the digest.
-    fn finish(&mut self) -> Result<TraceWriter, String> {
-        self.flush().map_err(|e| e.message)?;
+    fn finish(&mut self) -> Result<TraceWriter, RunError> {
+        self.flush()?;
         self.join()
     }
 
-    fn join(&mut self) -> Result<TraceWriter, String> {
+    fn join(&mut self) -> Result<TraceWriter, RunError> {
         self.to_writer = None;
         match self.writer.take().map(std::thread::JoinHandle::join) {
-            Some(Ok(result)) => result,
-            Some(Err(_)) => Err("the trace writer panicked".into()),
-            None => Err("the trace writer already stopped".into()),
+            Some(Ok(result)) => result.map_err(RunError::from),
+            Some(Err(_)) => Err(RunError::other("the trace writer panicked")),
+            None => Err(RunError::other("the trace writer already stopped")),
         }
     }
 }
@@ -231,7 +231,7 @@ impl Observer for Traces {
         self.flush()?;
         self.send(TraceEvent::TrialEnded(metrics.cloned()))?;
         if self.closed.recv().is_err() {
-            return Err(RunError::other(self.join().err().unwrap_or_else(|| "the trace writer stopped".into())));
+            return Err(self.join().err().unwrap_or_else(|| RunError::other("the trace writer stopped")));
         }
         Ok(())
     }
@@ -279,7 +279,7 @@ fn direct(setup: &Setup, dir: &Path, progress: &Progress, stop: &Stop, start: &S
     let digest = match traces.finish() {
         Ok(writer) => writer.digest.hex(),
         Err(e) => {
-            outcome.failure.get_or_insert(RunError::other(e));
+            outcome.failure.get_or_insert(e);
             String::new()
         }
     };
@@ -376,7 +376,7 @@ fn across_processes(
         match learning.is_file().then(|| Checkpoint::read(&learning, setup.steps, setup.scenario.learning.iterations)) {
             Some(Ok(c)) => c.metrics.into_iter().skip(start.trials as usize).collect(),
             Some(Err(e)) => {
-                failure.get_or_insert(RunError::other(e));
+                failure.get_or_insert(e.into());
                 vec![]
             }
             None => vec![],

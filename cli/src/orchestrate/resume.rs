@@ -42,7 +42,7 @@ pub fn verify(setup: &Setup, dir: &Path, controller: ControllerKind) -> Result<P
         ControllerKind::Quadhil => {
             let checkpoint = if learning.is_file() {
                 let c = Checkpoint::read(&learning, setup.steps, setup.scenario.learning.iterations)
-                    .map_err(|e| CliError::resume(&learning, strip(&e, &learning)))?;
+                    .map_err(|e| CliError::resume(&learning, strip(&e.to_string(), &learning)))?;
                 if c.scenario_digest != setup.scenario.digest() {
                     return Err(CliError::resume(&learning, format!("belongs to another scenario than {}", dir.join("scenario.toml").display())));
                 }
@@ -114,7 +114,8 @@ fn verify_traces(setup: &Setup, dir: &Path, kept: &[ChainEntry]) -> Result<Optio
         }
         return Ok(None);
     }
-    let bad = |e: String| CliError::resume(&path, e);
+    let bad = |e: quadhil_sim::FileError| CliError::resume(&path, strip(&e.to_string(), &path));
+    let say = |e: String| CliError::resume(&path, e);
     let mut lines = Lines::open(&path).map_err(bad)?;
     if lines.next_line().map_err(bad)?.is_none() {
         return Ok(Some(0));
@@ -136,10 +137,10 @@ fn verify_traces(setup: &Setup, dir: &Path, kept: &[ChainEntry]) -> Result<Optio
             if !complete {
                 break;
             }
-            return Err(bad(format!("line {number}: not a trace row")));
+            return Err(say(format!("line {number}: not a trace row")));
         };
         if k < trial {
-            return Err(bad(format!("line {number}: trial {k} after trial {trial}")));
+            return Err(say(format!("line {number}: trial {k} after trial {trial}")));
         }
         while trial < k {
             close(trial, &mut rows)?;
@@ -150,7 +151,7 @@ fn verify_traces(setup: &Setup, dir: &Path, kept: &[ChainEntry]) -> Result<Optio
             break;
         }
         if !complete {
-            return Err(bad(format!("line {number}: trial {k}'s last row is cut short")));
+            return Err(say(format!("line {number}: trial {k}'s last row is cut short")));
         }
         rows.add(text);
         cut = lines.offset;
@@ -164,7 +165,7 @@ fn verify_traces(setup: &Setup, dir: &Path, kept: &[ChainEntry]) -> Result<Optio
 
 /// SHA-256 of a trace file's rows (everything after its header), as `TraceFile` wrote them.
 fn rows_digest(path: &Path) -> Result<[u8; 32], CliError> {
-    let bad = |e: String| CliError::resume(path, e);
+    let bad = |e: quadhil_sim::FileError| CliError::resume(path, strip(&e.to_string(), path));
     let mut lines = Lines::open(path).map_err(bad)?;
     let mut rows = RowsDigest::default();
     if lines.next_line().map_err(bad)?.is_some() {
@@ -184,9 +185,9 @@ fn rows_digest(path: &Path) -> Result<[u8; 32], CliError> {
 /// trace.csv (a launcher that died wrote none).
 pub fn cut(setup: &Setup, dir: &Path, point: &Point) -> Result<(), CliError> {
     let start = &point.start;
-    let mut file = IterationsFile::create(dir).map_err(CliError::Other)?;
+    let mut file = IterationsFile::create(dir)?;
     for m in &start.metrics {
-        file.add(m).map_err(CliError::Other)?;
+        file.add(m)?;
     }
     let set_len = |name: &str, len: u64| -> Result<(), CliError> {
         let path = dir.join(name);

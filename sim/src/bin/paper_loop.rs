@@ -115,7 +115,7 @@ fn main() -> ExitCode {
             let (ms, secs) = run(scheme, n, false)?;
             runs.push((scheme, ms, secs));
         }
-        quadhil_sim::report::write_section(std::path::Path::new(&path), "paper-loop", &markdown(&runs, args.iterations)).map_err(RunError::other)?;
+        quadhil_sim::report::write_section(std::path::Path::new(&path), "paper-loop", &markdown(&runs, args.iterations))?;
         Ok(format!("wrote {path}"))
     })();
     match result {
