@@ -130,7 +130,9 @@ fn two_point_sweeps_run_two_at_once_over_every_transport_with_the_digests_of_run
 /// them: the directory to damage, and what it must resume to.
 fn interrupted_run(d: &Path, transport: &str) -> (PathBuf, PathBuf) {
     let f = scenario(d, &format!("cut-{transport}"), 20.0, 4);
-    let session = format!("cut-{transport}-{}", std::process::id());
+    // Tests run side by side in one process: the session names the test's directory too.
+    let tag = d.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let session = format!("cut-{transport}-{tag}");
     let whole = d.join(format!("whole-{transport}"));
     quadhil().args(["run", "--quiet", "--transport", transport, "--session", &session]).arg(&f).arg("--out").arg(&whole).assert().success();
     let cut = d.join(format!("cut-{transport}"));
