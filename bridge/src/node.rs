@@ -178,7 +178,7 @@ pub fn plant_main(args: &PlantNodeArgs, stop: &Stop) -> ExitCode {
         if let Some(log) = &args.chain_log {
             trace.log_chain(ChainLog::continuing(log, resumed.as_ref().and_then(|(_, e)| e.as_ref())));
         }
-        let mut transport = transport::open(scenario, Side::Plant, &args.transport.session).map_err(RunError::other)?;
+        let mut transport = transport::open(scenario, Side::Plant, &args.transport.session)?;
         let opts = NodeOptions {
             timeout: Duration::from_millis(scenario.transport.timeout_ms),
             chaos: Chaos::new(Some(args.chaos_seed.unwrap_or(7)), args.slow_us),
@@ -190,7 +190,7 @@ pub fn plant_main(args: &PlantNodeArgs, stop: &Stop) -> ExitCode {
         };
         // Telemetry is best effort: a run never fails for want of it.
         let own = match &args.telemetry_listen {
-            Some(endpoint) => Some(crate::telemetry::listen(endpoint, scenario.transport.zenoh.config_file.as_deref()).map_err(RunError::other)?),
+            Some(endpoint) => Some(crate::telemetry::listen(endpoint, scenario.transport.zenoh.config_file.as_deref())?),
             None => None,
         };
         let mut telemetry = own.or_else(|| transport.zenoh()).filter(|_| args.telemetry_ms > 0).and_then(|session| {
@@ -375,7 +375,7 @@ pub fn controller_main(args: &ControllerNodeArgs, stop: &Stop) -> ExitCode {
     let result = (|| -> Result<_, RunError> {
         let _hold = hold?;
         let mut log = MetricsLog::create(args.metrics.as_deref()).map_err(RunError::other)?;
-        let mut transport = transport::open(&setup.scenario, Side::Controller, &args.transport.session).map_err(RunError::other)?;
+        let mut transport = transport::open(&setup.scenario, Side::Controller, &args.transport.session)?;
         let opts = NodeOptions {
             timeout: Duration::from_millis(setup.scenario.transport.timeout_ms),
             chaos: Chaos::new(args.chaos_seed, args.chaos_max_us),

@@ -7,6 +7,7 @@
 //! plant), and nothing it does reaches the lockstep's messages or the trace.
 
 use crate::transport::zenoh::{base_config, set};
+use crate::transport::TransportError;
 use quadhil_controller::trajectory::Trajectory;
 use quadhil_sim::{RunError, Timing};
 use quadrotor::outputs::PlantOutputs;
@@ -85,13 +86,13 @@ pub fn status_key(session: &str) -> String {
 
 /// A zenoh peer session of its own for telemetry, listening on `endpoint` (scouting off),
 /// starting from the zenoh config file `base` if given (TLS, credentials).
-pub fn listen(endpoint: &str, base: Option<&str>) -> Result<zenoh::Session, String> {
+pub fn listen(endpoint: &str, base: Option<&str>) -> Result<zenoh::Session, TransportError> {
     let mut c = base_config(base)?;
     set(&mut c, "mode", r#""peer""#)?;
     set(&mut c, "listen/endpoints", &format!(r#"["{endpoint}"]"#))?;
     set(&mut c, "connect/endpoints", "[]")?;
     set(&mut c, "scouting/multicast/enabled", "false")?;
-    zenoh::open(c).wait().map_err(|e| format!("telemetry session on {endpoint}: {e}"))
+    zenoh::open(c).wait().map_err(|e| TransportError::Open(format!("telemetry session on {endpoint}: {e}")))
 }
 
 pub struct Telemetry {
@@ -120,10 +121,13 @@ impl Telemetry {
         trajectory: &Trajectory,
         timing: Timing,
         period: Duration,
-    ) -> Result<Telemetry, String> {
+    ) -> Result<Telemetry, TransportError> {
         let key = telemetry_key(name);
-        let publisher =
-            session.declare_publisher(key.clone()).congestion_control(CongestionControl::Drop).wait().map_err(|e| format!("zenoh publisher {key}: {e}"))?;
+        let publisher = session
+            .declare_publisher(key.clone())
+            .congestion_control(CongestionControl::Drop)
+            .wait()
+            .map_err(|e| TransportError::Open(format!("zenoh publisher {key}: {e}")))?;
         let status = Status { version: TELEMETRY_VERSION, session: name.into(), scenario: scenario.into(), ..Status::default() };
         let shared = Arc::new(Mutex::new(status.clone()));
         let answer = shared.clone();
@@ -136,7 +140,7 @@ impl Telemetry {
                 let _ = query.reply(query.key_expr().clone(), json).wait();
             })
             .wait()
-            .map_err(|e| format!("zenoh queryable {skey}: {e}"))?;
+            .map_err(|e| TransportError::Open(format!("zenoh queryable {skey}: {e}")))?;
         let every = (u64::try_from(period.as_nanos()).unwrap_or(u64::MAX) / timing.step_ns.max(1)).max(1);
         Ok(Telemetry {
             publisher,
@@ -221,14 +225,14 @@ pub struct Watcher {
 impl Watcher {
     /// Connects in client mode to `endpoint` (a plant's listen endpoint or a router),
     /// starting from the zenoh config file `base` if given.
-    pub fn connect(endpoint: &str, base: Option<&str>, name: &str) -> Result<Watcher, String> {
+    pub fn connect(endpoint: &str, base: Option<&str>, name: &str) -> Result<Watcher, TransportError> {
         let mut c = base_config(base)?;
         set(&mut c, "mode", r#""client""#)?;
         set(&mut c, "connect/endpoints", &format!(r#"["{endpoint}"]"#))?;
         set(&mut c, "scouting/multicast/enabled", "false")?;
-        let session = zenoh::open(c).wait().map_err(|e| format!("cannot reach {endpoint}: {e}"))?;
+        let session = zenoh::open(c).wait().map_err(|e| TransportError::Open(format!("cannot reach {endpoint}: {e}")))?;
         let key = telemetry_key(name);
-        let subscriber = session.declare_subscriber(key.clone()).wait().map_err(|e| format!("zenoh subscriber {key}: {e}"))?;
+        let subscriber = session.declare_subscriber(key.clone()).wait().map_err(|e| TransportError::Open(format!("zenoh subscriber {key}: {e}")))?;
         Ok(Watcher { subscriber, session, name: name.into() })
     }
 

@@ -26,7 +26,7 @@ fn node(exe: &str, scenario: &std::path::Path, session: &str, transport: &str, e
 #[test]
 fn killing_the_controller_mid_trial_ends_the_plant_with_an_error() {
     let d = dir("kill");
-    let s = scenario(&d, "kill", 120.0, 2, TIMEOUT_MS);
+    let s = scenario(&d, "kill", 45.0, 2, TIMEOUT_MS);
     let sess = session("kill");
     let trace = d.join("trace.csv");
     let trace_arg = trace.display().to_string();
@@ -49,7 +49,7 @@ fn killing_the_controller_mid_trial_ends_the_plant_with_an_error() {
 #[test]
 fn killing_the_plant_ends_the_controller_with_an_error() {
     let d = dir("kill-plant");
-    let s = scenario(&d, "kill-plant", 120.0, 2, TIMEOUT_MS);
+    let s = scenario(&d, "kill-plant", 45.0, 2, TIMEOUT_MS);
     let sess = session("killp");
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let trace = d.join("trace.csv");

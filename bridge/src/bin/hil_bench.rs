@@ -19,6 +19,9 @@ use std::path::PathBuf;
 use std::process::{Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
 
+/// Whatever a benchmark step failed at, in words (a bench reports and exits; nothing matches on it).
+type BenchError = Box<dyn std::error::Error + Send + Sync>;
+
 const STATE_BYTES: usize = 152;
 const COMMAND_BYTES: usize = 56;
 
@@ -106,7 +109,7 @@ fn free_endpoint(link: Link) -> String {
     }
 }
 
-fn echo(t: &mut dyn Transport, n: usize) -> Result<(), String> {
+fn echo(t: &mut dyn Transport, n: usize) -> Result<(), BenchError> {
     t.wait_for_peer(Duration::from_secs(10))?;
     let reply = vec![7u8; COMMAND_BYTES];
     for _ in 0..n {
@@ -116,7 +119,7 @@ fn echo(t: &mut dyn Transport, n: usize) -> Result<(), String> {
     Ok(())
 }
 
-fn ping(t: &mut dyn Transport, n: usize) -> Result<Vec<f64>, String> {
+fn ping(t: &mut dyn Transport, n: usize) -> Result<Vec<f64>, BenchError> {
     t.wait_for_peer(Duration::from_secs(10))?;
     let msg = vec![1u8; STATE_BYTES];
     let mut times = Vec::with_capacity(n);
@@ -129,7 +132,7 @@ fn ping(t: &mut dyn Transport, n: usize) -> Result<Vec<f64>, String> {
     Ok(times)
 }
 
-fn raw_ping_pong(base: &Scenario, case: &Case, n: usize) -> Result<Vec<f64>, String> {
+fn raw_ping_pong(base: &Scenario, case: &Case, n: usize) -> Result<Vec<f64>, BenchError> {
     let session = format!("bench-raw-{}", std::process::id());
     if case.kind == TransportKind::InProcess {
         let (mut a, mut b) = channel::pair();
@@ -166,7 +169,7 @@ impl Observer for Marks {
 
 /// Runs `setup` with the controller here and the plant in a thread or a plant-node process;
 /// returns the wall time of each trial.
-fn lockstep(setup: &Setup, case: &Case) -> Result<Vec<f64>, String> {
+fn lockstep(setup: &Setup, case: &Case) -> Result<Vec<f64>, BenchError> {
     let session = format!("bench-lockstep-{}-{}", std::process::id(), setup.scenario.learning.iterations);
     let endpoint = free_endpoint(case.link);
     let setup = Setup::from_scenario(configure(&setup.scenario, case, &endpoint)).map_err(|(f, m)| format!("{f}: {m}"))?;
@@ -178,7 +181,7 @@ fn lockstep(setup: &Setup, case: &Case) -> Result<Vec<f64>, String> {
         let outcome = quadhil_bridge::in_process::run(&setup, &fmu, trace, &opts, &opts, &Default::default(), &mut marks);
         outcome.controller.outcome.into_result().map_err(|e| e.message)?;
         if let Some(e) = outcome.plant.failure {
-            return Err(e.message);
+            return Err(e.message.into());
         }
     } else {
         let resolved = std::env::temp_dir().join(format!("hil-bench-{}-{}.toml", std::process::id(), setup.scenario.learning.iterations));
@@ -239,7 +242,7 @@ impl Observer for Digest {
 
 /// The same per-step work as the lockstep (FMU step and outputs, controller step, message encode
 /// and decode, trace digest) in one thread with no transport: what a step costs besides the wire.
-fn compute_per_step(setup: &Setup) -> Result<f64, String> {
+fn compute_per_step(setup: &Setup) -> Result<f64, BenchError> {
     let fmu = FmuPlant::load(&fmu_path(None)?, &FmuVariables::default(), &setup.fmu_parameters(), setup.scenario.disturbance.wind())?;
     let mut controller = setup.controller();
     let trials = 3;
@@ -296,7 +299,7 @@ fn main() -> ExitCode {
     let _ = writeln!(md, "|---|---|---|---|---|---|---|");
     for case in cases.iter().filter(|c| args.only.as_deref().is_none_or(|o| c.label.contains(o))) {
         eprintln!("hil-bench: {}", case.label);
-        let result = (|| -> Result<String, String> {
+        let result = (|| -> Result<String, BenchError> {
             let raw = raw_ping_pong(&base, case, args.round_trips)?;
             let (med, mean, p99) = stats(&raw);
             // Lockstep: 4 trials of 5 s; the first includes start-up, so it is left out; the
@@ -350,7 +353,7 @@ fn pong(transport: TransportKind, session: &str, endpoint: &str, wait: WaitMode,
     s.transport.iceoryx2.wait = wait;
     s.transport.zenoh.endpoint = endpoint.to_string();
     s.transport.zenoh.shared_memory = shared_memory;
-    let r = transport::open(&s, Side::Controller, session).and_then(|mut t| echo(t.as_mut(), n));
+    let r = transport::open(&s, Side::Controller, session).map_err(BenchError::from).and_then(|mut t| echo(t.as_mut(), n));
     match r {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -2,7 +2,7 @@
 //! A receiver spins (`transport::SPIN`) before it blocks: a sender then finds no thread to wake,
 //! and a lockstep step costs its work, not two kernel wake-ups.
 
-use super::Transport;
+use super::{Transport, TransportError};
 use std::sync::mpsc::{channel, Receiver, RecvTimeoutError, Sender, TryRecvError};
 use std::time::Duration;
 
@@ -23,16 +23,16 @@ pub fn pair() -> (ChannelTransport, ChannelTransport) {
 }
 
 impl Transport for ChannelTransport {
-    fn wait_for_peer(&mut self, _timeout: Duration) -> Result<(), String> {
+    fn wait_for_peer(&mut self, _timeout: Duration) -> Result<(), TransportError> {
         Ok(())
     }
 
-    fn send(&mut self, message: &[u8]) -> Result<(), String> {
-        self.tx.send(message.to_vec()).map_err(|_| "the peer thread has gone".to_string())
+    fn send(&mut self, message: &[u8]) -> Result<(), TransportError> {
+        self.tx.send(message.to_vec()).map_err(|_| TransportError::Send("the peer thread has gone".into()))
     }
 
-    fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, String> {
-        let gone = || "the peer thread has gone".to_string();
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError> {
+        let gone = || TransportError::Receive("the peer thread has gone".into());
         let start = std::time::Instant::now();
         let polled = super::spin(timeout, || match self.rx.try_recv() {
             Ok(m) => Ok(Some(m)),
@@ -46,7 +46,7 @@ impl Transport for ChannelTransport {
         match self.rx.recv_timeout(timeout.saturating_sub(start.elapsed())) {
             Ok(m) => Ok(Some(m)),
             Err(RecvTimeoutError::Timeout) => Ok(None),
-            Err(RecvTimeoutError::Disconnected) => Err("the peer thread has gone".into()),
+            Err(RecvTimeoutError::Disconnected) => Err(gone()),
         }
     }
 

@@ -15,8 +15,46 @@ use std::time::{Duration, Instant};
 /// this (a learning update, a remote controller) finds the receiver blocked, as before.
 pub const SPIN: Duration = Duration::from_micros(50);
 
+/// What a transport can fail at; each is one kind of end (`exit`).
+#[derive(Debug)]
+pub enum TransportError {
+    /// This node's end could not be opened (a config, a name, a port in use, a router not up).
+    Open(String),
+    /// No peer appeared in time.
+    NoPeer(String),
+    /// A message could not be sent (the peer's end is gone; a message too large).
+    Send(String),
+    /// Receiving failed: the link is broken.
+    Receive(String),
+}
+
+impl TransportError {
+    pub fn exit(&self) -> quadhil_sim::Exit {
+        match self {
+            TransportError::Open(_) => quadhil_sim::Exit::Other,
+            TransportError::NoPeer(_) | TransportError::Send(_) | TransportError::Receive(_) => quadhil_sim::Exit::PeerSilent,
+        }
+    }
+}
+
+impl std::fmt::Display for TransportError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            TransportError::Open(e) | TransportError::NoPeer(e) | TransportError::Send(e) | TransportError::Receive(e) => f.write_str(e),
+        }
+    }
+}
+
+impl std::error::Error for TransportError {}
+
+impl From<TransportError> for quadhil_sim::RunError {
+    fn from(e: TransportError) -> quadhil_sim::RunError {
+        quadhil_sim::RunError::new(e.exit(), e.to_string())
+    }
+}
+
 /// Polls `try_take` for up to `SPIN` (or `timeout`, if shorter); what it found, if anything.
-pub fn spin<T>(timeout: Duration, mut try_take: impl FnMut() -> Result<Option<T>, String>) -> Result<Option<T>, String> {
+pub fn spin<T>(timeout: Duration, mut try_take: impl FnMut() -> Result<Option<T>, TransportError>) -> Result<Option<T>, TransportError> {
     let start = Instant::now();
     let limit = SPIN.min(timeout);
     loop {
@@ -33,10 +71,10 @@ pub fn spin<T>(timeout: Duration, mut try_take: impl FnMut() -> Result<Option<T>
 pub trait Transport {
     /// Blocks until the peer's receiving side exists (so nothing sent is lost), or fails after
     /// `timeout`.
-    fn wait_for_peer(&mut self, timeout: Duration) -> Result<(), String>;
-    fn send(&mut self, message: &[u8]) -> Result<(), String>;
+    fn wait_for_peer(&mut self, timeout: Duration) -> Result<(), TransportError>;
+    fn send(&mut self, message: &[u8]) -> Result<(), TransportError>;
     /// The next message, or None if none arrived within `timeout`.
-    fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, String>;
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError>;
     fn name(&self) -> String;
     /// The zenoh session under this transport, if there is one: the plant's telemetry is
     /// published on it.
@@ -65,10 +103,12 @@ impl Side {
 }
 
 /// Opens this node's end of the scenario's cross-process transport.
-pub fn open(scenario: &Scenario, side: Side, session: &str) -> Result<Box<dyn Transport>, String> {
+pub fn open(scenario: &Scenario, side: Side, session: &str) -> Result<Box<dyn Transport>, TransportError> {
     let t = &scenario.transport;
     match t.kind {
-        TransportKind::Direct | TransportKind::InProcess => Err(format!("{} runs plant and controller in one process: nothing to open", t.kind)),
+        TransportKind::Direct | TransportKind::InProcess => {
+            Err(TransportError::Open(format!("{} runs plant and controller in one process: nothing to open", t.kind)))
+        }
         TransportKind::Iceoryx2 => Ok(Box::new(iceoryx::IceoryxTransport::open(side, session, t.iceoryx2.wait)?)),
         TransportKind::Zenoh => {
             let mode = match t.zenoh.mode {

@@ -2,7 +2,7 @@
 //! listens, the controller connects) or client mode through a router (zenohd). Sync API only:
 //! zenoh runs its own runtime threads, we never start tokio.
 
-use super::{Side, Transport};
+use super::{Side, Transport, TransportError};
 use std::time::{Duration, Instant};
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::{Publisher, Subscriber};
@@ -27,23 +27,23 @@ pub struct ZenohTransport {
     name: String,
 }
 
-pub fn set(config: &mut zenoh::Config, key: &str, value: &str) -> Result<(), String> {
-    config.insert_json5(key, value).map_err(|e| format!("zenoh config {key} = {value}: {e}"))
+pub fn set(config: &mut zenoh::Config, key: &str, value: &str) -> Result<(), TransportError> {
+    config.insert_json5(key, value).map_err(|e| TransportError::Open(format!("zenoh config {key} = {value}: {e}")))
 }
 
 /// The zenoh config file `base` (TLS, credentials), or zenoh's defaults; zenoh's shared memory
 /// off, whatever the file says (the lockstep turns it on only where the scenario asks, see
 /// [`config`]): a session that accepts shared-memory buffers takes them from any peer.
-pub fn base_config(base: Option<&str>) -> Result<zenoh::Config, String> {
+pub fn base_config(base: Option<&str>) -> Result<zenoh::Config, TransportError> {
     let mut c = match base {
-        Some(path) => zenoh::Config::from_file(path).map_err(|e| format!("zenoh config file {path}: {e}"))?,
+        Some(path) => zenoh::Config::from_file(path).map_err(|e| TransportError::Open(format!("zenoh config file {path}: {e}")))?,
         None => zenoh::Config::default(),
     };
     set(&mut c, "transport/shared_memory/enabled", "false")?;
     Ok(c)
 }
 
-pub fn config(side: Side, mode: &Endpoints, base: Option<&str>, shared_memory: bool) -> Result<zenoh::Config, String> {
+pub fn config(side: Side, mode: &Endpoints, base: Option<&str>, shared_memory: bool) -> Result<zenoh::Config, TransportError> {
     let mut c = base_config(base)?;
     if shared_memory {
         set(&mut c, "transport/shared_memory/enabled", "true")?;
@@ -85,13 +85,20 @@ pub fn config(side: Side, mode: &Endpoints, base: Option<&str>, shared_memory: b
 
 impl ZenohTransport {
     /// In client mode a router that is not up yet is retried until `patience` runs out.
-    pub fn open(side: Side, session_name: &str, mode: &Endpoints, config_file: Option<&str>, shared_memory: bool, patience: Duration) -> Result<Self, String> {
+    pub fn open(
+        side: Side,
+        session_name: &str,
+        mode: &Endpoints,
+        config_file: Option<&str>,
+        shared_memory: bool,
+        patience: Duration,
+    ) -> Result<Self, TransportError> {
         let deadline = Instant::now() + patience;
         let session = loop {
             let cfg = config(side, mode, config_file, shared_memory)?;
             match zenoh::open(cfg).wait() {
                 Ok(s) => break s,
-                Err(e) if Instant::now() >= deadline => return Err(format!("zenoh open ({mode:?}) for {patience:?}: {e}")),
+                Err(e) if Instant::now() >= deadline => return Err(TransportError::Open(format!("zenoh open ({mode:?}) for {patience:?}: {e}"))),
                 Err(_) => std::thread::sleep(Duration::from_millis(100)),
             }
         };
@@ -102,8 +109,8 @@ impl ZenohTransport {
             .priority(Priority::RealTime)
             .express(true)
             .wait()
-            .map_err(|e| format!("zenoh publisher {tx}: {e}"))?;
-        let subscriber = session.declare_subscriber(rx.clone()).wait().map_err(|e| format!("zenoh subscriber {rx}: {e}"))?;
+            .map_err(|e| TransportError::Open(format!("zenoh publisher {tx}: {e}")))?;
+        let subscriber = session.declare_subscriber(rx.clone()).wait().map_err(|e| TransportError::Open(format!("zenoh subscriber {rx}: {e}")))?;
         let name = match mode {
             Endpoints::Peer { endpoint } => format!("zenoh peer {endpoint}"),
             Endpoints::Client { router } => format!("zenoh client via {router}"),
@@ -113,32 +120,32 @@ impl ZenohTransport {
 }
 
 impl Transport for ZenohTransport {
-    fn wait_for_peer(&mut self, timeout: Duration) -> Result<(), String> {
+    fn wait_for_peer(&mut self, timeout: Duration) -> Result<(), TransportError> {
         let deadline = Instant::now() + timeout;
         loop {
-            let matched = self.publisher.matching_status().wait().map_err(|e| format!("zenoh matching status: {e}"))?.matching();
+            let matched = self.publisher.matching_status().wait().map_err(|e| TransportError::Receive(format!("zenoh matching status: {e}")))?.matching();
             if matched {
                 return Ok(());
             }
             if Instant::now() >= deadline {
-                return Err(format!("no peer subscribed to {} within {timeout:?}", self.publisher.key_expr()));
+                return Err(TransportError::NoPeer(format!("no peer subscribed to {} within {timeout:?}", self.publisher.key_expr())));
             }
             std::thread::sleep(Duration::from_millis(2));
         }
     }
 
-    fn send(&mut self, message: &[u8]) -> Result<(), String> {
-        self.publisher.put(message.to_vec()).wait().map_err(|e| format!("zenoh put: {e}"))
+    fn send(&mut self, message: &[u8]) -> Result<(), TransportError> {
+        self.publisher.put(message.to_vec()).wait().map_err(|e| TransportError::Send(format!("zenoh put: {e}")))
     }
 
-    fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, String> {
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError> {
         // No spinning here (unlike the channel and iceoryx2): zenoh's own threads take the
         // message off the link after a kernel wake-up longer than `SPIN`, so a spin would only
         // burn the core they need (measured no faster, docs/BENCHMARKS.md).
         match self.subscriber.recv_timeout(timeout) {
             Ok(Some(sample)) => Ok(Some(sample.payload().to_bytes().into_owned())),
             Ok(None) => Ok(None),
-            Err(e) => Err(format!("zenoh receive: {e}")),
+            Err(e) => Err(TransportError::Receive(format!("zenoh receive: {e}"))),
         }
     }
 
