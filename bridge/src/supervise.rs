@@ -197,7 +197,11 @@ pub fn run_processes(nodes: &Nodes<'_>, stop: &Stop) -> Result<u8, String> {
     for r in results {
         let c = r.status.and_then(|s| s.code()).map_or(1, |c| c.clamp(0, 255) as u8);
         if c != 0 || r.killed || r.status.is_none() {
-            eprintln!("{} node {}", r.name, describe(&r));
+            // A node that stopped because it was asked to is no news.
+            let asked = stop.requested().is_some() && !r.killed && quadhil_sim::Exit::from_code(c).is_interrupted();
+            if !asked {
+                eprintln!("{} node {}", r.name, describe(&r));
+            }
             code = code.max(c.max(1));
         }
     }

@@ -6,10 +6,11 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 mod common;
 use common::quadhil;
+use common::{lines, wait_for};
 
 const PAPER: &str = include_str!("../../scenarios/paper-helix.toml");
 
@@ -30,18 +31,6 @@ fn scenario(d: &Path, name: &str, duration: f64, iterations: u32) -> PathBuf {
         .replace("name = \"paper-helix\"", &format!("name = \"{name}\""));
     std::fs::write(&f, text).unwrap();
     f
-}
-
-fn lines(path: &Path) -> usize {
-    std::fs::read_to_string(path).map_or(0, |t| t.lines().count())
-}
-
-fn wait_for(file: &Path, n: usize) {
-    let start = Instant::now();
-    while lines(file) < n {
-        assert!(start.elapsed() < Duration::from_secs(120), "{} never got {n} lines", file.display());
-        std::thread::sleep(Duration::from_millis(20));
-    }
 }
 
 fn spawn(args: &[&str]) -> std::process::Child {

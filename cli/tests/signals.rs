@@ -13,6 +13,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 mod common;
+use common::{lines, wait_for};
 
 const PAPER: &str = include_str!("../../scenarios/paper-helix.toml");
 /// How long a stopped run may take to end here (the promise is 2 s; a loaded CI host is slow).
@@ -48,19 +49,6 @@ fn launch(args: &[String], log: &Path) -> Launched {
         .spawn()
         .unwrap();
     Launched { child, session }
-}
-
-fn lines(path: &Path) -> usize {
-    std::fs::read_to_string(path).map_or(0, |t| t.lines().count())
-}
-
-/// Waits until `file` has `n` lines (a header and n - 1 rows).
-fn wait_for(file: &Path, n: usize) {
-    let start = Instant::now();
-    while lines(file) < n {
-        assert!(start.elapsed() < Duration::from_secs(120), "{} never got {n} lines", file.display());
-        std::thread::sleep(Duration::from_millis(20));
-    }
 }
 
 fn signal(pid: u32, sig: &str, group: bool) {

@@ -25,3 +25,17 @@ pub fn fresh_dir(suite: &str, name: &str) -> PathBuf {
     std::fs::create_dir_all(&d).unwrap();
     d
 }
+
+/// Lines of a text file (0 when it is not there yet).
+pub fn lines(path: &Path) -> usize {
+    std::fs::read_to_string(path).map_or(0, |t| t.lines().count())
+}
+
+/// Waits until `file` has `n` lines (a header and n - 1 rows), at most 120 s.
+pub fn wait_for(file: &Path, n: usize) {
+    let start = std::time::Instant::now();
+    while lines(file) < n {
+        assert!(start.elapsed() < Duration::from_secs(120), "{} never got {n} lines", file.display());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
