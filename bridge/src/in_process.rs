@@ -30,7 +30,7 @@ pub fn run(
     let (mut plant_end, mut controller_end) = channel::pair();
     std::thread::scope(|scope| {
         let plant = scope.spawn(move || -> PlantReport {
-            let failed = |e: String| PlantReport { failure: Some(RunError::other(e)), ..PlantReport::default() };
+            let failed = |e: crate::fmu_host::HostError| PlantReport { failure: Some(e.into()), ..PlantReport::default() };
             let mut fmu = match FmuPlant::load(fmu, &FmuVariables::default(), &setup.fmu_parameters(), setup.scenario.disturbance.wind()) {
                 Ok(f) => setup.instrumented(f),
                 Err(e) => return failed(e),

@@ -161,8 +161,8 @@ pub fn plant_main(args: &PlantNodeArgs, stop: &Stop) -> ExitCode {
     let hold = args.life.hold(stop);
     let result = (|| -> Result<_, RunError> {
         let _hold = hold?;
-        let fmu_path = fmu_path(args.fmu.as_deref()).map_err(RunError::other)?;
-        let fmu = FmuPlant::load(&fmu_path, &FmuVariables::default(), &setup.fmu_parameters(), scenario.disturbance.wind()).map_err(RunError::other)?;
+        let fmu_path = fmu_path(args.fmu.as_deref())?;
+        let fmu = FmuPlant::load(&fmu_path, &FmuVariables::default(), &setup.fmu_parameters(), scenario.disturbance.wind())?;
         let mut fmu = setup.instrumented(fmu);
         let resumed = match (args.resume_trials, &args.chain_log) {
             (Some(k), Some(log)) => Some((k, resume_entry(log, k)?)),

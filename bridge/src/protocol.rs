@@ -86,6 +86,44 @@ pub enum Message {
     },
 }
 
+/// Why bytes are not a message of this protocol (each with what it found).
+#[derive(Clone, Debug, PartialEq)]
+pub enum DecodeError {
+    /// Fewer bytes than a header.
+    Short { len: usize },
+    /// Not our magic: not a quadhil message at all.
+    Magic([u8; 2]),
+    /// A message of another protocol version.
+    Version { theirs: u8 },
+    /// The payload's length is not the message kind's.
+    Payload { what: &'static str, need: usize, got: usize },
+    /// A Hello's role byte is neither plant nor controller.
+    Role(u8),
+    /// A float of the payload is NaN or infinite.
+    NotFinite { what: &'static str, index: usize, value: f64 },
+    /// An Error message's reason is too long or not UTF-8.
+    Reason(String),
+    /// An unknown message kind.
+    Kind(u8),
+}
+
+impl std::fmt::Display for DecodeError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            DecodeError::Short { len } => write!(f, "message of {len} bytes is shorter than the {HEADER}-byte header"),
+            DecodeError::Magic([a, b]) => write!(f, "bad magic {a:02x}{b:02x}: not a quadhil message"),
+            DecodeError::Version { theirs } => write!(f, "protocol version {theirs} but this node speaks {VERSION} (docs/PROTOCOL.md): update one of the two"),
+            DecodeError::Payload { what, need, got } => write!(f, "{what} needs {need} payload bytes, got {got}"),
+            DecodeError::Role(r) => write!(f, "Hello with unknown role {r}"),
+            DecodeError::NotFinite { what, index, value } => write!(f, "{what} value {index} is not finite ({value})"),
+            DecodeError::Reason(e) => write!(f, "Error reason {e}"),
+            DecodeError::Kind(k) => write!(f, "unknown message kind {k}"),
+        }
+    }
+}
+
+impl std::error::Error for DecodeError {}
+
 /// A message with the run's nonce it travelled under.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Frame {
@@ -174,19 +212,19 @@ impl Message {
         out
     }
 
-    pub fn decode(bytes: &[u8]) -> Result<Frame, String> {
+    pub fn decode(bytes: &[u8]) -> Result<Frame, DecodeError> {
         if bytes.len() < 3 {
-            return Err(format!("message of {} bytes is shorter than the {HEADER}-byte header", bytes.len()));
+            return Err(DecodeError::Short { len: bytes.len() });
         }
         if bytes[..2] != MAGIC {
-            return Err(format!("bad magic {:02x}{:02x}: not a quadhil message", bytes[0], bytes[1]));
+            return Err(DecodeError::Magic([bytes[0], bytes[1]]));
         }
         // The version before the length: a peer of another version gets a message that says so.
         if bytes[2] != VERSION {
-            return Err(format!("protocol version {} but this node speaks {VERSION} (docs/PROTOCOL.md): update one of the two", bytes[2]));
+            return Err(DecodeError::Version { theirs: bytes[2] });
         }
         if bytes.len() < HEADER {
-            return Err(format!("message of {} bytes is shorter than the {HEADER}-byte header", bytes.len()));
+            return Err(DecodeError::Short { len: bytes.len() });
         }
         let u32_at = |i: usize| u32::from_le_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
         let u64_at = |i: usize| {
@@ -196,21 +234,15 @@ impl Message {
         };
         let (kind, trial, step, time_ns, nonce) = (bytes[3], u32_at(4), u64_at(8), u64_at(16), u64_at(24));
         let body = &bytes[HEADER..];
-        let want = |n: usize, what: &str| {
-            if body.len() == n {
-                Ok(())
-            } else {
-                Err(format!("{what} needs {n} payload bytes, got {}", body.len()))
-            }
-        };
-        fn floats<const N: usize>(body: &[u8], what: &str) -> Result<[f64; N], String> {
+        let want = |need: usize, what: &'static str| if body.len() == need { Ok(()) } else { Err(DecodeError::Payload { what, need, got: body.len() }) };
+        fn floats<const N: usize>(body: &[u8], what: &'static str) -> Result<[f64; N], DecodeError> {
             let mut v = [0.0; N];
-            for (i, x) in v.iter_mut().enumerate() {
+            for (index, x) in v.iter_mut().enumerate() {
                 let mut b = [0u8; 8];
-                b.copy_from_slice(&body[i * 8..i * 8 + 8]);
+                b.copy_from_slice(&body[index * 8..index * 8 + 8]);
                 *x = f64::from_le_bytes(b);
                 if !x.is_finite() {
-                    return Err(format!("{what} value {i} is not finite ({x})"));
+                    return Err(DecodeError::NotFinite { what, index, value: *x });
                 }
             }
             Ok(v)
@@ -221,7 +253,7 @@ impl Message {
                 let role = match body[0] {
                     1 => Role::Plant,
                     2 => Role::Controller,
-                    r => return Err(format!("Hello with unknown role {r}")),
+                    r => return Err(DecodeError::Role(r)),
                 };
                 let mut digest = [0u8; 32];
                 digest.copy_from_slice(&body[1..33]);
@@ -246,17 +278,17 @@ impl Message {
             6 => want(0, "Shutdown").map(|_| Message::Shutdown)?,
             7 => {
                 if body.len() < 3 {
-                    return Err("Error message without a code and length".into());
+                    return Err(DecodeError::Payload { what: "Error", need: 3, got: body.len() });
                 }
                 let n = u16::from_le_bytes([body[1], body[2]]) as usize;
                 if n > MAX_REASON {
-                    return Err(format!("Error reason of {n} bytes exceeds {MAX_REASON}"));
+                    return Err(DecodeError::Reason(format!("of {n} bytes exceeds {MAX_REASON}")));
                 }
                 want(3 + n, "Error")?;
-                let reason = std::str::from_utf8(&body[3..]).map_err(|_| "Error reason is not UTF-8".to_string())?;
+                let reason = std::str::from_utf8(&body[3..]).map_err(|_| DecodeError::Reason("is not UTF-8".into()))?;
                 Message::Error { trial, step, code: body[0], reason: reason.to_string() }
             }
-            k => return Err(format!("unknown message kind {k}")),
+            k => return Err(DecodeError::Kind(k)),
         };
         Ok(Frame { nonce, message })
     }
@@ -296,26 +328,27 @@ mod tests {
     #[test]
     fn malformed_bytes_are_rejected() {
         let good = Message::Command { trial: 1, step: 2, rotor_speed: [1.0; 4] }.encode(5);
-        assert!(Message::decode(&good[..10]).unwrap_err().contains("shorter"));
-        assert!(Message::decode(&good[..good.len() - 1]).unwrap_err().contains("payload bytes"));
+        assert!(Message::decode(&good[..10]).unwrap_err().to_string().contains("shorter"));
+        assert!(Message::decode(&good[..good.len() - 1]).unwrap_err().to_string().contains("payload bytes"));
         let mut bad = good.clone();
         bad[0] = b'X';
-        assert!(Message::decode(&bad).unwrap_err().contains("magic"));
+        assert!(Message::decode(&bad).unwrap_err().to_string().contains("magic"));
         let mut bad = good.clone();
         bad[2] = 2;
         let e = Message::decode(&bad).unwrap_err();
-        assert!(e.contains("protocol version 2 but this node speaks 3"), "{e}");
+        assert_eq!(e, DecodeError::Version { theirs: 2 });
+        assert!(e.to_string().contains("protocol version 2 but this node speaks 3"), "{e}");
         // Even a message too short for this version's header names the version.
-        assert!(Message::decode(&bad[..24]).unwrap_err().contains("version 2"));
+        assert!(Message::decode(&bad[..24]).unwrap_err().to_string().contains("version 2"));
         let mut bad = good.clone();
         bad[3] = 42;
-        assert!(Message::decode(&bad).unwrap_err().contains("kind"));
+        assert!(Message::decode(&bad).unwrap_err().to_string().contains("kind"));
         let mut bad = good.clone();
         bad[HEADER..HEADER + 8].copy_from_slice(&f64::NAN.to_le_bytes());
-        assert!(Message::decode(&bad).unwrap_err().contains("not finite"));
+        assert!(Message::decode(&bad).unwrap_err().to_string().contains("not finite"));
         let mut bad = Message::Error { trial: 0, step: 0, code: 1, reason: "ab".into() }.encode(0);
         bad[HEADER + 3] = 0xff;
-        assert!(Message::decode(&bad).unwrap_err().contains("UTF-8"));
+        assert!(Message::decode(&bad).unwrap_err().to_string().contains("UTF-8"));
     }
 
     #[test]

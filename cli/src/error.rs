@@ -86,6 +86,13 @@ impl From<String> for CliError {
     }
 }
 
+/// Hosting the FMU failed (packaging, loading, a call): the run could not go on.
+impl From<quadhil_bridge::fmu_host::HostError> for CliError {
+    fn from(e: quadhil_bridge::fmu_host::HostError) -> CliError {
+        CliError::Run(RunError::from(e))
+    }
+}
+
 impl From<RunError> for CliError {
     fn from(e: RunError) -> CliError {
         CliError::Run(e)

@@ -159,7 +159,7 @@ fn in_process(args: &Args, setup: &Setup, stop: &Stop) -> u8 {
     };
     let fmu = match fmu_path(args.fmu.as_deref()) {
         Ok(f) => f,
-        Err(e) => return report("plant", Err(RunError::other(e))),
+        Err(e) => return report("plant", Err(RunError::from(e))),
     };
     let mut log = match MetricsLog::create(Some(&args.out.join("metrics.csv"))) {
         Ok(l) => l,
