@@ -11,7 +11,7 @@ use crate::transport::{self, Side};
 use quadhil_controller::learning::TrialMetrics;
 use quadhil_sim::checkpoint::{Checkpoint, CheckpointFile};
 use quadhil_sim::trace::{metrics_header, metrics_row, ChainEntry, ChainLog, TraceWriter};
-use quadhil_sim::{Exit, Observer, RunError, Stop};
+use quadhil_sim::{Exit, FileError, Observer, RunError, Stop};
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -154,7 +154,7 @@ pub fn plant_main(args: &PlantNodeArgs, stop: &Stop) -> ExitCode {
         Ok(p) => p,
         Err(e) => {
             eprintln!("plant-node: {e}");
-            write_error(args.error_file.as_deref(), &RunError::new(Exit::Input, e.clone()));
+            write_error(args.error_file.as_deref(), &RunError::new(Exit::Input, e.to_string()));
             return Exit::Input.into();
         }
     };
@@ -219,7 +219,7 @@ pub fn plant_main(args: &PlantNodeArgs, stop: &Stop) -> ExitCode {
     }
     if let Err(e) = write_plant_files(args, &report) {
         eprintln!("plant-node: {e}");
-        report.failure.get_or_insert(RunError::other(e));
+        report.failure.get_or_insert(RunError::from(e));
     }
     match report.failure {
         None => {
@@ -244,7 +244,7 @@ pub fn plant_main(args: &PlantNodeArgs, stop: &Stop) -> ExitCode {
 
 /// The plant's judgement of its trials (--metrics) and a paced run's deadlines (--deadlines),
 /// written whatever happened: what completed is kept.
-fn write_plant_files(args: &PlantNodeArgs, report: &PlantReport) -> Result<(), String> {
+fn write_plant_files(args: &PlantNodeArgs, report: &PlantReport) -> Result<(), FileError> {
     write_link(args.link_report.as_deref(), &report.link())?;
     if let Some(p) = &args.metrics {
         let mut text = format!("{}\n", metrics_header());
@@ -252,11 +252,11 @@ fn write_plant_files(args: &PlantNodeArgs, report: &PlantReport) -> Result<(), S
             text.push_str(&metrics_row(m));
             text.push('\n');
         }
-        std::fs::write(p, text).map_err(|e| format!("cannot write {}: {e}", p.display()))?;
+        std::fs::write(p, text).map_err(|e| FileError::io("cannot write", p, e))?;
     }
     if let (Some(p), Some(d)) = (&args.deadlines, &report.deadlines) {
-        let json = serde_json::to_string_pretty(d).map_err(|e| format!("deadlines: {e}"))?;
-        std::fs::write(p, json + "\n").map_err(|e| format!("cannot write {}: {e}", p.display()))?;
+        let json = serde_json::to_string_pretty(d).map_err(|e| FileError::content(p.display(), None, e.to_string()))?;
+        std::fs::write(p, json + "\n").map_err(|e| FileError::io("cannot write", p, e))?;
         println!(
             "plant: paced at {}x ({}): {} of {} steps late, lateness p50 {} us, p99 {} us, max {} us; step start error p50 {} us, p99 {} us",
             d.factor,
@@ -274,11 +274,11 @@ fn write_plant_files(args: &PlantNodeArgs, report: &PlantReport) -> Result<(), S
 }
 
 /// A node's link counts as JSON, for the launcher's summary.
-fn write_link(path: Option<&std::path::Path>, counts: &crate::lockstep::LinkCounts) -> Result<(), String> {
+fn write_link(path: Option<&std::path::Path>, counts: &crate::lockstep::LinkCounts) -> Result<(), FileError> {
     match path {
         Some(p) => {
-            let json = serde_json::to_string(counts).map_err(|e| e.to_string())?;
-            std::fs::write(p, json + "\n").map_err(|e| format!("cannot write {}: {e}", p.display()))
+            let json = serde_json::to_string(counts).map_err(|e| FileError::content(p.display(), None, e.to_string()))?;
+            std::fs::write(p, json + "\n").map_err(|e| FileError::io("cannot write", p, e))
         }
         None => Ok(()),
     }
@@ -336,11 +336,11 @@ pub struct MetricsLog {
 }
 
 impl MetricsLog {
-    pub fn create(path: Option<&std::path::Path>) -> Result<MetricsLog, String> {
+    pub fn create(path: Option<&std::path::Path>) -> Result<MetricsLog, FileError> {
         let file = match path {
             Some(p) => {
-                let mut f = std::fs::File::create(p).map_err(|e| format!("cannot create {}: {e}", p.display()))?;
-                writeln!(f, "{}", metrics_header()).map_err(|e| format!("{}: {e}", p.display()))?;
+                let mut f = std::fs::File::create(p).map_err(|e| FileError::io("cannot create", p, e))?;
+                writeln!(f, "{}", metrics_header()).map_err(|e| FileError::io("cannot write", p, e))?;
                 Some(f)
             }
             None => None,
@@ -374,7 +374,7 @@ pub fn controller_main(args: &ControllerNodeArgs, stop: &Stop) -> ExitCode {
     let hold = args.life.hold(stop);
     let result = (|| -> Result<_, RunError> {
         let _hold = hold?;
-        let mut log = MetricsLog::create(args.metrics.as_deref()).map_err(RunError::other)?;
+        let mut log = MetricsLog::create(args.metrics.as_deref()).map_err(RunError::from)?;
         let mut transport = transport::open(&setup.scenario, Side::Controller, &args.transport.session)?;
         let opts = NodeOptions {
             timeout: Duration::from_millis(setup.scenario.transport.timeout_ms),

@@ -51,6 +51,35 @@ pub struct Pacing {
     pub policy: Policy,
 }
 
+/// A pacing the flags ask for that cannot be honoured (a flag error: `Exit::Input`).
+#[derive(Clone, Debug, PartialEq)]
+pub enum PacingError {
+    /// `--real-time` outside [`FACTOR_RANGE`] (or not a number).
+    Factor(f64),
+    /// Free-running at a factor that makes the paced step shorter than [`MIN_FREE_RUN_STEP`].
+    FreeRunTooFast { factor: f64, step_ns: u64 },
+}
+
+impl std::fmt::Display for PacingError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            PacingError::Factor(x) => write!(f, "--real-time {x}: want a factor in [{}, {}] (1.0 = real time)", FACTOR_RANGE.0, FACTOR_RANGE.1),
+            PacingError::FreeRunTooFast { factor, step_ns } => {
+                let step = Duration::from_nanos(step_ns).as_secs_f64();
+                write!(
+                    f,
+                    "--real-time {factor} --pacing free-run: a step of {step_ns} ns would last {:.1} us, shorter than the {} us a controller needs to answer on any link here; lower the factor (at most {:.0} for this step) or pace in lockstep",
+                    step / factor * 1e6,
+                    MIN_FREE_RUN_STEP.as_micros(),
+                    step / MIN_FREE_RUN_STEP.as_secs_f64()
+                )
+            }
+        }
+    }
+}
+
+impl std::error::Error for PacingError {}
+
 /// The pacing flags of the plant node and of the launchers that pass them on (`hil`, `quadhil
 /// run`).
 #[derive(Clone, Debug, Default, PartialEq, clap::Args, Serialize, serde::Deserialize)]
@@ -67,11 +96,11 @@ pub struct PacingArgs {
 
 impl PacingArgs {
     /// The pacing asked for, checked: a factor outside [`FACTOR_RANGE`] is refused by name.
-    pub fn pacing(&self) -> Result<Option<Pacing>, String> {
+    pub fn pacing(&self) -> Result<Option<Pacing>, PacingError> {
         match self.real_time {
             None => Ok(None),
             Some(f) if f.is_finite() && (FACTOR_RANGE.0..=FACTOR_RANGE.1).contains(&f) => Ok(Some(Pacing { factor: f, policy: self.pacing })),
-            Some(f) => Err(format!("--real-time {f}: want a factor in [{}, {}] (1.0 = real time)", FACTOR_RANGE.0, FACTOR_RANGE.1)),
+            Some(f) => Err(PacingError::Factor(f)),
         }
     }
 
@@ -79,18 +108,12 @@ impl PacingArgs {
     /// whose paced step is shorter than [`MIN_FREE_RUN_STEP`] is refused, since no link here
     /// turns a command around that fast (docs/BENCHMARKS.md) and the controller would fall
     /// behind for good (in lockstep the plant waits, so any factor runs, late).
-    pub fn pacing_for(&self, step_ns: u64) -> Result<Option<Pacing>, String> {
+    pub fn pacing_for(&self, step_ns: u64) -> Result<Option<Pacing>, PacingError> {
         let pacing = self.pacing()?;
         if let Some(p) = pacing.filter(|p| p.policy == Policy::FreeRun) {
             let paced = Duration::from_nanos(step_ns).as_secs_f64() / p.factor;
             if paced < MIN_FREE_RUN_STEP.as_secs_f64() {
-                return Err(format!(
-                    "--real-time {} --pacing free-run: a step of {step_ns} ns would last {:.1} us, shorter than the {} us a controller needs to answer on any link here; lower the factor (at most {:.0} for this step) or pace in lockstep",
-                    p.factor,
-                    paced * 1e6,
-                    MIN_FREE_RUN_STEP.as_micros(),
-                    Duration::from_nanos(step_ns).as_secs_f64() / MIN_FREE_RUN_STEP.as_secs_f64()
-                ));
+                return Err(PacingError::FreeRunTooFast { factor: p.factor, step_ns });
             }
         }
         Ok(pacing)
@@ -366,11 +389,13 @@ mod tests {
     fn factors_out_of_range_are_refused() {
         for f in [0.0, -1.0, f64::NAN, f64::INFINITY, 1e-4, 1e4] {
             let e = PacingArgs { real_time: Some(f), pacing: Policy::Lockstep }.pacing().unwrap_err();
-            assert!(e.contains("--real-time"), "{e}");
+            assert!(matches!(e, PacingError::Factor(_)) && e.to_string().contains("--real-time"), "{e}");
         }
         assert_eq!(PacingArgs { real_time: Some(2.0), pacing: Policy::FreeRun }.pacing().unwrap(), Some(Pacing { factor: 2.0, policy: Policy::FreeRun }));
         // Free-run at 1000x on a 1 ms step: 1 us steps, refused with the largest factor that runs.
         let e = PacingArgs { real_time: Some(1000.0), pacing: Policy::FreeRun }.pacing_for(1_000_000).unwrap_err();
+        assert_eq!(e, PacingError::FreeRunTooFast { factor: 1000.0, step_ns: 1_000_000 });
+        let e = e.to_string();
         assert!(e.contains("1.0 us") && e.contains("at most 50"), "{e}");
         assert!(PacingArgs { real_time: Some(1000.0), pacing: Policy::Lockstep }.pacing_for(1_000_000).is_ok());
         assert!(PacingArgs { real_time: Some(50.0), pacing: Policy::FreeRun }.pacing_for(1_000_000).is_ok());

@@ -9,16 +9,47 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
+/// Why the node programs could not be found or started (a run ends as `Exit::Other`).
+#[derive(Debug)]
+pub enum SpawnError {
+    /// The running executable's own path is unknown.
+    Locate(std::io::Error),
+    /// A node program is not next to the running executable.
+    NotFound { program: String, beside: PathBuf },
+    /// The operating system refused to start a node program.
+    Start { program: PathBuf, source: std::io::Error },
+}
+
+impl std::fmt::Display for SpawnError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SpawnError::Locate(e) => write!(f, "cannot locate the running executable: {e}"),
+            SpawnError::NotFound { program, beside } => {
+                write!(f, "{program} not found next to {}: build the workspace first (cargo build --release)", beside.display())
+            }
+            SpawnError::Start { program, source } => write!(f, "cannot start {}: {source}", program.display()),
+        }
+    }
+}
+
+impl std::error::Error for SpawnError {}
+
+impl From<SpawnError> for quadhil_sim::RunError {
+    fn from(e: SpawnError) -> quadhil_sim::RunError {
+        quadhil_sim::RunError::other(e.to_string())
+    }
+}
+
 /// A sibling executable of the running one (cargo puts all of a workspace's binaries together).
-pub fn sibling(name: &str) -> Result<PathBuf, String> {
-    let exe = std::env::current_exe().map_err(|e| format!("cannot locate the running executable: {e}"))?;
-    let dir = exe.parent().ok_or("the executable has no directory")?;
+pub fn sibling(name: &str) -> Result<PathBuf, SpawnError> {
+    let exe = std::env::current_exe().map_err(SpawnError::Locate)?;
+    let dir = exe.parent().unwrap_or(Path::new("."));
     for candidate in [dir.join(name), dir.join("..").join(name)] {
         if candidate.is_file() {
             return Ok(candidate);
         }
     }
-    Err(format!("{name} not found next to {}: build the workspace first (cargo build --release)", exe.display()))
+    Err(SpawnError::NotFound { program: name.to_string(), beside: exe })
 }
 
 /// How to start the two node programs: an executable and the arguments that come first.
@@ -30,13 +61,13 @@ pub struct NodePrograms {
 
 impl NodePrograms {
     /// The `plant-node` and `controller-node` binaries next to the running one (`hil`, benches).
-    pub fn siblings() -> Result<NodePrograms, String> {
+    pub fn siblings() -> Result<NodePrograms, SpawnError> {
         Ok(NodePrograms { plant: (sibling("plant-node")?, vec![]), controller: (sibling("controller-node")?, vec![]) })
     }
 
     /// The running executable's own `plant-node` and `controller-node` subcommands (`quadhil`).
-    pub fn this_executable() -> Result<NodePrograms, String> {
-        let exe = std::env::current_exe().map_err(|e| format!("cannot locate the running executable: {e}"))?;
+    pub fn this_executable() -> Result<NodePrograms, SpawnError> {
+        let exe = std::env::current_exe().map_err(SpawnError::Locate)?;
         Ok(NodePrograms { plant: (exe.clone(), vec!["plant-node".into()]), controller: (exe, vec!["controller-node".into()]) })
     }
 }
@@ -135,14 +166,14 @@ fn signal_name(sig: i32) -> Option<&'static str> {
 
 /// Starts a node in a process group of its own (a Ctrl-C at the terminal reaches the launcher
 /// only, which stops the node at a step boundary), with its lifeline on stdin (`--lifeline`).
-pub fn spawn(name: &'static str, exe: &Path, args: &[String]) -> Result<Spawned, String> {
+pub fn spawn(name: &'static str, exe: &Path, args: &[String]) -> Result<Spawned, SpawnError> {
     let mut child = Command::new(exe)
         .args(args)
         .arg("--lifeline")
         .stdin(Stdio::piped())
         .process_group(0)
         .spawn()
-        .map_err(|e| format!("cannot start {}: {e}", exe.display()))?;
+        .map_err(|source| SpawnError::Start { program: exe.to_path_buf(), source })?;
     let lifeline = Lifeline::new(child.stdin.take());
     Ok(Spawned { name, child, lifeline })
 }
@@ -168,7 +199,7 @@ pub struct Nodes<'a> {
 
 /// Runs a plant node and a controller node as child processes and waits for both (a stop
 /// request stops them); returns the worst exit code (0 = both succeeded).
-pub fn run_processes(nodes: &Nodes<'_>, stop: &Stop) -> Result<u8, String> {
+pub fn run_processes(nodes: &Nodes<'_>, stop: &Stop) -> Result<u8, SpawnError> {
     let (plant_exe, mut plant_args) = nodes.programs.plant.clone();
     let (controller_exe, mut controller_args) = nodes.programs.controller.clone();
     let common = ["--scenario".to_string(), nodes.scenario_file.display().to_string(), "--session".into(), nodes.session.to_string()];

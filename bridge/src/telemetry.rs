@@ -237,8 +237,8 @@ impl Watcher {
     }
 
     /// The plant's answer to the status query, if one answers within `timeout`.
-    pub fn status(&self, timeout: Duration) -> Result<Option<Status>, String> {
-        let replies = self.session.get(status_key(&self.name)).timeout(timeout).wait().map_err(|e| format!("status query: {e}"))?;
+    pub fn status(&self, timeout: Duration) -> Result<Option<Status>, TransportError> {
+        let replies = self.session.get(status_key(&self.name)).timeout(timeout).wait().map_err(|e| TransportError::Send(format!("status query: {e}")))?;
         while let Ok(reply) = replies.recv() {
             if let Ok(sample) = reply.result().map_err(|_| ()).and_then(|s| if s.payload().len() <= MAX_STATUS_BYTES { Ok(s) } else { Err(()) }) {
                 if let Ok(s) = serde_json::from_slice::<Status>(&sample.payload().to_bytes()) {
@@ -250,7 +250,7 @@ impl Watcher {
     }
 
     /// The next telemetry message within `timeout` (undecodable ones are skipped).
-    pub fn next(&self, timeout: Duration) -> Result<Option<Status>, String> {
+    pub fn next(&self, timeout: Duration) -> Result<Option<Status>, TransportError> {
         let deadline = Instant::now() + timeout;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
@@ -263,7 +263,7 @@ impl Watcher {
                 }
                 Ok(Some(_)) => {}
                 Ok(None) => return Ok(None),
-                Err(e) => return Err(format!("zenoh receive: {e}")),
+                Err(e) => return Err(TransportError::Receive(format!("zenoh receive: {e}"))),
             }
         }
     }

@@ -22,6 +22,8 @@ pub enum CliError {
     Run(RunError),
     /// A file of the run could not be written or read back (sim's file layer).
     Data(quadhil_sim::FileError),
+    /// Figures could not be drawn.
+    Plot(crate::plots::PlotError),
     /// Anything else, in words (a lower layer that reports only text).
     Other(String),
 }
@@ -32,7 +34,7 @@ impl CliError {
             CliError::Scenario(_) | CliError::Flag(_) | CliError::Resume { .. } => Exit::Input,
             CliError::Locked(LockError::Io { .. }) => Exit::Other,
             CliError::Locked(_) => Exit::Busy,
-            CliError::File { .. } | CliError::Data(_) | CliError::Other(_) => Exit::Other,
+            CliError::File { .. } | CliError::Data(_) | CliError::Plot(_) | CliError::Other(_) => Exit::Other,
             CliError::Run(e) => e.exit,
         }
     }
@@ -56,6 +58,7 @@ impl std::fmt::Display for CliError {
             CliError::File { path, reason } => write!(f, "{}: {reason}", path.display()),
             CliError::Run(e) => write!(f, "{e}"),
             CliError::Data(e) => write!(f, "{e}"),
+            CliError::Plot(e) => write!(f, "{e}"),
         }
     }
 }
@@ -90,6 +93,26 @@ impl From<String> for CliError {
 impl From<quadhil_bridge::fmu_host::HostError> for CliError {
     fn from(e: quadhil_bridge::fmu_host::HostError) -> CliError {
         CliError::Run(RunError::from(e))
+    }
+}
+
+/// The node programs could not be found or started.
+impl From<quadhil_bridge::supervise::SpawnError> for CliError {
+    fn from(e: quadhil_bridge::supervise::SpawnError) -> CliError {
+        CliError::Run(RunError::from(e))
+    }
+}
+
+/// `--real-time` / `--pacing` that cannot be honoured.
+impl From<quadhil_bridge::pacing::PacingError> for CliError {
+    fn from(e: quadhil_bridge::pacing::PacingError) -> CliError {
+        CliError::Flag(e.to_string())
+    }
+}
+
+impl From<crate::plots::PlotError> for CliError {
+    fn from(e: crate::plots::PlotError) -> CliError {
+        CliError::Plot(e)
     }
 }
 

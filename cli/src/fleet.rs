@@ -16,7 +16,7 @@ use std::path::PathBuf;
 pub const MAX_VEHICLES: u32 = 64;
 
 /// Vehicle `k` of a fleet: the scenario with its seeds advanced and its own endpoint.
-pub fn vehicle(base: &Scenario, k: u32, stride: u64) -> Result<Scenario, String> {
+pub fn vehicle(base: &Scenario, k: u32, stride: u64) -> Result<Scenario, CliError> {
     let mut s = base.clone();
     s.name = format!("{}-v{k}", base.name);
     let shift = u64::from(k).wrapping_mul(stride);

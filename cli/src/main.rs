@@ -94,14 +94,14 @@ fn main() -> ExitCode {
         Cmd::Check { files, .. } => check(&files),
         Cmd::List { dir } => list(&dir),
         Cmd::Plot { run } => report(locked(&run, "quadhil plot").and_then(|_lock| {
-            plots::plot_run(&run).map(|files| format!("wrote {} plots in {}", files.len(), run.join("plots").display())).map_err(CliError::Other)
+            plots::plot_run(&run).map(|files| format!("wrote {} plots in {}", files.len(), run.join("plots").display())).map_err(CliError::Plot)
         })),
         Cmd::Compare { run_a, run_b, out } => {
             let out = out.unwrap_or_else(|| run_a.join("compare"));
             // The plots go into RUN_A unless told otherwise: it is written to, so it is locked.
             let lock = if out.starts_with(&run_a) { locked(&run_a, "quadhil compare").map(Some) } else { Ok(None) };
             report(lock.and_then(|_lock| {
-                plots::compare(&run_a, &run_b, &out).map(|files| format!("wrote {} plots in {}", files.len(), out.display())).map_err(CliError::Other)
+                plots::compare(&run_a, &run_b, &out).map(|files| format!("wrote {} plots in {}", files.len(), out.display())).map_err(CliError::Plot)
             }))
         }
         Cmd::Watch(args) => watch::watch(&args, stop),

@@ -9,31 +9,67 @@ use quadhil_controller::learning::{TrialMetrics, CHANNELS};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
+/// Why figures were not drawn.
+#[derive(Debug)]
+pub enum PlotError {
+    /// A file of the run could not be read back (verified, streamed).
+    Data(quadhil_sim::FileError),
+    /// The run directory has no iteration traces to draw.
+    NoTraces(PathBuf),
+    /// The plots directory could not be made.
+    Directory { path: PathBuf, reason: String },
+    /// plotters failed drawing (a file not writable, a backend error).
+    Draw(String),
+    /// The embedded font did not load.
+    Font,
+}
+
+impl std::fmt::Display for PlotError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            PlotError::Data(e) => write!(f, "{e}"),
+            PlotError::NoTraces(run) => write!(f, "{} has no traces/iteration-*.csv", run.display()),
+            PlotError::Directory { path, reason } => write!(f, "cannot create {}: {reason}", path.display()),
+            PlotError::Draw(e) => write!(f, "plotting failed: {e}"),
+            PlotError::Font => f.write_str("the embedded DejaVu Sans font did not load"),
+        }
+    }
+}
+
+impl std::error::Error for PlotError {}
+
+impl From<quadhil_sim::FileError> for PlotError {
+    fn from(e: quadhil_sim::FileError) -> PlotError {
+        PlotError::Data(e)
+    }
+}
+
 /// plotters draws text with a font we register once (pure Rust, no fontconfig). DejaVu Sans is
 /// compiled in (the `dejavu` crate, with its licence), so plots need no system font package.
-fn font() -> Result<(), String> {
-    static DONE: OnceLock<Result<(), String>> = OnceLock::new();
-    DONE.get_or_init(|| {
-        plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
-            .map_err(|_| "the embedded DejaVu Sans font did not load".to_string())
-    })
-    .clone()
+fn font() -> Result<(), PlotError> {
+    static DONE: OnceLock<bool> = OnceLock::new();
+    let loaded = DONE.get_or_init(|| plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular()).is_ok());
+    if *loaded {
+        Ok(())
+    } else {
+        Err(PlotError::Font)
+    }
 }
 
 const COLOURS: [RGBColor; 6] =
     [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(44, 160, 44), RGBColor(214, 39, 40), RGBColor(148, 103, 189), RGBColor(140, 86, 75)];
 
-fn err<E: std::fmt::Debug>(e: E) -> String {
-    format!("plotting failed: {e:?}")
+fn err<E: std::fmt::Debug>(e: E) -> PlotError {
+    PlotError::Draw(format!("{e:?}"))
 }
 
 type PngArea<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
 type SvgArea<'a> = DrawingArea<SVGBackend<'a>, Shift>;
-type Drawn = Result<(), String>;
+type Drawn = Result<(), PlotError>;
 
 /// Draws with `draw` into name.png and name.svg.
-fn both(dir: &Path, name: &str, size: (u32, u32), draw: &dyn Fn(&PngArea) -> Drawn, draw_svg: &dyn Fn(&SvgArea) -> Drawn) -> Result<Vec<PathBuf>, String> {
-    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+fn both(dir: &Path, name: &str, size: (u32, u32), draw: &dyn Fn(&PngArea) -> Drawn, draw_svg: &dyn Fn(&SvgArea) -> Drawn) -> Result<Vec<PathBuf>, PlotError> {
+    std::fs::create_dir_all(dir).map_err(|e| PlotError::Directory { path: dir.to_path_buf(), reason: e.to_string() })?;
     let png = dir.join(format!("{name}.png"));
     let svg = dir.join(format!("{name}.svg"));
     {
@@ -105,7 +141,7 @@ fn titled(title: &str, notes: &[Option<String>]) -> String {
     }
 }
 
-fn line_chart<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, x_desc: &str, y_desc: &str, log_y: bool, series: &[Series]) -> Result<(), String>
+fn line_chart<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, x_desc: &str, y_desc: &str, log_y: bool, series: &[Series]) -> Drawn
 where
     DB::ErrorType: 'static,
 {
@@ -175,7 +211,7 @@ fn thinned<T: Copy>(points: &[T], max: usize) -> Vec<T> {
     out
 }
 
-fn path_chart<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, paths: &[Path3]) -> Result<(), String>
+fn path_chart<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, paths: &[Path3]) -> Drawn
 where
     DB::ErrorType: 'static,
 {
@@ -235,15 +271,15 @@ fn points(p: &[[f64; 3]]) -> Vec<(f64, f64, f64)> {
 }
 
 /// Writes the three figures of one run into RUN/plots; returns the files.
-pub fn plot_run(run: &Path) -> Result<Vec<PathBuf>, String> {
+pub fn plot_run(run: &Path) -> Result<Vec<PathBuf>, PlotError> {
     font()?;
-    let ms = read_iterations(run).map_err(|e| e.to_string())?;
+    let ms = read_iterations(run)?;
     let traces = traces(run);
     let (Some(first), Some(last)) = (traces.first(), traces.last()) else {
-        return Err(format!("{} has no traces/iteration-*.csv", run.display()));
+        return Err(PlotError::NoTraces(run.to_path_buf()));
     };
-    let first_rows = read_trace(&first.1).map_err(|e| e.to_string())?;
-    let last_rows = read_trace(&last.1).map_err(|e| e.to_string())?;
+    let first_rows = read_trace(&first.1)?;
+    let last_rows = read_trace(&last.1)?;
     let out = run.join("plots");
     let mut files = Vec::new();
 
@@ -271,15 +307,15 @@ pub fn plot_run(run: &Path) -> Result<Vec<PathBuf>, String> {
 }
 
 /// Run A solid, run B dashed, in the same max-error and last-iteration-error figures.
-pub fn compare(a: &Path, b: &Path, out: &Path) -> Result<Vec<PathBuf>, String> {
+pub fn compare(a: &Path, b: &Path, out: &Path) -> Result<Vec<PathBuf>, PlotError> {
     font()?;
     let name = |p: &Path| p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned());
     let (na, nb) = (name(a), name(b));
-    let (ma, mb) = (read_iterations(a).map_err(|e| e.to_string())?, read_iterations(b).map_err(|e| e.to_string())?);
-    let last = |p: &Path| -> Result<Trace, String> {
+    let (ma, mb) = (read_iterations(a)?, read_iterations(b)?);
+    let last = |p: &Path| -> Result<Trace, PlotError> {
         let t = traces(p);
-        let (_, path) = t.last().ok_or_else(|| format!("{} has no traces", p.display()))?;
-        read_trace(path).map_err(|e| e.to_string())
+        let (_, path) = t.last().ok_or_else(|| PlotError::NoTraces(p.to_path_buf()))?;
+        Ok(read_trace(path)?)
     };
     let (la, lb) = (last(a)?, last(b)?);
     let mut series = max_error_series(&ma, &format!("{na}: "), false);
@@ -303,7 +339,7 @@ pub fn compare(a: &Path, b: &Path, out: &Path) -> Result<Vec<PathBuf>, String> {
 
 /// The sweep's figure: the final max position error (log10) and the iterations to 1 mm against
 /// the swept value (or the point's number).
-pub fn sweep_plot(dir: &Path, x_desc: &str, errors: &[(f64, f64)], to_1mm: &[(f64, f64)]) -> Result<Vec<PathBuf>, String> {
+pub fn sweep_plot(dir: &Path, x_desc: &str, errors: &[(f64, f64)], to_1mm: &[(f64, f64)]) -> Result<Vec<PathBuf>, PlotError> {
     font()?;
     let log_errors: Vec<(f64, f64)> = errors.iter().map(|&(x, e)| (x, e.log10())).collect();
     let series = |label: &str, colour: RGBColor, points: &[(f64, f64)]| vec![Series { label: label.into(), colour, dashed: false, points: points.to_vec() }];

@@ -85,7 +85,7 @@ fn plan(args: &RunArgs) -> Result<Plan, CliError> {
     let setup = args.transport.load(file)?;
     let scenario = &setup.scenario;
     let cross_process = matches!(scenario.transport.kind, TransportKind::Iceoryx2 | TransportKind::Zenoh);
-    args.pacing.pacing_for(setup.step_ns).map_err(CliError::Flag)?;
+    args.pacing.pacing_for(setup.step_ns)?;
     if args.pacing.real_time.is_some() && scenario.transport.kind == TransportKind::Direct {
         return flag("--real-time paces a plant node: use --transport in-process, iceoryx2 or zenoh");
     }

@@ -48,18 +48,18 @@ struct Axis {
     values: Vec<toml::Value>,
 }
 
-fn parse_axis(arg: &str) -> Result<Axis, String> {
-    let (key, list) = arg.split_once('=').ok_or_else(|| format!("--set {arg:?}: expected KEY=V1,V2,..."))?;
+fn parse_axis(arg: &str) -> Result<Axis, CliError> {
+    let (key, list) = arg.split_once('=').ok_or_else(|| CliError::Flag(format!("--set {arg:?}: expected KEY=V1,V2,...")))?;
     let key = key.trim();
     if key.is_empty() || key.split('.').any(|part| part.trim().is_empty()) {
-        return Err(format!("--set {arg:?}: the key must be a dotted path such as plant.mass"));
+        return Err(CliError::Flag(format!("--set {arg:?}: the key must be a dotted path such as plant.mass")));
     }
     let values = list
         .split(',')
         .map(|raw| {
             let raw = raw.trim();
             if raw.is_empty() {
-                return Err(format!("--set {key}: an empty value in {list:?}"));
+                return Err(CliError::Flag(format!("--set {key}: an empty value in {list:?}")));
             }
             // A TOML literal (number, boolean, quoted string), else the text as a string.
             Ok(toml::from_str::<toml::Table>(&format!("v = {raw}"))
@@ -72,23 +72,23 @@ fn parse_axis(arg: &str) -> Result<Axis, String> {
 }
 
 /// The scenario text with `key` set to `value` (intermediate tables made as needed).
-fn with_value(table: &toml::Table, key: &str, value: &toml::Value) -> Result<toml::Table, String> {
+fn with_value(table: &toml::Table, key: &str, value: &toml::Value) -> Result<toml::Table, CliError> {
     let mut out = table.clone();
     let parts: Vec<&str> = key.split('.').map(str::trim).collect();
-    let (last, path) = parts.split_last().ok_or_else(|| format!("--set {key}: empty key"))?;
+    let (last, path) = parts.split_last().ok_or_else(|| CliError::Flag(format!("--set {key}: empty key")))?;
     let mut at = &mut out;
     for (i, part) in path.iter().enumerate() {
         let entry = at.entry(part.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
-        at = entry.as_table_mut().ok_or_else(|| format!("--set {key}: {} is a value, not a table", parts[..=i].join(".")))?;
+        at = entry.as_table_mut().ok_or_else(|| CliError::Flag(format!("--set {key}: {} is a value, not a table", parts[..=i].join("."))))?;
     }
     at.insert(last.to_string(), value.clone());
     Ok(out)
 }
 
 /// Every point of the product of the axes, in order (the last axis varies fastest).
-fn points(axes: &[Axis]) -> Result<Vec<Vec<toml::Value>>, String> {
+fn points(axes: &[Axis]) -> Result<Vec<Vec<toml::Value>>, CliError> {
     let n = axes.iter().try_fold(1usize, |n, a| n.checked_mul(a.values.len()).filter(|&n| n <= MAX_POINTS));
-    let n = n.ok_or_else(|| format!("the sweep has more than {MAX_POINTS} points"))?;
+    let n = n.ok_or_else(|| CliError::Flag(format!("the sweep has more than {MAX_POINTS} points")))?;
     Ok((0..n)
         .map(|mut i| {
             let mut point = vec![toml::Value::Boolean(false); axes.len()];
@@ -130,8 +130,8 @@ fn plan(args: &SweepArgs) -> Result<Batch, CliError> {
     let base = Setup::load(&args.file, &Default::default())?;
     let text = std::fs::read_to_string(&args.file).map_err(|e| read(e.to_string()))?;
     let table: toml::Table = toml::from_str(&text).map_err(|e| read(e.to_string()))?;
-    let axes = args.set.iter().map(|a| parse_axis(a)).collect::<Result<Vec<_>, _>>().map_err(CliError::Flag)?;
-    let grid = points(&axes).map_err(CliError::Flag)?;
+    let axes = args.set.iter().map(|a| parse_axis(a)).collect::<Result<Vec<_>, _>>()?;
+    let grid = points(&axes)?;
     let dir =
         args.out.clone().unwrap_or_else(|| Path::new(&base.scenario.output.dir).join(format!("{}-sweep-{}", base.scenario.name, orchestrate::timestamp())));
     let prefix = own_session(&args.session);
@@ -139,7 +139,7 @@ fn plan(args: &SweepArgs) -> Result<Batch, CliError> {
     for (i, point) in grid.iter().enumerate() {
         let labels: Vec<(String, String)> = axes.iter().zip(point).map(|(a, v)| (a.key.clone(), shown(v))).collect();
         let origin = format!("{} with {}", args.file.display(), labels.iter().map(|(k, v)| format!("{k} = {v}")).collect::<Vec<_>>().join(", "));
-        let varied = axes.iter().zip(point).try_fold(table.clone(), |t, (a, v)| with_value(&t, &a.key, v)).map_err(CliError::Flag)?;
+        let varied = axes.iter().zip(point).try_fold(table.clone(), |t, (a, v)| with_value(&t, &a.key, v))?;
         let text = toml::to_string(&varied).map_err(|e| CliError::Flag(e.to_string()))?;
         let setup = Setup::parse(&text, &origin, &Default::default())?;
         let name = labels.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join("_");
@@ -169,10 +169,10 @@ mod tests {
 
     #[test]
     fn axes_parse_and_multiply() {
-        let a = parse_axis("plant.mass=0.8, 1.0,1.2").unwrap_or_else(|e| Axis { key: e, values: vec![] });
+        let a = parse_axis("plant.mass=0.8, 1.0,1.2").unwrap_or_else(|e| Axis { key: e.to_string(), values: vec![] });
         assert_eq!(a.key, "plant.mass");
         assert_eq!(a.values, [toml::Value::Float(0.8), toml::Value::Float(1.0), toml::Value::Float(1.2)]);
-        let b = parse_axis("controller.scheme=pid-ilc,\"fuzzy-pid-ilc\"").unwrap_or_else(|e| Axis { key: e, values: vec![] });
+        let b = parse_axis("controller.scheme=pid-ilc,\"fuzzy-pid-ilc\"").unwrap_or_else(|e| Axis { key: e.to_string(), values: vec![] });
         assert_eq!(b.values, [toml::Value::String("pid-ilc".into()), toml::Value::String("fuzzy-pid-ilc".into())]);
         let grid = points(&[a, b]).unwrap_or_default();
         assert_eq!(grid.len(), 6);
@@ -181,7 +181,7 @@ mod tests {
             assert!(parse_axis(bad).is_err(), "{bad}");
         }
         let many: Vec<Axis> = (0..4).map(|i| Axis { key: format!("k{i}"), values: vec![toml::Value::Integer(0); 10] }).collect();
-        assert!(points(&many).unwrap_err().contains("more than 1000"));
+        assert!(points(&many).unwrap_err().to_string().contains("more than 1000"));
     }
 
     #[test]
@@ -191,6 +191,6 @@ mod tests {
         assert_eq!(out["plant"]["mass"], toml::Value::Float(1.2));
         let out = with_value(&t, "sensor.position_noise", &toml::Value::Float(1e-3)).unwrap_or_default();
         assert_eq!(out["sensor"]["position_noise"], toml::Value::Float(1e-3));
-        assert!(with_value(&t, "learning.iterations.x", &toml::Value::Integer(1)).unwrap_err().contains("learning.iterations is a value"));
+        assert!(with_value(&t, "learning.iterations.x", &toml::Value::Integer(1)).unwrap_err().to_string().contains("learning.iterations is a value"));
     }
 }

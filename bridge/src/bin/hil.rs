@@ -135,7 +135,7 @@ fn direct(args: &Args, setup: &Setup, stop: &Stop) -> u8 {
         "direct",
         (|| {
             let mut trace = TraceWriter::new(Some(&args.out.join("trace.csv")), setup.scenario.output.decimation)?;
-            let mut log = MetricsLog::create(Some(&args.out.join("metrics.csv"))).map_err(RunError::other)?;
+            let mut log = MetricsLog::create(Some(&args.out.join("metrics.csv"))).map_err(RunError::from)?;
             let mut controller = setup.controller();
             let l = &setup.scenario.learning;
             let mut learner = Learner::new(&mut controller, l.iterations, l.epsilon);
@@ -163,7 +163,7 @@ fn in_process(args: &Args, setup: &Setup, stop: &Stop) -> u8 {
     };
     let mut log = match MetricsLog::create(Some(&args.out.join("metrics.csv"))) {
         Ok(l) => l,
-        Err(e) => return report("controller", Err(RunError::other(e))),
+        Err(e) => return report("controller", Err(RunError::from(e))),
     };
     let _ = std::fs::remove_file(args.out.join("digest.txt"));
     let free_run = plant_opts.pacing.is_some_and(|p| p.policy == quadhil_bridge::pacing::Policy::FreeRun);

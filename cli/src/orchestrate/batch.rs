@@ -9,7 +9,7 @@ use crate::error::CliError;
 use crate::rundir::RunRecord;
 use quadhil_bridge::lock::RunLock;
 use quadhil_scenario::{Scenario, TransportKind};
-use quadhil_sim::{Exit, Stop};
+use quadhil_sim::{Exit, FileError, Stop};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -190,7 +190,7 @@ pub fn run_batch(batch: Batch, show: Show, stop: &Stop) -> ExitCode {
         Ok(()) => Exit::Done,
         Err(e) => {
             eprintln!("quadhil: {e}");
-            Exit::Other
+            e.exit()
         }
     };
     for p in &points {
@@ -227,7 +227,7 @@ struct SweepSummary<'a> {
 }
 
 /// sweep.csv, sweep.json and sweep.png/.svg in `dir`.
-fn write_table(dir: &Path, scenario: &str, jobs: usize, wall: f64, points: &[PointSummary]) -> Result<(), String> {
+fn write_table(dir: &Path, scenario: &str, jobs: usize, wall: f64, points: &[PointSummary]) -> Result<(), CliError> {
     let keys: Vec<&str> = points.first().map(|p| p.values.iter().map(|(k, _)| k.as_str()).collect()).unwrap_or_default();
     let mut csv = keys.iter().map(|k| csv_cell(k)).collect::<Vec<_>>().join(",");
     csv.push_str(",verdict,iterations,final_max_position_error,iterations_to_1mm,wall_time_s,trace_digest,dir\n");
@@ -243,11 +243,11 @@ fn write_table(dir: &Path, scenario: &str, jobs: usize, wall: f64, points: &[Poi
         csv.push_str(&row.join(","));
         csv.push('\n');
     }
-    let write = |name: &str, text: String| std::fs::write(dir.join(name), text).map_err(|e| format!("{}: {e}", dir.join(name).display()));
+    let write = |name: &str, text: String| std::fs::write(dir.join(name), text).map_err(|e| FileError::io("cannot write", dir.join(name), e));
     write("sweep.csv", csv)?;
     let serial: f64 = points.iter().map(|p| p.wall_time_s).sum();
     let summary = SweepSummary { scenario, jobs, wall_time_s: wall, serial_time_s: serial, points };
-    write("sweep.json", serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())? + "\n")?;
+    write("sweep.json", serde_json::to_string_pretty(&summary).map_err(|e| FileError::content("sweep.json", None, e.to_string()))? + "\n")?;
     println!("{} runs in {wall:.2} s with {jobs} at once ({serial:.2} s one after the other); table {}", points.len(), dir.join("sweep.csv").display());
     // One swept number: plotted against it; otherwise against the point's number.
     let numeric: Option<Vec<f64>> =
@@ -261,7 +261,8 @@ fn write_table(dir: &Path, scenario: &str, jobs: usize, wall: f64, points: &[Poi
     // Drawn left to right, whatever order the values were given in.
     errors.sort_by(|a, b| a.0.total_cmp(&b.0));
     to_1mm.sort_by(|a, b| a.0.total_cmp(&b.0));
-    crate::plots::sweep_plot(&dir.join("plots"), &x_desc, &errors, &to_1mm).map(|_| ())
+    crate::plots::sweep_plot(&dir.join("plots"), &x_desc, &errors, &to_1mm)?;
+    Ok(())
 }
 
 /// A vehicle as fleet.json lists it.
@@ -294,7 +295,7 @@ struct FleetSummary<'a> {
     vehicle_steps_per_s: f64,
 }
 
-fn write_fleet(dir: &Path, scenario: &Scenario, wall: f64, vehicles: &[PointSummary]) -> Result<(), String> {
+fn write_fleet(dir: &Path, scenario: &Scenario, wall: f64, vehicles: &[PointSummary]) -> Result<(), CliError> {
     let flight = vehicles.iter().map(|v| v.wall_time_s).fold(0.0, f64::max);
     let steps: u64 = vehicles.iter().map(|v| v.steps).sum();
     for (k, v) in vehicles.iter().enumerate() {
@@ -328,8 +329,8 @@ fn write_fleet(dir: &Path, scenario: &Scenario, wall: f64, vehicles: &[PointSumm
         vehicle_steps_per_s: steps as f64 / flight.max(1e-9),
     };
     let path = dir.join("fleet.json");
-    let json = serde_json::to_string_pretty(&fleet).map_err(|e| e.to_string())?;
-    std::fs::write(&path, json + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+    let json = serde_json::to_string_pretty(&fleet).map_err(|e| FileError::content(path.display(), None, e.to_string()))?;
+    std::fs::write(&path, json + "\n").map_err(|e| FileError::io("cannot write", &path, e))?;
     println!(
         "{}: fleet of {} over {}, {} vehicle-steps flown in {:.2} s ({:.0} vehicle-steps/s); {}",
         scenario.name,

@@ -119,12 +119,12 @@ pub fn own_session(given: &str) -> String {
 }
 
 /// `tcp/host:port` with the port moved on by `k` (refused past 65535).
-pub fn offset_port(endpoint: &str, k: u32) -> Result<String, String> {
-    let (head, port) = endpoint.rsplit_once(':').ok_or_else(|| format!("endpoint {endpoint:?} has no port"))?;
-    let port: u32 = port.parse().map_err(|_| format!("endpoint {endpoint:?}: the port is not a number"))?;
-    let moved = port + k;
+pub fn offset_port(endpoint: &str, k: u32) -> Result<String, CliError> {
+    let (head, port) = endpoint.rsplit_once(':').ok_or_else(|| CliError::Flag(format!("endpoint {endpoint:?} has no port")))?;
+    let port: u32 = port.parse().map_err(|_| CliError::Flag(format!("endpoint {endpoint:?}: the port is not a number")))?;
+    let moved = port.saturating_add(k);
     if moved > 65535 {
-        return Err(format!("endpoint {endpoint:?}: run {k} would need port {moved}"));
+        return Err(CliError::Flag(format!("endpoint {endpoint:?}: run {k} would need port {moved}")));
     }
     Ok(format!("{head}:{moved}"))
 }
@@ -134,7 +134,7 @@ pub fn offset_port(endpoint: &str, k: u32) -> Result<String, String> {
 fn in_slot(setup: &mut Setup, slot: u32) -> Result<(), CliError> {
     let t = &mut setup.scenario.transport;
     if slot > 0 && t.kind == TransportKind::Zenoh && t.zenoh.mode == ZenohMode::Peer {
-        t.zenoh.endpoint = offset_port(&t.zenoh.endpoint, slot).map_err(CliError::Flag)?;
+        t.zenoh.endpoint = offset_port(&t.zenoh.endpoint, slot)?;
     }
     Ok(())
 }

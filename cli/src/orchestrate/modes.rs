@@ -291,7 +291,7 @@ fn in_process(setup: &Setup, dir: &Path, progress: &Progress, stop: &Stop, start
     quadhil_bridge::log_sink::install("quadhil");
     let fmu = packaged_fmu(dir).map_err(file_err)?;
     let opts = NodeOptions { timeout: Duration::from_millis(setup.scenario.transport.timeout_ms), stop: stop.clone(), ..NodeOptions::default() };
-    let plant_opts = NodeOptions { pacing: record.pacing.pacing_for(setup.step_ns).map_err(CliError::Flag)?, ..opts.clone() };
+    let plant_opts = NodeOptions { pacing: record.pacing.pacing_for(setup.step_ns)?, ..opts.clone() };
     let mut iters = iterations(dir, progress, stop)?;
     let csv = dir.join("trace.csv");
     let mut trace = plant_trace(setup, dir, (!no_traces).then_some(csv.as_path()), start)?;
