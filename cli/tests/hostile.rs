@@ -267,3 +267,37 @@ fn a_killed_node_fails_the_run_with_a_summary_and_resumes() {
     assert_eq!(summary(&cut)["trace_digest"], summary(&whole)["trace_digest"]);
     assert_eq!(summary(&cut)["iterations"], summary(&whole)["iterations"]);
 }
+
+/// A controller node frozen past the timeout (SIGSTOP, never continued) and one killed outright
+/// end the run the same way: the plant reports the controller silent, the launcher exits 3 (it
+/// was 1 for the frozen one), summary.json says why, and the frozen node is not left behind.
+#[test]
+fn a_frozen_or_killed_controller_ends_the_run_with_exit_3() {
+    let d = dir("frozen");
+    let f = d.join("frozen.toml");
+    std::fs::write(&f, PAPER.replace("duration = 45.0", "duration = 20.0").replace("timeout_ms = 5000", "timeout_ms = 1000")).unwrap();
+    for (how, sig) in [("frozen", "-STOP"), ("killed", "-KILL")] {
+        let out = d.join(how);
+        let session = format!("{how}-{}", std::process::id());
+        let child = std::process::Command::new(assert_cmd::cargo::cargo_bin("quadhil"))
+            .args(["run", "--quiet", "--transport", "iceoryx2", "--session", &session])
+            .arg(&f)
+            .arg("--out")
+            .arg(&out)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        common::wait_for(&out.join("trace.csv"), 50);
+        let pattern = format!("controller-node.*{session}");
+        assert!(std::process::Command::new("pkill").args([sig, "-f", &pattern]).status().unwrap().success(), "{how}");
+        let o = child.wait_with_output().unwrap();
+        assert_eq!(o.status.code(), Some(3), "{how}: {}", stderr(&o));
+        let s = summary(&out);
+        assert_eq!(s["verdict"], "failed", "{how}: {s}");
+        let error = s["error"].as_str().unwrap_or_default().to_string();
+        assert!(error.contains("controller silent") || error.contains("peer gone"), "{how}: {s}");
+        let left = std::process::Command::new("pgrep").args(["-f", &pattern]).output().unwrap();
+        assert!(left.stdout.is_empty(), "{how}: a controller node is left: {}", String::from_utf8_lossy(&left.stdout));
+    }
+}
