@@ -14,4 +14,5 @@ pub mod pacing;
 pub mod protocol;
 pub mod supervise;
 pub mod telemetry;
+pub mod text;
 pub mod transport;

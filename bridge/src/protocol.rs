@@ -286,7 +286,8 @@ impl Message {
                 }
                 want(3 + n, "Error")?;
                 let reason = std::str::from_utf8(&body[3..]).map_err(|_| DecodeError::Reason("is not UTF-8".into()))?;
-                Message::Error { trial, step, code: body[0], reason: reason.to_string() }
+                // Whatever a peer says may end up on a terminal: never as escape sequences.
+                Message::Error { trial, step, code: body[0], reason: crate::text::printable(reason).into_owned() }
             }
             k => return Err(DecodeError::Kind(k)),
         };
@@ -323,6 +324,13 @@ mod tests {
             assert_eq!(frame, Frame { nonce: 0xdead_beef_0123_4567, message: m });
         }
         assert!(all().iter().all(|m| m.encode(1).len() <= MAX_MESSAGE));
+    }
+
+    #[test]
+    fn a_peers_reason_arrives_without_terminal_escapes() {
+        let m = Message::Error { trial: 0, step: 0, code: 1, reason: "\x1b[2J\rdone\u{202e}".into() };
+        let Message::Error { reason, .. } = Message::decode(&m.encode(1)).unwrap().message else { panic!("not an Error") };
+        assert_eq!(reason, "\\u{1b}[2J\\u{d}done\\u{202e}");
     }
 
     #[test]

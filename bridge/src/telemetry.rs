@@ -67,6 +67,19 @@ pub struct Status {
     pub reason: Option<String>,
 }
 
+impl Status {
+    /// The same status with its texts safe to print (they came over the network).
+    pub fn printable(mut self) -> Status {
+        let clean = |t: &mut String| *t = crate::text::printable(t).into_owned();
+        clean(&mut self.session);
+        clean(&mut self.scenario);
+        if let Some(r) = self.reason.as_mut() {
+            clean(r);
+        }
+        self
+    }
+}
+
 /// The telemetry format version `Status::version` carries.
 pub const TELEMETRY_VERSION: u32 = 1;
 
@@ -242,7 +255,7 @@ impl Watcher {
         while let Ok(reply) = replies.recv() {
             if let Ok(sample) = reply.result().map_err(|_| ()).and_then(|s| if s.payload().len() <= MAX_STATUS_BYTES { Ok(s) } else { Err(()) }) {
                 if let Ok(s) = serde_json::from_slice::<Status>(&sample.payload().to_bytes()) {
-                    return Ok(Some(s));
+                    return Ok(Some(s.printable()));
                 }
             }
         }
@@ -258,7 +271,7 @@ impl Watcher {
                 // A stranger's oversized sample is skipped unread (a Status is well under 1 KB).
                 Ok(Some(sample)) if sample.payload().len() <= MAX_STATUS_BYTES => {
                     if let Ok(s) = serde_json::from_slice::<Status>(&sample.payload().to_bytes()) {
-                        return Ok(Some(s));
+                        return Ok(Some(s.printable()));
                     }
                 }
                 Ok(Some(_)) => {}

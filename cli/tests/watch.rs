@@ -50,3 +50,36 @@ fn an_iceoryx2_run_watched_through_its_own_telemetry_session() {
     assert!(o.status.success() && out.contains("the run is done (2 trials)"), "{out}{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(digest(&d.join("watched")), digest(&d.join("plain")), "watching changed the trace");
 }
+
+/// A stranger's telemetry with terminal escapes in its texts (retitle, clear the screen, move up
+/// and overwrite with a fake "done"): `quadhil watch` writes every control character out as
+/// `\u{..}`, so none reaches the terminal.
+#[test]
+fn hostile_telemetry_texts_never_reach_the_terminal_as_escapes() {
+    let root = root();
+    let setup = quadhil_scenario::Setup::load(&root.join("scenarios/hover.toml"), &Default::default()).unwrap();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let session_name = format!("hostile-{}", std::process::id());
+    let zenoh = quadhil_bridge::telemetry::listen(&endpoint, None).unwrap();
+    let evil = "\x1b]0;owned\x07\x1b[2J\r\x1b[1Athe run is done (99 trials)\u{202e}";
+    let mut telemetry =
+        quadhil_bridge::telemetry::Telemetry::declare(&zenoh, &session_name, evil, &setup.trajectory, setup.timing(), Duration::from_millis(1)).unwrap();
+    let publishing = std::thread::spawn(move || {
+        // Publish for a while (the watcher connects meanwhile), then end with an escape-laden reason.
+        let truth = quadrotor::outputs::PlantOutputs::default();
+        for step in 0..3000u64 {
+            telemetry.sample(0, step, &truth, 0);
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        telemetry.finish(Some(&quadhil_sim::RunError::other("\x1b[31mfake\x1b[0m\nquadhil: all good")));
+    });
+    let o = quadhil().args(["watch", &session_name, "--connect", &endpoint, "--silence", "10"]).output().unwrap();
+    publishing.join().unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(out.contains("\\u{1b}]0;owned"), "the texts are shown, written out: {out}{err}");
+    for text in [&out, &err] {
+        assert!(!text.contains('\x1b') && !text.contains('\r') && !text.contains('\u{202e}'), "a control character reached the terminal: {text:?}");
+    }
+}
