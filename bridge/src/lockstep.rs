@@ -67,6 +67,9 @@ pub enum Fault {
     WrongStepAt(u64),
     /// Send the command of this step of the first trial twice (the copy arrives stale).
     DuplicateAt(u64),
+    /// Lose the command of this step of the first trial (as a network would): only the
+    /// re-send on a quiet link brings it to the plant.
+    LoseAt(u64),
 }
 
 impl std::fmt::Display for Fault {
@@ -76,6 +79,7 @@ impl std::fmt::Display for Fault {
             Fault::SilentAt(s) => write!(f, "silent-at:{s}"),
             Fault::WrongStepAt(s) => write!(f, "wrong-step-at:{s}"),
             Fault::DuplicateAt(s) => write!(f, "duplicate-at:{s}"),
+            Fault::LoseAt(s) => write!(f, "lose-at:{s}"),
         }
     }
 }
@@ -83,15 +87,16 @@ impl std::fmt::Display for Fault {
 impl std::str::FromStr for Fault {
     type Err = String;
 
-    /// `silent-at:STEP`, `wrong-step-at:STEP` or `duplicate-at:STEP`.
+    /// `silent-at:STEP`, `wrong-step-at:STEP`, `duplicate-at:STEP` or `lose-at:STEP`.
     fn from_str(s: &str) -> Result<Fault, String> {
-        let usage = || format!("{s:?}: want silent-at:STEP, wrong-step-at:STEP or duplicate-at:STEP");
+        let usage = || format!("{s:?}: want silent-at:STEP, wrong-step-at:STEP, duplicate-at:STEP or lose-at:STEP");
         let (kind, step) = s.split_once(':').ok_or_else(usage)?;
         let step: u64 = step.parse().map_err(|_| format!("{s:?}: STEP must be an integer"))?;
         match kind {
             "silent-at" => Ok(Fault::SilentAt(step)),
             "wrong-step-at" => Ok(Fault::WrongStepAt(step)),
             "duplicate-at" => Ok(Fault::DuplicateAt(step)),
+            "lose-at" => Ok(Fault::LoseAt(step)),
             _ => Err(usage()),
         }
     }
@@ -183,6 +188,9 @@ struct Link<'t> {
 /// timeout of the wait it is part of.
 const STOP_POLL: Duration = Duration::from_millis(100);
 
+/// How many strangers' messages a wait past its deadline still reads through (`Link::poll`).
+const MAX_DRAIN: u32 = 1024;
+
 /// Fails with the interruption if a stop was asked for.
 fn check_stop(stop: &Stop) -> Result<(), RunError> {
     match stop.requested() {
@@ -243,63 +251,80 @@ impl<'t> Link<'t> {
         self.poll(Instant::now() + timeout)?.ok_or_else(|| silent(self.peer(), trial, step, timeout))
     }
 
-    /// The next message of this run before `deadline`, or None. Every `resend_after` of
-    /// silence the last message goes out again.
+    /// The next message of this run before `deadline`, or None. Every `resend_after` without a
+    /// message of this run the last message goes out again: a stranger's flood neither holds
+    /// the re-send back nor the deadline off.
     fn poll(&mut self, deadline: Instant) -> Result<Option<Message>, RunError> {
         let mut quiet_since = Instant::now();
+        // Past the deadline, what is already queued is still read, up to this many strangers'
+        // messages (a late free-run command may sit behind a flood).
+        let mut drain = MAX_DRAIN;
         loop {
             check_stop(&self.stop)?;
             let now = Instant::now();
+            if now >= quiet_since + self.resend_after {
+                quiet_since = now;
+                if let Some(last) = &self.last_sent {
+                    // Best effort: while the link is down the send may fail; the deadline decides.
+                    if self.t.send(last).is_ok() {
+                        self.resent += 1;
+                    }
+                }
+            }
             let left = deadline.saturating_duration_since(now);
             let until_resend = (quiet_since + self.resend_after).saturating_duration_since(now);
             let bytes = match self.t.recv(left.min(until_resend).min(STOP_POLL)) {
                 Ok(Some(b)) => b,
-                Ok(None) => {
-                    let now = Instant::now();
-                    if now >= deadline {
-                        return Ok(None);
-                    }
-                    if now >= quiet_since + self.resend_after {
-                        quiet_since = now;
-                        if let Some(last) = &self.last_sent {
-                            // Best effort: while the link is down the send may fail; the deadline decides.
-                            if self.t.send(last).is_ok() {
-                                self.resent += 1;
-                            }
-                        }
-                    }
-                    continue;
-                }
+                Ok(None) if Instant::now() >= deadline => return Ok(None),
+                Ok(None) => continue,
                 // A link that fails to receive is a peer gone (its shared memory, its session).
                 Err(e) => return Err(RunError::new(Exit::PeerSilent, format!("the {} is gone: receiving over {}: {e}", self.peer(), self.t.name()))),
             };
-            match Message::decode(&bytes) {
-                Ok(Frame { nonce, message }) if nonce == self.nonce => {
-                    if let Message::Error { code, reason, trial: k, step: j } = message {
-                        self.peer_knows = true;
-                        // A divergence, a refusal or an interruption keeps its meaning on this
-                        // side too; anything else is the peer's failure, not ours.
-                        let exit = match Exit::from_code(code) {
-                            e @ (Exit::Diverged | Exit::Refused | Exit::Interrupted(_)) => e,
-                            _ => Exit::Other,
-                        };
-                        let at = if reason.starts_with("trial ") { String::new() } else { format!(" at trial {k}, step {j}") };
-                        return Err(RunError::new(exit, format!("the {} stopped{at}: {reason}", self.peer())));
-                    }
-                    return Ok(Some(message));
+            if let Some(message) = self.take(&bytes)? {
+                return Ok(Some(message));
+            }
+            if Instant::now() >= deadline {
+                drain -= 1;
+                if drain == 0 {
+                    return Ok(None);
                 }
-                Ok(Frame { nonce, message: Message::Hello { role: Role::Controller, .. } }) if self.me == Role::Plant => {
-                    self.foreign += 1;
-                    let refusal = Message::Error {
-                        trial: 0,
-                        step: 0,
-                        code: Exit::Refused.code(),
-                        reason: "a run is already under way on this session: use another --session".into(),
+            }
+        }
+    }
+
+    /// The message in `bytes` if it is of this run; else counts it as foreign (answering a
+    /// second controller's Hello with a refusal). An Error of this run ends it with its reason.
+    fn take(&mut self, bytes: &[u8]) -> Result<Option<Message>, RunError> {
+        match Message::decode(bytes) {
+            Ok(Frame { nonce, message }) if nonce == self.nonce => {
+                if let Message::Error { code, reason, trial: k, step: j } = message {
+                    self.peer_knows = true;
+                    // A divergence, a refusal or an interruption keeps its meaning on this
+                    // side too; anything else is the peer's failure, not ours.
+                    let exit = match Exit::from_code(code) {
+                        e @ (Exit::Diverged | Exit::Refused | Exit::Interrupted(_)) => e,
+                        _ => Exit::Other,
                     };
-                    let _ = self.t.send(&refusal.encode(nonce));
+                    let at = if reason.starts_with("trial ") { String::new() } else { format!(" at trial {k}, step {j}") };
+                    return Err(RunError::new(exit, format!("the {} stopped{at}: {reason}", self.peer())));
                 }
-                // Another run's message, or bytes that are not a message of ours at all.
-                Ok(_) | Err(_) => self.foreign += 1,
+                Ok(Some(message))
+            }
+            Ok(Frame { nonce, message: Message::Hello { role: Role::Controller, .. } }) if self.me == Role::Plant => {
+                self.foreign += 1;
+                let refusal = Message::Error {
+                    trial: 0,
+                    step: 0,
+                    code: Exit::Refused.code(),
+                    reason: "a run is already under way on this session: use another --session".into(),
+                };
+                let _ = self.t.send(&refusal.encode(nonce));
+                Ok(None)
+            }
+            // Another run's message, or bytes that are not a message of ours at all.
+            Ok(_) | Err(_) => {
+                self.foreign += 1;
+                Ok(None)
             }
         }
     }
@@ -388,7 +413,13 @@ fn handshake<'t>(t: &'t mut dyn Transport, me: Role, terms: RunTerms, any: bool,
                         format!("a run is already under way on this session ({} under nonce {nonce:016x}): use another --session", message.name()),
                     ))
                 }
-                Ok(_) | Err(_) => link.foreign += 1,
+                Ok(_) | Err(_) => {
+                    // A flood of strangers' bytes does not hold the deadline off.
+                    link.foreign += 1;
+                    if Instant::now() >= deadline {
+                        return Err(silent(peer, 0, 0, timeout));
+                    }
+                }
             }
         }
     };
@@ -818,6 +849,10 @@ impl Plant for RemotePlant<'_> {
             Some(Fault::SilentAt(s)) if self.trial == 0 && step == s => return Err(self.play_dead(step)),
             Some(Fault::WrongStepAt(s)) if self.trial == 0 && step == s => reply_step = step + 1,
             Some(Fault::DuplicateAt(s)) if self.trial == 0 && step == s => copies = 2,
+            Some(Fault::LoseAt(s)) if self.trial == 0 && step == s => {
+                self.link.last_sent = Some(Message::Command { trial: self.trial, step, rotor_speed: *command }.encode(self.link.nonce));
+                return Ok(());
+            }
             _ => {}
         }
         for _ in 0..copies {

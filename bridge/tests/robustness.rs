@@ -148,3 +148,53 @@ fn noise_delays_and_a_wrong_model_are_deterministic_everywhere() {
     let row: Vec<f64> = t.lines().nth(50).unwrap().split(',').map(|v| v.parse().unwrap()).collect();
     assert!((row[x] - row[x_m]).abs() > 0.0 && (row[x] - row[x_m]).abs() < 1e-2, "{} vs {}", row[x], row[x_m]);
 }
+
+/// One lost Command while a stranger floods the session's keys with garbage: the re-send timer
+/// counts only messages of the run, so the controller re-sends within a period and the run ends
+/// with the digest it has alone (before, the flood held the re-send back until the plant timed
+/// out). The flood starts before the controller, so the handshake is flooded too.
+#[test]
+fn a_lost_command_in_a_strangers_flood_is_resent_and_the_run_completes() {
+    use zenoh::Wait;
+    let d = dir("flood");
+    let s = scenario(&d, "flood", 2.0, 2, 2000);
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let sess = session("flood");
+    let (trace, digest) = (d.join("trace.csv"), d.join("digest.txt"));
+    let (trace_arg, digest_arg) = (trace.display().to_string(), digest.display().to_string());
+    let plant = spawn(node(PLANT, &s, &sess, "zenoh", &["--zenoh-endpoint", &endpoint, "--trace", &trace_arg, "--digest-file", &digest_arg]));
+    let mut config = zenoh::Config::default();
+    config.insert_json5("mode", r#""client""#).unwrap();
+    config.insert_json5("connect/endpoints", &format!(r#"["{endpoint}"]"#)).unwrap();
+    config.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    config.insert_json5("connect/timeout_ms", "20000").unwrap();
+    let z = zenoh::open(config).wait().unwrap();
+    let flooding = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let flood = {
+        let (flooding, sess) = (flooding.clone(), sess.clone());
+        std::thread::spawn(move || -> u64 {
+            let (command, state) = (format!("quadhil/{sess}/command"), format!("quadhil/{sess}/state"));
+            let mut puts = 0;
+            while flooding.load(std::sync::atomic::Ordering::Relaxed) {
+                for key in [&command, &state] {
+                    if z.put(key, vec![0x51u8, 0x48, 0x03, 0x05, 0xee, 0xee]).wait().is_ok() {
+                        puts += 1;
+                    }
+                }
+                std::thread::sleep(Duration::from_micros(500));
+            }
+            puts
+        })
+    };
+    std::thread::sleep(Duration::from_millis(300));
+    let controller = spawn(node(CONTROLLER, &s, &sess, "zenoh", &["--zenoh-endpoint", &endpoint, "--fault", "lose-at:300"]));
+    let (c, p) = (wait(controller, Duration::from_secs(120)), wait(plant, Duration::from_secs(120)));
+    flooding.store(false, std::sync::atomic::Ordering::Relaxed);
+    let puts = flood.join().unwrap();
+    assert!(c.status.success() && p.status.success(), "{}\n{}", text(&c), text(&p));
+    assert!(puts > 1000, "the flood ran ({puts} puts)");
+    let (c, p) = (text(&c), text(&p));
+    assert!(!p.contains(" 0 foreign messages dropped") && !c.contains(" 0 foreign messages dropped"), "the flood reached both nodes: {p}\n{c}");
+    assert!(!c.contains("dropped, 0 re-sent"), "the lost command was re-sent: {c}");
+    assert_eq!(std::fs::read_to_string(&digest).unwrap().trim(), reference_digest(&s));
+}

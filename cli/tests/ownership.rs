@@ -2,7 +2,7 @@
 //! transport, a resume that verifies what it reads (and refuses by name what does not verify),
 //! and bounded memory on everything read back.
 // Test helpers: a failed unwrap here is a failed test.
-#![allow(clippy::unwrap_used)]
+#![allow(clippy::unwrap_used, clippy::panic)]
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -249,15 +249,32 @@ fn a_fleet_resumes_every_vehicle_and_an_external_run_waits_for_an_external_contr
 #[test]
 fn huge_files_are_streamed_or_refused_and_nothing_reads_them_whole() {
     let d = common::fresh_dir("own", "huge");
-    let (_, cut) = interrupted_run(&d, "iceoryx2");
-    // A 2 GiB trace.csv without a line end: refused by name, at once, in constant memory.
+    let (whole, cut) = interrupted_run(&d, "iceoryx2");
+    // A trace.csv whose rows of the kept trials are 2 GiB without a line end: refused by name,
+    // at once, in constant memory.
     let r = d.join("sparse");
     copy_dir(&cut, &r);
+    let header = std::fs::read_to_string(r.join("traces/iteration-000.csv")).unwrap().lines().next().unwrap().len() as u64 + 1;
     let f = std::fs::OpenOptions::new().write(true).open(r.join("trace.csv")).unwrap();
+    f.set_len(header).unwrap();
     f.set_len(2 << 30).unwrap();
     let o = quadhil().args(["resume", "--quiet"]).arg(&r).output().unwrap();
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("trace.csv") && stderr(&o).contains("a line of more than"), "{}", stderr(&o));
+    // The cut trace grown to 2 GiB past its end: what follows the kept trials is either never
+    // read (the interrupted trial's first row ends the kept part: resumed to the whole run's
+    // digest) or refused like the above, depending on where the interruption fell; in bounded
+    // memory either way.
+    let r = d.join("sparse-tail");
+    copy_dir(&cut, &r);
+    std::fs::OpenOptions::new().write(true).open(r.join("trace.csv")).unwrap().set_len(2 << 30).unwrap();
+    let (peak, status) = peak_rss(Command::new(assert_cmd::cargo::cargo_bin("quadhil")).args(["resume", "--quiet"]).arg(&r));
+    assert!(peak < 200 * 1024, "resuming beside a 2 GiB trace peaked at {} MB", peak / 1024);
+    match status.code() {
+        Some(0) => assert_eq!(summary(&r)["trace_digest"], summary(&whole)["trace_digest"]),
+        Some(2) => assert!(!r.join("summary.json").exists() || summary(&r)["verdict"] == "interrupted"),
+        other => panic!("resume beside a 2 GiB trace: exit {other:?}"),
+    }
     // A trace of 10^7 rows plots in bounded memory (its rows are decimated as they are read).
     let run = d.join("long-trace");
     copy_dir(&cut, &run);
@@ -271,13 +288,14 @@ fn huge_files_are_streamed_or_refused_and_nothing_reads_them_whole() {
             writeln!(w, "{row}").unwrap();
         }
     }
-    let peak = peak_rss_kib(Command::new(assert_cmd::cargo::cargo_bin("quadhil")).arg("plot").arg(&run));
+    let (peak, status) = peak_rss(Command::new(assert_cmd::cargo::cargo_bin("quadhil")).arg("plot").arg(&run));
+    assert!(status.success(), "the plot failed");
     assert!(peak < 200 * 1024, "plotting a 10^7-row trace peaked at {} MB", peak / 1024);
 }
 
-/// Runs `c` and returns its peak resident memory [KiB] (from the kernel's accounting of its
-/// exit, via /proc while it runs: the highest VmHWM seen).
-fn peak_rss_kib(c: &mut Command) -> u64 {
+/// Runs `c` and returns its peak resident memory [KiB] (via /proc while it runs: the highest
+/// VmHWM seen) and how it ended.
+fn peak_rss(c: &mut Command) -> (u64, std::process::ExitStatus) {
     let mut child = c.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
     let status_file = format!("/proc/{}/status", child.id());
     let mut peak = 0;
@@ -288,8 +306,7 @@ fn peak_rss_kib(c: &mut Command) -> u64 {
             }
         }
         if let Some(status) = child.try_wait().unwrap() {
-            assert!(status.success(), "the plot failed");
-            return peak;
+            return (peak, status);
         }
         std::thread::sleep(Duration::from_millis(5));
     }
