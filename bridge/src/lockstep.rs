@@ -168,7 +168,18 @@ const ERROR_GRACE: Duration = Duration::from_millis(300);
 struct Link<'t> {
     t: &'t mut dyn Transport,
     me: Role,
+    /// The run key every message after the Hellos carries (`protocol::run_key` of both sides'
+    /// nonces; 0 until known).
     nonce: u64,
+    /// The controller's nonce: the Hellos of the run (and a plant's Errors before the first
+    /// message under the key) travel under it.
+    hello_nonce: u64,
+    /// Plant: a message under the key has arrived, so the controller has our Hello and the
+    /// run is bound to it. Until then a new controller Hello replaces the pending one (a
+    /// replayed Hello cannot hold the plant).
+    bound: bool,
+    /// Plant: its terms and whether it takes any scenario, to answer a controller's Hello.
+    answer: Option<(RunTerms, bool)>,
     /// Messages under another nonce, and undecodable ones, dropped.
     foreign: u64,
     /// The peer already knows why the run stopped (it said so, or we told it).
@@ -214,10 +225,21 @@ impl<'t> Link<'t> {
         }
     }
 
+    /// The nonce `m` travels under: Hellos under the controller's, the rest under the run key.
+    fn nonce_for(&self, m: &Message) -> u64 {
+        match m {
+            Message::Hello { .. } => self.hello_nonce,
+            // Before the key is known (or, on the plant, known to the controller) an Error goes
+            // where the peer listens: under the controller's nonce.
+            Message::Error { .. } if self.nonce == 0 || (self.me == Role::Plant && !self.bound) => self.hello_nonce,
+            _ => self.nonce,
+        }
+    }
+
     /// A failed send means the peer's end is gone (shared memory or connection torn down).
     fn send(&mut self, m: &Message) -> Result<(), RunError> {
         let (trial, step) = m.position();
-        let bytes = m.encode(self.nonce);
+        let bytes = m.encode(self.nonce_for(m));
         let sent = self.t.send(&bytes);
         self.last_sent = Some(bytes);
         sent.map_err(|e| {
@@ -232,7 +254,7 @@ impl<'t> Link<'t> {
         }
         self.peer_knows = true;
         let m = Message::Error { trial, step, code: e.exit.code(), reason: e.message.clone() };
-        if self.t.send(&m.encode(self.nonce)).is_ok() {
+        if self.t.send(&m.encode(self.nonce_for(&m))).is_ok() {
             std::thread::sleep(ERROR_GRACE);
         }
     }
@@ -295,34 +317,53 @@ impl<'t> Link<'t> {
     /// The message in `bytes` if it is of this run; else counts it as foreign (answering a
     /// second controller's Hello with a refusal). An Error of this run ends it with its reason.
     fn take(&mut self, bytes: &[u8]) -> Result<Option<Message>, RunError> {
-        match Message::decode(bytes) {
-            Ok(Frame { nonce, message }) if nonce == self.nonce => {
-                if let Message::Error { code, reason, trial: k, step: j } = message {
-                    self.peer_knows = true;
-                    // A divergence, a refusal or an interruption keeps its meaning on this
-                    // side too; anything else is the peer's failure, not ours.
-                    let exit = match Exit::from_code(code) {
-                        e @ (Exit::Diverged | Exit::Refused | Exit::Interrupted(_)) => e,
-                        _ => Exit::Other,
-                    };
-                    let at = if reason.starts_with("trial ") { String::new() } else { format!(" at trial {k}, step {j}") };
-                    return Err(RunError::new(exit, format!("the {} stopped{at}: {reason}", self.peer())));
-                }
-                Ok(Some(message))
-            }
-            Ok(Frame { nonce, message: Message::Hello { role: Role::Controller, .. } }) if self.me == Role::Plant => {
-                self.foreign += 1;
-                let refusal = Message::Error {
-                    trial: 0,
-                    step: 0,
-                    code: Exit::Refused.code(),
-                    reason: "a run is already under way on this session: use another --session".into(),
+        let Ok(Frame { nonce, message }) = Message::decode(bytes) else {
+            // Bytes that are not a message of ours at all.
+            self.foreign += 1;
+            return Ok(None);
+        };
+        let of_run = self.nonce != 0 && nonce == self.nonce;
+        let hello_nonce = nonce == self.hello_nonce;
+        match message {
+            // The peer stops. Under the key; the plant's also under the controller's nonce
+            // (it could not know whether its Hello arrived).
+            Message::Error { code, reason, trial: k, step: j } if of_run || (hello_nonce && self.me == Role::Controller) => {
+                self.peer_knows = true;
+                // A divergence, a refusal or an interruption keeps its meaning on this
+                // side too; anything else is the peer's failure, not ours.
+                let exit = match Exit::from_code(code) {
+                    e @ (Exit::Diverged | Exit::Refused | Exit::Interrupted(_)) => e,
+                    _ => Exit::Other,
                 };
-                let _ = self.t.send(&refusal.encode(nonce));
+                let at = if reason.starts_with("trial ") { String::new() } else { format!(" at trial {k}, step {j}") };
+                Err(RunError::new(exit, format!("the {} stopped{at}: {reason}", self.peer())))
+            }
+            m if of_run => {
+                self.bound = true;
+                Ok(Some(m))
+            }
+            // A repeated Hello of this run (the peer's re-send; ours answers on a quiet link).
+            m @ Message::Hello { .. } if hello_nonce => Ok(Some(m)),
+            Message::Hello { role: Role::Controller, terms, nonce: theirs } if self.me == Role::Plant && nonce != 0 && theirs == nonce => {
+                self.foreign += 1;
+                let Some((ours, any)) = self.answer else { return Ok(None) };
+                let refuse = |reason: String| Message::Error { trial: 0, step: 0, code: Exit::Refused.code(), reason };
+                if self.bound {
+                    let _ = self.t.send(&refuse("a run is already under way on this session: use another --session".into()).encode(nonce));
+                } else if let Err(e) = check_terms("controller", &terms, &ours, any) {
+                    let _ = self.t.send(&refuse(e.message).encode(nonce));
+                } else {
+                    // The pending controller never used our Hello (a replay, or a controller
+                    // that gave up): this one gets the run, with a nonce of ours made for it.
+                    let plant = new_nonce();
+                    self.hello_nonce = nonce;
+                    self.nonce = crate::protocol::run_key(nonce, plant);
+                    self.send(&Message::Hello { role: Role::Plant, terms: ours, nonce: plant })?;
+                }
                 Ok(None)
             }
-            // Another run's message, or bytes that are not a message of ours at all.
-            Ok(_) | Err(_) => {
+            // Another run's message.
+            _ => {
                 self.foreign += 1;
                 Ok(None)
             }
@@ -330,9 +371,14 @@ impl<'t> Link<'t> {
     }
 }
 
-/// A nonce for a new run: random (from the hasher keys the OS seeds), never 0. It does not
-/// enter the math; it only tells this run's messages from any other's.
+/// A fresh nonce: 64 bits from the operating system's random source, never 0 (the clock and
+/// the process id, hashed, if that source fails). It does not enter the math; with the peer's
+/// it makes the run key that tells this run's messages from any other's.
 fn new_nonce() -> u64 {
+    let mut b = [0u8; 8];
+    if getrandom::fill(&mut b).is_ok() {
+        return u64::from_le_bytes(b).max(1);
+    }
     use std::hash::{BuildHasher, Hasher};
     let mut h = std::collections::hash_map::RandomState::new().build_hasher();
     h.write_u128(std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos()));
@@ -362,8 +408,10 @@ fn check_terms(peer: &str, theirs: &RunTerms, ours: &RunTerms, any: bool) -> Res
     Ok(())
 }
 
-/// Opens the run: the controller chooses the nonce and says Hello first; the plant answers the
-/// first controller that does, with its own terms. Each checks the other's (`check_terms`).
+/// Opens the run: the controller says Hello first under a fresh nonce of its own; the plant
+/// answers the first controller that does with its own terms and a fresh nonce of its own;
+/// from then on both use the run key of the two (`protocol::run_key`). Each checks the
+/// other's terms (`check_terms`).
 fn handshake<'t>(t: &'t mut dyn Transport, me: Role, terms: RunTerms, any: bool, timeout: Duration, stop: &Stop) -> Result<Link<'t>, RunError> {
     let peer = if me == Role::Plant { "controller" } else { "plant" };
     let deadline = Instant::now() + timeout;
@@ -378,58 +426,74 @@ fn handshake<'t>(t: &'t mut dyn Transport, me: Role, terms: RunTerms, any: bool,
             Err(_) => {}
         }
     }
-    let mut link =
-        Link { t, me, nonce: 0, foreign: 0, peer_knows: false, last_sent: None, resend_after: resend_period(timeout), resent: 0, stop: stop.clone() };
-    let hello = Message::Hello { role: me, terms };
-    let theirs = if me == Role::Controller {
-        link.nonce = new_nonce();
-        link.send(&hello)?;
-        match link.recv(0, 0, timeout)? {
-            Message::Hello { role: Role::Plant, terms } => terms,
-            other => return Err(link.fail(0, 0, protocol(format!("expected Hello from the plant, got {}", other.name())))),
+    let mut link = Link {
+        t,
+        me,
+        nonce: 0,
+        hello_nonce: 0,
+        bound: false,
+        answer: (me == Role::Plant).then_some((terms, any)),
+        foreign: 0,
+        peer_knows: false,
+        last_sent: None,
+        resend_after: resend_period(timeout),
+        resent: 0,
+        stop: stop.clone(),
+    };
+    if me == Role::Controller {
+        let ours = new_nonce();
+        link.hello_nonce = ours;
+        link.send(&Message::Hello { role: me, terms, nonce: ours })?;
+        let (theirs, plant) = match link.recv(0, 0, timeout)? {
+            Message::Hello { role: Role::Plant, terms, nonce } if nonce != 0 => (terms, nonce),
+            other => return Err(link.fail(0, 0, protocol(format!("expected Hello from the plant with its nonce, got {}", other.name())))),
+        };
+        link.nonce = crate::protocol::run_key(ours, plant);
+        if let Err(e) = check_terms(peer, &theirs, &terms, any) {
+            return Err(link.fail(0, 0, e));
         }
-    } else {
-        // The plant has no nonce yet: the first controller's Hello sets it. Anything else
-        // first means another run already uses this session.
-        let deadline = Instant::now() + timeout;
-        loop {
-            check_stop(stop)?;
-            let left = deadline.saturating_duration_since(Instant::now());
-            let bytes = link.t.recv(left.min(STOP_POLL)).map_err(|e| RunError::other(format!("receiving from the controller: {e}")))?;
-            let Some(bytes) = bytes else {
+        return Ok(link);
+    }
+    // The plant has no nonce yet: the first controller's Hello (under its own nonce, which it
+    // repeats in the payload) opens the run. Anything else first means another run already
+    // uses this session.
+    let deadline = Instant::now() + timeout;
+    loop {
+        check_stop(stop)?;
+        let left = deadline.saturating_duration_since(Instant::now());
+        let bytes = link.t.recv(left.min(STOP_POLL)).map_err(|e| RunError::other(format!("receiving from the controller: {e}")))?;
+        let Some(bytes) = bytes else {
+            if Instant::now() >= deadline {
+                return Err(silent(peer, 0, 0, timeout));
+            }
+            continue;
+        };
+        match Message::decode(&bytes) {
+            Ok(Frame { nonce, message: Message::Hello { role: Role::Controller, terms: theirs, nonce: said } }) if nonce != 0 && said == nonce => {
+                link.hello_nonce = nonce;
+                if let Err(e) = check_terms(peer, &theirs, &terms, any) {
+                    return Err(link.fail(0, 0, e));
+                }
+                let ours = new_nonce();
+                link.nonce = crate::protocol::run_key(nonce, ours);
+                link.send(&Message::Hello { role: me, terms, nonce: ours })?;
+                return Ok(link);
+            }
+            Ok(Frame { nonce, message }) if nonce != 0 && !matches!(message, Message::Hello { .. }) => {
+                return Err(RunError::new(
+                    Exit::Refused,
+                    format!("a run is already under way on this session ({} under nonce {nonce:016x}): use another --session", message.name()),
+                ))
+            }
+            Ok(_) | Err(_) => {
+                // A flood of strangers' bytes does not hold the deadline off.
+                link.foreign += 1;
                 if Instant::now() >= deadline {
                     return Err(silent(peer, 0, 0, timeout));
                 }
-                continue;
-            };
-            match Message::decode(&bytes) {
-                Ok(Frame { nonce, message: Message::Hello { role: Role::Controller, terms } }) if nonce != 0 => {
-                    link.nonce = nonce;
-                    break terms;
-                }
-                Ok(Frame { nonce, message }) if nonce != 0 => {
-                    return Err(RunError::new(
-                        Exit::Refused,
-                        format!("a run is already under way on this session ({} under nonce {nonce:016x}): use another --session", message.name()),
-                    ))
-                }
-                Ok(_) | Err(_) => {
-                    // A flood of strangers' bytes does not hold the deadline off.
-                    link.foreign += 1;
-                    if Instant::now() >= deadline {
-                        return Err(silent(peer, 0, 0, timeout));
-                    }
-                }
             }
         }
-    };
-    if let Err(e) = check_terms(peer, &theirs, &terms, any) {
-        return Err(link.fail(0, 0, e));
     }
-    if me == Role::Plant {
-        link.send(&hello)?;
-    }
-    Ok(link)
 }
 
 fn hex(d: &[u8]) -> String {

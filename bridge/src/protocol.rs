@@ -1,10 +1,11 @@
-//! The lockstep messages and their fixed little-endian layout, protocol version 3
+//! The lockstep messages and their fixed little-endian layout, protocol version 4
 //! (docs/PROTOCOL.md is the specification; this is its one implementation).
 //!
 //! Header (32 bytes): magic "QH", version u8, kind u8, trial u32, step u64, time_ns u64,
-//! nonce u64 (the run's, chosen by the controller in its Hello). Payload by kind:
+//! nonce u64 (a Hello: the controller's nonce; every later message: the run key, [`run_key`]
+//! of both sides' nonces). Payload by kind:
 //! Hello = role u8 + scenario digest [32] + step_ns u64 + steps u64 (all zero from a controller
-//! that takes whatever the plant runs); TrialStart = 16 f64 (start state); State = 16 f64
+//! that takes whatever the plant runs) + the sender's own fresh nonce u64; TrialStart = 16 f64 (start state); State = 16 f64
 //! true outputs + 16 f64 measured outputs (what the sensors report: all a controller may use;
 //! the truth is for the bench's evaluation); Command = 4 f64 (rotor speed commands); TrialEnd,
 //! Shutdown = none; Error = exit code u8 + u16 length + UTF-8 reason (at most 400 bytes). Each 16
@@ -13,7 +14,7 @@
 
 use quadrotor::outputs::PlantOutputs;
 
-pub const VERSION: u8 = 3;
+pub const VERSION: u8 = 4;
 const MAGIC: [u8; 2] = *b"QH";
 pub const HEADER: usize = 32;
 const STATE_LEN: usize = PlantOutputs::LEN;
@@ -48,13 +49,33 @@ impl RunTerms {
 }
 
 /// Payload bytes of a Hello.
-const HELLO_LEN: usize = 1 + 32 + 8 + 8;
+const HELLO_LEN: usize = 1 + 32 + 8 + 8 + 8;
+
+/// The key every message after the Hellos carries: both sides' fresh nonces hashed together
+/// (the first 8 bytes of SHA-256("quadhil run key" || controller LE || plant LE), little-endian;
+/// never 0). Neither side alone decides it, so messages recorded from one run are foreign to
+/// any other: a replayed controller cannot fly a new plant, a replayed plant cannot answer a
+/// new controller.
+pub fn run_key(controller: u64, plant: u64) -> u64 {
+    use sha2::{Digest, Sha256};
+    let mut h = Sha256::new();
+    h.update(b"quadhil run key");
+    h.update(controller.to_le_bytes());
+    h.update(plant.to_le_bytes());
+    let d = h.finalize();
+    let mut b = [0u8; 8];
+    b.copy_from_slice(&d[..8]);
+    u64::from_le_bytes(b).max(1)
+}
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum Message {
+    /// The controller's (under its own nonce) or the plant's answer (under the controller's):
+    /// `nonce` is the sender's own, fresh for this run.
     Hello {
         role: Role,
         terms: RunTerms,
+        nonce: u64,
     },
     TrialStart {
         trial: u32,
@@ -183,11 +204,12 @@ impl Message {
         out.extend_from_slice(&nonce.to_le_bytes());
         let floats = |out: &mut Vec<u8>, v: &[f64]| v.iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes()));
         match self {
-            Message::Hello { role, terms } => {
+            Message::Hello { role, terms, nonce } => {
                 out.push(*role as u8);
                 out.extend_from_slice(&terms.digest);
                 out.extend_from_slice(&terms.step_ns.to_le_bytes());
                 out.extend_from_slice(&terms.steps.to_le_bytes());
+                out.extend_from_slice(&nonce.to_le_bytes());
             }
             Message::TrialStart { initial, .. } => floats(&mut out, &initial.to_array()),
             Message::State { outputs, measured, .. } => {
@@ -258,7 +280,7 @@ impl Message {
                 let mut digest = [0u8; 32];
                 digest.copy_from_slice(&body[1..33]);
                 let terms = RunTerms { digest, step_ns: u64_at(HEADER + 33), steps: u64_at(HEADER + 41) };
-                Message::Hello { role, terms }
+                Message::Hello { role, terms, nonce: u64_at(HEADER + 49) }
             }
             2 => {
                 want(STATE_LEN * 8, "TrialStart")?;
@@ -301,7 +323,7 @@ mod tests {
 
     fn all() -> Vec<Message> {
         vec![
-            Message::Hello { role: Role::Controller, terms: RunTerms { digest: [7; 32], step_ns: 1_000_000, steps: 45_000 } },
+            Message::Hello { role: Role::Controller, terms: RunTerms { digest: [7; 32], step_ns: 1_000_000, steps: 45_000 }, nonce: 0xdead_beef_0123_4567 },
             Message::TrialStart { trial: 3, initial: PlantOutputs::from_array(&std::array::from_fn(|i| i as f64 * 0.5)) },
             Message::State {
                 trial: 2,
@@ -345,7 +367,7 @@ mod tests {
         bad[2] = 2;
         let e = Message::decode(&bad).unwrap_err();
         assert_eq!(e, DecodeError::Version { theirs: 2 });
-        assert!(e.to_string().contains("protocol version 2 but this node speaks 3"), "{e}");
+        assert!(e.to_string().contains(&format!("protocol version 2 but this node speaks {VERSION}")), "{e}");
         // Even a message too short for this version's header names the version.
         assert!(Message::decode(&bad[..24]).unwrap_err().to_string().contains("version 2"));
         let mut bad = good.clone();

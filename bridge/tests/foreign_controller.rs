@@ -8,7 +8,7 @@ mod common;
 
 use common::*;
 use quadhil_bridge::lockstep::{serve_plant, NodeOptions, PlantReport};
-use quadhil_bridge::protocol::{Message, Role, RunTerms};
+use quadhil_bridge::protocol::{run_key, Message, Role, RunTerms};
 use quadhil_bridge::transport::{channel, Transport};
 use quadhil_scenario::Setup;
 use quadhil_sim::trace::TraceWriter;
@@ -44,7 +44,7 @@ fn setup(tag: &str) -> Setup {
 }
 
 fn hello(t: &mut dyn Transport, terms: RunTerms) {
-    t.send(&Message::Hello { role: Role::Controller, terms }.encode(NONCE)).unwrap();
+    t.send(&Message::Hello { role: Role::Controller, terms, nonce: NONCE }.encode(NONCE)).unwrap();
 }
 
 #[test]
@@ -64,23 +64,25 @@ fn a_zero_digest_is_served_only_with_any_controller() {
     let report = serve(&setup, true, |t| {
         hello(t, RunTerms::default());
         hello(t, RunTerms::default()); // a repeated Hello is dropped
-        let Message::Hello { role: Role::Plant, terms } = recv(t) else { panic!() };
+        let Message::Hello { role: Role::Plant, terms, nonce: plant } = recv(t) else { panic!() };
         assert_eq!((terms.step_ns, terms.steps, terms.digest), (timing.step_ns, timing.steps, setup.scenario.digest()));
+        // From here on everything travels under the run key of both nonces.
+        let key = run_key(NONCE, plant);
         let initial = PlantOutputs { rotor_speed: [100.0; 4], ..PlantOutputs::default() };
-        t.send(&Message::TrialStart { trial: 0, initial }.encode(NONCE)).unwrap();
+        t.send(&Message::TrialStart { trial: 0, initial }.encode(key)).unwrap();
         for k in 0..=terms.steps {
             let Message::State { trial: 0, step, .. } = recv(t) else { panic!() };
             assert_eq!(step, k);
             if k == 0 {
                 // As a controller's re-send on a quiet link would: the plant is in the trial already.
-                t.send(&Message::TrialStart { trial: 0, initial }.encode(NONCE)).unwrap();
+                t.send(&Message::TrialStart { trial: 0, initial }.encode(key)).unwrap();
             }
             if k < terms.steps {
-                t.send(&Message::Command { trial: 0, step: k, rotor_speed: [100.0; 4] }.encode(NONCE)).unwrap();
+                t.send(&Message::Command { trial: 0, step: k, rotor_speed: [100.0; 4] }.encode(key)).unwrap();
             }
         }
-        t.send(&Message::TrialEnd { trial: 0 }.encode(NONCE)).unwrap();
-        t.send(&Message::Shutdown.encode(NONCE)).unwrap();
+        t.send(&Message::TrialEnd { trial: 0 }.encode(key)).unwrap();
+        t.send(&Message::Shutdown.encode(key)).unwrap();
     });
     assert!(report.failure.is_none(), "{:?}", report.failure);
     assert_eq!((report.trials, report.samples, report.dropped), (1, timing.steps, 2));

@@ -9,7 +9,7 @@ use quadrotor::outputs::PlantOutputs;
 
 fn valid() -> Vec<Vec<u8>> {
     [
-        Message::Hello { role: Role::Controller, terms: RunTerms { digest: [3; 32], step_ns: 1_000_000, steps: 10 } },
+        Message::Hello { role: Role::Controller, terms: RunTerms { digest: [3; 32], step_ns: 1_000_000, steps: 10 }, nonce: 0x1234 },
         Message::TrialStart { trial: 1, initial: PlantOutputs::default() },
         Message::State { trial: 1, step: 7, time_ns: 7_000_000, outputs: PlantOutputs::default(), measured: PlantOutputs::default() },
         Message::Command { trial: 1, step: 7, rotor_speed: [100.0; 4] },

@@ -3,7 +3,7 @@
 // Test helpers: a failed unwrap here is a failed test.
 #![allow(clippy::unwrap_used, clippy::panic)]
 
-use quadhil_bridge::protocol::{Message, HEADER, VERSION};
+use quadhil_bridge::protocol::{run_key, Message, HEADER, VERSION};
 
 fn examples() -> Vec<(String, Vec<u8>)> {
     let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/PROTOCOL.md")).unwrap();
@@ -33,8 +33,30 @@ fn every_worked_example_decodes_and_encodes_back() {
         let frame = Message::decode(bytes).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(frame.message.name(), name);
         assert_eq!(&frame.message.encode(frame.nonce), bytes, "{name} does not encode back to the documented bytes");
-        assert_eq!(frame.nonce, 0x0123_4567_89ab_cdef);
+        // Hellos under the controller's nonce, the rest under the run key of both.
+        let want = if name == "Hello" { CONTROLLER } else { run_key(CONTROLLER, PLANT) };
+        assert_eq!(frame.nonce, want, "{name}");
     }
+    let nonces: Vec<u64> = ex
+        .iter()
+        .filter_map(|(_, b)| match Message::decode(b).ok()?.message {
+            Message::Hello { nonce, .. } => Some(nonce),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(nonces, [CONTROLLER, PLANT], "the controller's Hello, then the plant's answer");
+    let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/PROTOCOL.md")).unwrap();
+    assert!(doc.contains(&format!("it is {:016x}, the key of the examples below", run_key(CONTROLLER, PLANT))), "the documented run key");
+}
+
+const CONTROLLER: u64 = 0x0123_4567_89ab_cdef;
+const PLANT: u64 = 0xfedc_ba98_7654_3210;
+
+#[test]
+fn run_keys_are_of_both_nonces() {
+    assert_ne!(run_key(1, 2), run_key(1, 3));
+    assert_ne!(run_key(1, 2), run_key(2, 1));
+    assert_ne!(run_key(1, 2), 0);
 }
 
 #[test]

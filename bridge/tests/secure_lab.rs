@@ -244,9 +244,9 @@ fn attacker() {
             vec![0x51, 0x48, 0x03, 0x04, 0xff, 0x00, 0x13, 0x37, 0x00, 0x01],
             Message::Command { trial: 0, step: k, rotor_speed: [200.0; 4] }.encode(nonce),
             Message::Command { trial: 0, step: k + 1, rotor_speed: [0.0; 4] }.encode(nonce),
-            Message::Hello { role: Role::Controller, terms: RunTerms::default() }.encode(nonce),
+            Message::Hello { role: Role::Controller, terms: RunTerms::default(), nonce }.encode(nonce),
             Message::State { trial: 0, step: k, time_ns: k * 1_000_000, outputs: PlantOutputs::default(), measured: PlantOutputs::default() }.encode(nonce),
-            Message::Hello { role: Role::Plant, terms: RunTerms::default() }.encode(nonce),
+            Message::Hello { role: Role::Plant, terms: RunTerms::default(), nonce }.encode(nonce),
         ]
     };
     let end = Instant::now() + Duration::from_secs_f64(seconds);

@@ -120,6 +120,8 @@ fn stop_one(name: &str, transport: &str, extra: &[&str], sig: &str, group: bool)
     let at = Instant::now();
     signal(l.child.id(), sig, group);
     let (code, took) = ends(&mut l, at);
+    // The figure docs and notes quote (cargo test -- --nocapture).
+    eprintln!("signals: {name}: SIG{sig} to the {} -> exit {code:?} after {took:?}", if group { "group" } else { "launcher" });
     let log = std::fs::read_to_string(d.join("log.txt")).unwrap_or_default();
     assert_eq!(code, Some(code_of(sig)), "{name}: {log}");
     assert!(took < ENDS_WITHIN, "{name}: ended {took:?} after SIG{sig}");

@@ -107,6 +107,8 @@ def fly(args):
         publisher = session.declare_publisher(f"{prefix}/command")
         session.declare_subscriber(f"{prefix}/state", lambda sample: inbox.put(bytes(sample.payload)))
         nonce = random.getrandbits(64) or 1
+        # Until the plant's Hello: its Hello comes under our nonce; then the run key.
+        run = {"key": nonce}
         send = publisher.put
 
         def receive(timeout):
@@ -124,7 +126,7 @@ def fly(args):
                     m = qp.decode(data)
                 except qp.ProtocolError:
                     continue
-                if m["nonce"] != nonce:
+                if m["nonce"] != run["key"]:
                     continue
                 if m["kind"] == qp.ERROR:
                     raise qp.ProtocolError(f"the plant stopped (exit code {m['code']}): {m['reason']}")
@@ -138,6 +140,8 @@ def fly(args):
             try:
                 m = receive(0.2)
                 if m["kind"] == qp.HELLO and m["role"] == qp.ROLE_PLANT:
+                    key = qp.run_key(nonce, m["sender_nonce"])
+                    run["key"] = key
                     break
             except qp.ProtocolError:
                 if time.monotonic() > deadline:
@@ -147,7 +151,7 @@ def fly(args):
         print(f"controller.py: plant on session {args.session}: {steps} steps of {step_ns} ns, scenario {m['digest'][:6].hex()}", flush=True)
         for trial in range(args.trials):
             controller = Controller(reference, h)
-            send(qp.trial_start(nonce, trial, start_state(reference)))
+            send(qp.trial_start(key, trial, start_state(reference)))
             worst = 0.0
             for k in range(steps + 1):
                 m = receive(args.timeout)
@@ -160,10 +164,10 @@ def fly(args):
                 pr = reference.at(t)[0]
                 worst = max(worst, max(abs(y[i] - pr[i]) for i in range(3)))
                 if k < steps:
-                    send(qp.command(nonce, trial, k, controller.command(t, y)))
-            send(qp.trial_end(nonce, trial))
+                    send(qp.command(key, trial, k, controller.command(t, y)))
+            send(qp.trial_end(key, trial))
             print(f"controller.py: trial {trial}: max measured position error {worst:.4f} m", flush=True)
-        send(qp.shutdown(nonce))
+        send(qp.shutdown(key))
         time.sleep(0.3)  # let the Shutdown leave before the session closes
     finally:
         session.close()

@@ -1,12 +1,15 @@
-"""The quadhil lockstep protocol, version 3, written from docs/PROTOCOL.md alone.
+"""The quadhil lockstep protocol, version 4, written from docs/PROTOCOL.md alone.
 
 Every message is a 32-byte header and a payload, all little-endian:
 magic "QH", version u8, kind u8, trial u32, step u64, time_ns u64, nonce u64.
+The Hellos travel under the controller's nonce; every later message under the run key
+(run_key below) of the controller's nonce and the one the plant's Hello carries.
 """
 
+import hashlib
 import struct
 
-VERSION = 3
+VERSION = 4
 HEADER = struct.Struct("<2sBBIQQQ")  # 32 bytes
 assert HEADER.size == 32
 
@@ -25,9 +28,17 @@ def header(kind, trial=0, step=0, time_ns=0, nonce=0):
     return HEADER.pack(b"QH", VERSION, kind, trial, step, time_ns, nonce)
 
 
+def run_key(controller_nonce, plant_nonce):
+    """The nonce of every message after the Hellos: the first 8 bytes of
+    SHA-256("quadhil run key" || controller nonce || plant nonce), little-endian, never 0."""
+    d = hashlib.sha256(b"quadhil run key" + struct.pack("<QQ", controller_nonce, plant_nonce)).digest()
+    return max(1, struct.unpack("<Q", d[:8])[0])
+
+
 def hello(nonce, digest=bytes(32), step_ns=0, steps=0):
-    """A controller's Hello: a zero digest and zero timing take whatever the plant runs."""
-    return header(HELLO, nonce=nonce) + struct.pack("<B32sQQ", ROLE_CONTROLLER, digest, step_ns, steps)
+    """A controller's Hello under its nonce (repeated in the payload): a zero digest and zero
+    timing take whatever the plant runs."""
+    return header(HELLO, nonce=nonce) + struct.pack("<B32sQQQ", ROLE_CONTROLLER, digest, step_ns, steps, nonce)
 
 
 def trial_start(nonce, trial, initial):
@@ -60,9 +71,9 @@ def decode(data):
     body = data[HEADER.size:]
     m = {"kind": kind, "trial": trial, "step": step, "time_ns": time_ns, "nonce": nonce}
     if kind == HELLO:
-        if len(body) != 49:
+        if len(body) != 57:
             raise ProtocolError("Hello of wrong length")
-        m["role"], m["digest"], m["step_ns"], m["steps"] = struct.unpack("<B32sQQ", body)
+        m["role"], m["digest"], m["step_ns"], m["steps"], m["sender_nonce"] = struct.unpack("<B32sQQQ", body)
     elif kind == STATE:
         if len(body) != 256:
             raise ProtocolError("State of wrong length")
