@@ -11,7 +11,8 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 fn node_args(c: &mut Command, scenario: &std::path::Path, session: &str, extra: &[&str]) {
-    c.arg("--scenario").arg(scenario).args(["--transport", "zenoh", "--session", session]).args(extra);
+    // Plain TCP between the emulated hosts is what this test is about: said to be meant.
+    c.arg("--scenario").arg(scenario).args(["--transport", "zenoh", "--insecure", "--session", session]).args(extra);
 }
 
 #[test]

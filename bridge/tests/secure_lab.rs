@@ -80,7 +80,8 @@ struct Run {
 fn fly(s: &Path, d: &Path, at: (At, At), link: (&str, &str), configs: (Option<&Path>, Option<&Path>), session: &str) -> Run {
     let digest_file = d.join(format!("{session}.digest"));
     let args = |c: &mut Command, config: Option<&Path>| {
-        c.arg("--scenario").arg(s).args(["--transport", "zenoh", "--session", session]);
+        // Case (c) flies plain TCP between hosts on purpose: said to be meant.
+        c.arg("--scenario").arg(s).args(["--transport", "zenoh", "--insecure", "--session", session]);
         match link {
             ("client", router) => c.args(["--zenoh-mode", "client", "--zenoh-router", router]),
             (_, endpoint) => c.args(["--zenoh-mode", "peer", "--zenoh-endpoint", endpoint]),

@@ -301,3 +301,37 @@ fn a_frozen_or_killed_controller_ends_the_run_with_exit_3() {
         assert!(left.stdout.is_empty(), "{how}: a controller node is left: {}", String::from_utf8_lossy(&left.stdout));
     }
 }
+
+/// A plain zenoh link says what anyone who can reach it can do, on stderr and in summary.json;
+/// one to another host is refused before anything is written unless `--insecure` says it is
+/// meant (tls/ needs no such word).
+#[test]
+fn a_plain_link_warns_and_one_to_another_host_needs_insecure() {
+    let d = dir("plain");
+    let f = d.join("plain.toml");
+    std::fs::write(&f, PAPER.replace("duration = 45.0", "duration = 1.0").replace("iterations = 10", "iterations = 1")).unwrap();
+    for (args, field) in [
+        (vec!["--zenoh-endpoint", "tcp/10.1.2.3:7461"], "transport.zenoh.endpoint"),
+        (vec!["--zenoh-mode", "client", "--zenoh-router", "tcp/lab-router:7447"], "transport.zenoh.router"),
+    ] {
+        let out = d.join("refused");
+        let o = quadhil().args(["run", "--quiet", "--transport", "zenoh"]).args(&args).arg(&f).arg("--out").arg(&out).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains(field) && stderr(&o).contains("--insecure") && stderr(&o).contains("plain TCP"), "{}", stderr(&o));
+        assert!(!out.exists(), "{args:?}: refused but wrote {}", out.display());
+    }
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let out = d.join("local");
+    let session = format!("plain-{}", std::process::id());
+    let o = quadhil()
+        .args(["run", "--quiet", "--no-plots", "--transport", "zenoh", "--session", &session, "--zenoh-endpoint", &format!("tcp/127.0.0.1:{port}")])
+        .arg(&f)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("warning: the zenoh link tcp/127.0.0.1") && stderr(&o).contains("any process on this host"), "{}", stderr(&o));
+    let warnings = summary(&out)["warnings"].as_array().cloned().unwrap_or_default();
+    assert!(warnings.iter().any(|w| w.as_str().is_some_and(|w| w.contains("plain TCP"))), "{warnings:?}");
+}

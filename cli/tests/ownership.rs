@@ -344,7 +344,7 @@ fn exit_2_means_nothing_was_written_and_a_node_that_cannot_start_leaves_a_summar
     // a summary that says why.
     let out = d.join("no-link");
     let o = quadhil()
-        .args(["run", "--quiet", "--transport", "zenoh", "--zenoh-endpoint", "tcp/192.0.2.1:7461", "--timeout-ms", "1000"])
+        .args(["run", "--quiet", "--transport", "zenoh", "--insecure", "--zenoh-endpoint", "tcp/192.0.2.1:7461", "--timeout-ms", "1000"])
         .arg(&f)
         .arg("--out")
         .arg(&out)

@@ -210,6 +210,17 @@ impl Scenario {
         if self.transport.timeout_ms == 0 {
             return fail("transport.timeout_ms", "must be > 0");
         }
+        let z = &self.transport.zenoh;
+        if self.transport.kind == TransportKind::Zenoh && z.is_plain() && !z.is_local() && !z.insecure {
+            let field = if z.mode == ZenohMode::Peer { "transport.zenoh.endpoint" } else { "transport.zenoh.router" };
+            return fail(
+                field,
+                format!(
+                    "{:?} is plain TCP to another host: anyone on that network can read and forge this run; use tls/ (README, Secure deployments) or say it is meant with --insecure (transport.zenoh.insecure = true)",
+                    z.link()
+                ),
+            );
+        }
         if self.output.decimation == 0 {
             return fail("output.decimation", "must be at least 1");
         }

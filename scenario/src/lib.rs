@@ -35,6 +35,9 @@ pub struct Overrides {
     /// zenoh: the lockstep's messages through zenoh's shared memory (both nodes on one host)
     #[arg(long)]
     pub zenoh_shared_memory: bool,
+    /// zenoh: allow a plain tcp/ link to another host (anyone on that network can read and forge the run)
+    #[arg(long)]
+    pub insecure: bool,
     /// iceoryx2: event or spin-then-block
     #[arg(long, value_enum)]
     pub iceoryx_wait: Option<WaitMode>,
@@ -66,6 +69,9 @@ impl Overrides {
         }
         if self.zenoh_shared_memory {
             t.zenoh.shared_memory = true;
+        }
+        if self.insecure {
+            t.zenoh.insecure = true;
         }
         if let Some(w) = self.iceoryx_wait {
             t.iceoryx2.wait = w;

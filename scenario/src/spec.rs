@@ -299,6 +299,51 @@ pub struct ZenohSpec {
     /// every other session: docs/BENCHMARKS.md measured it no faster for messages this small.
     #[serde(default)]
     pub shared_memory: bool,
+    /// A plain (tcp/) link to another host, which anyone on that network can read and forge:
+    /// refused unless this says it is meant (`--insecure`). Loopback and Unix sockets need no
+    /// such word; tls/ and quic/ are the secure links.
+    #[serde(default)]
+    pub insecure: bool,
+}
+
+impl ZenohSpec {
+    /// The endpoint the lockstep travels over: the plant's in peer mode, the router's in client
+    /// mode.
+    pub fn link(&self) -> &str {
+        match self.mode {
+            ZenohMode::Peer => &self.endpoint,
+            ZenohMode::Client => &self.router,
+        }
+    }
+
+    /// Whether the link is unencrypted and unauthenticated (tcp/ or udp/, as opposed to tls/,
+    /// quic/ or a Unix socket).
+    pub fn is_plain(&self) -> bool {
+        matches!(self.link().split_once('/').map(|(proto, _)| proto), Some("tcp" | "udp"))
+    }
+
+    /// Whether the link stays on this host (127.0.0.0/8, ::1, localhost, a Unix socket).
+    pub fn is_local(&self) -> bool {
+        let Some((proto, rest)) = self.link().split_once('/') else { return false };
+        if proto == "unixsock-stream" {
+            return true;
+        }
+        let host = rest.rsplit_once(':').map_or(rest, |(h, _)| h);
+        let host = host.trim_start_matches('[').trim_end_matches(']');
+        host.eq_ignore_ascii_case("localhost") || host.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback())
+    }
+
+    /// What a plain link lets anyone who can reach it do: the run-time warning (None on a
+    /// secure link).
+    pub fn plain_warning(&self) -> Option<String> {
+        self.is_plain().then(|| {
+            let who = if self.is_local() { "any process on this host" } else { "anyone on the network who can reach it" };
+            format!(
+                "the zenoh link {} is plain TCP: {who} can read every State and Command of this run, learn its key from them, and inject or forge messages; use tls/ with the lab's certificates (README, Secure deployments)",
+                self.link()
+            )
+        })
+    }
 }
 
 fn default_peer_endpoint() -> String {
@@ -311,7 +356,14 @@ fn default_router() -> String {
 
 impl Default for ZenohSpec {
     fn default() -> Self {
-        ZenohSpec { mode: ZenohMode::Peer, endpoint: default_peer_endpoint(), router: default_router(), config_file: None, shared_memory: false }
+        ZenohSpec {
+            mode: ZenohMode::Peer,
+            endpoint: default_peer_endpoint(),
+            router: default_router(),
+            config_file: None,
+            shared_memory: false,
+            insecure: false,
+        }
     }
 }
 

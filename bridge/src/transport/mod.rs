@@ -116,6 +116,10 @@ pub fn open(scenario: &Scenario, side: Side, session: &str) -> Result<Box<dyn Tr
                 ZenohMode::Client => zenoh::Endpoints::Client { router: t.zenoh.router.clone() },
             };
             let patience = Duration::from_millis(t.timeout_ms);
+            if let Some(w) = t.zenoh.plain_warning() {
+                let who = if side == Side::Plant { "plant" } else { "controller" };
+                eprintln!("{who}: warning: {w}");
+            }
             Ok(Box::new(zenoh::ZenohTransport::open(side, session, &mode, t.zenoh.config_file.as_deref(), t.zenoh.shared_memory, patience)?))
         }
     }
