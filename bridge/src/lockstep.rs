@@ -180,6 +180,8 @@ struct Link<'t> {
     bound: bool,
     /// Plant: its terms and whether it takes any scenario, to answer a controller's Hello.
     answer: Option<(RunTerms, bool)>,
+    /// Contradictions under the run key (`Witness`).
+    witness: Witness,
     /// Messages under another nonce, and undecodable ones, dropped.
     foreign: u64,
     /// The peer already knows why the run stopped (it said so, or we told it).
@@ -198,6 +200,53 @@ struct Link<'t> {
 /// The longest single wait on a transport: a stop request is seen within it, whatever the
 /// timeout of the wait it is part of.
 const STOP_POLL: Duration = Duration::from_millis(100);
+
+/// How many recent States, Commands and TrialStarts a link remembers to catch contradictions.
+const WITNESS: usize = 256;
+
+/// The recent values of this run's States, Commands and TrialStarts by (kind, trial, step).
+/// An honest peer's re-send is byte-identical, so a second message for the same place with
+/// other values is a contradiction: someone who knows the run key forges (whichever of the two
+/// came first, the run's results are void).
+#[derive(Default)]
+struct Witness {
+    seen: std::collections::HashMap<(u8, u32, u64), Vec<u64>>,
+    order: std::collections::VecDeque<(u8, u32, u64)>,
+}
+
+impl Witness {
+    fn check(&mut self, m: &Message) -> Result<(), RunError> {
+        let (place, values): ((u8, u32, u64), Vec<f64>) = match m {
+            Message::Command { trial, step, rotor_speed } => ((4, *trial, *step), rotor_speed.to_vec()),
+            Message::State { trial, step, outputs, measured, .. } => ((3, *trial, *step), [outputs.to_array(), measured.to_array()].concat()),
+            Message::TrialStart { trial, initial } => ((2, *trial, 0), initial.to_array().to_vec()),
+            _ => return Ok(()),
+        };
+        let bits: Vec<u64> = values.iter().map(|v| v.to_bits()).collect();
+        match self.seen.get(&place) {
+            Some(earlier) if *earlier != bits => Err(RunError::new(
+                Exit::Tampered,
+                format!(
+                    "two different {}s for trial {}, step {} under the run key: someone who knows it forges messages (use TLS: README, Secure deployments); this run's results are void",
+                    m.name(),
+                    place.1,
+                    place.2
+                ),
+            )),
+            Some(_) => Ok(()),
+            None => {
+                if self.order.len() == WITNESS {
+                    if let Some(old) = self.order.pop_front() {
+                        self.seen.remove(&old);
+                    }
+                }
+                self.order.push_back(place);
+                self.seen.insert(place, bits);
+                Ok(())
+            }
+        }
+    }
+}
 
 /// How many strangers' messages a wait past its deadline still reads through (`Link::poll`).
 const MAX_DRAIN: u32 = 1024;
@@ -332,7 +381,7 @@ impl<'t> Link<'t> {
                 // A divergence, a refusal or an interruption keeps its meaning on this
                 // side too; anything else is the peer's failure, not ours.
                 let exit = match Exit::from_code(code) {
-                    e @ (Exit::Diverged | Exit::Refused | Exit::Interrupted(_)) => e,
+                    e @ (Exit::Diverged | Exit::Refused | Exit::Tampered | Exit::Interrupted(_)) => e,
                     _ => Exit::Other,
                 };
                 let at = if reason.starts_with("trial ") { String::new() } else { format!(" at trial {k}, step {j}") };
@@ -340,6 +389,7 @@ impl<'t> Link<'t> {
             }
             m if of_run => {
                 self.bound = true;
+                self.witness.check(&m)?;
                 Ok(Some(m))
             }
             // A repeated Hello of this run (the peer's re-send; ours answers on a quiet link).
@@ -433,6 +483,7 @@ fn handshake<'t>(t: &'t mut dyn Transport, me: Role, terms: RunTerms, any: bool,
         hello_nonce: 0,
         bound: false,
         answer: (me == Role::Plant).then_some((terms, any)),
+        witness: Witness::default(),
         foreign: 0,
         peer_knows: false,
         last_sent: None,

@@ -1,6 +1,8 @@
-//! Replay (issue 21): a recorded run's messages sent again byte for byte. Both sides make the
-//! run key, so a replayed controller cannot fly a new plant (the real controller then flies it
-//! to the digest it has alone) and a replayed plant cannot answer a new controller.
+//! Replay and forgery (issue 21). A recorded run's messages sent again byte for byte: both
+//! sides make the run key, so a replayed controller cannot fly a new plant (the real controller
+//! then flies it to the digest it has alone) and a replayed plant cannot answer a new
+//! controller. Someone who knows the key and forges: two different messages for one step end
+//! the run as tampered (exit 8), never with a changed digest and exit 0.
 // Test helpers: a failed unwrap here is a failed test.
 #![allow(clippy::unwrap_used, clippy::panic)]
 
@@ -8,10 +10,12 @@ mod common;
 
 use common::*;
 use quadhil_bridge::lockstep::{drive_plant, serve_plant, LearningFiles, NodeOptions};
+use quadhil_bridge::protocol::{run_key, Message, Role, RunTerms};
 use quadhil_bridge::transport::{channel, Transport, TransportError};
 use quadhil_scenario::Setup;
 use quadhil_sim::trace::TraceWriter;
 use quadhil_sim::{Exit, Observer};
+use quadrotor::outputs::PlantOutputs;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -115,4 +119,88 @@ fn a_replayed_plant_cannot_answer_a_new_controller() {
     assert!(failure.message.contains("plant silent") && failure.message.contains("trial 0, step 0"), "{failure:?}");
     assert_eq!(c.outcome.trials, 0);
     drop(plant_end);
+}
+
+fn next(t: &mut dyn Transport) -> Message {
+    Message::decode(&t.recv(Duration::from_secs(5)).unwrap().unwrap()).unwrap().message
+}
+
+#[test]
+fn two_different_commands_for_one_step_end_the_plant_as_tampered() {
+    let d = dir("tamper-command");
+    let path = scenario(&d, "tamper", 0.5, 1, 1500);
+    let setup = Setup::load(&path, &Default::default()).unwrap();
+    let (mut plant_end, mut controller_end) = channel::pair();
+    let opts = NodeOptions { any_controller: true, ..opts() };
+    let report = std::thread::scope(|scope| {
+        let plant = scope.spawn(|| {
+            let mut trace = TraceWriter::new(None, 1).unwrap();
+            serve_plant(&setup, &mut setup.direct_plant(), &mut plant_end, &mut trace, &opts, None)
+        });
+        let t: &mut dyn Transport = &mut controller_end;
+        let ours = 0x5eed;
+        t.send(&Message::Hello { role: Role::Controller, terms: RunTerms::default(), nonce: ours }.encode(ours)).unwrap();
+        let Message::Hello { nonce: theirs, .. } = next(t) else { panic!("no Hello") };
+        let key = run_key(ours, theirs);
+        let initial = PlantOutputs { rotor_speed: [100.0; 4], ..PlantOutputs::default() };
+        t.send(&Message::TrialStart { trial: 0, initial }.encode(key)).unwrap();
+        let mut told = None;
+        for k in 0..20u64 {
+            match next(t) {
+                Message::State { step, .. } => assert_eq!(step, k),
+                Message::Error { code, reason, .. } => {
+                    told = Some((code, reason));
+                    break;
+                }
+                other => panic!("{other:?}"),
+            }
+            t.send(&Message::Command { trial: 0, step: k, rotor_speed: [100.0; 4] }.encode(key)).unwrap();
+            if k == 5 {
+                // Another Command for step 5 under the same key: the forger's (or the real one
+                // after the forger's).
+                t.send(&Message::Command { trial: 0, step: 5, rotor_speed: [150.0, 100.0, 100.0, 100.0] }.encode(key)).unwrap();
+            }
+        }
+        let told = told.expect("the plant never said it stopped");
+        assert_eq!(told.0, Exit::Tampered.code(), "{told:?}");
+        plant.join().unwrap()
+    });
+    let failure = report.failure.expect("the plant flew on");
+    assert_eq!(failure.exit, Exit::Tampered, "{failure:?}");
+    assert!(failure.message.contains("two different Commands for trial 0, step 5"), "{failure:?}");
+    assert_eq!(Exit::Tampered.code(), 8);
+}
+
+#[test]
+fn two_different_states_for_one_step_end_the_controller_as_tampered() {
+    let d = dir("tamper-state");
+    let path = scenario(&d, "tamper", 0.5, 1, 1500);
+    let setup = Setup::load(&path, &Default::default()).unwrap();
+    let timing = setup.timing();
+    let (mut plant_end, mut controller_end) = channel::pair();
+    let c = std::thread::scope(|scope| {
+        let controller = scope.spawn(|| drive_plant(&setup, &mut controller_end, &opts(), &LearningFiles::default(), &mut Quiet));
+        let t: &mut dyn Transport = &mut plant_end;
+        let Message::Hello { nonce: theirs, .. } = next(t) else { panic!("no Hello") };
+        let ours = 0xfeed;
+        let terms = RunTerms { digest: setup.scenario.digest(), step_ns: timing.step_ns, steps: timing.steps };
+        t.send(&Message::Hello { role: Role::Plant, terms, nonce: ours }.encode(theirs)).unwrap();
+        let key = run_key(theirs, ours);
+        let Message::TrialStart { initial, .. } = next(t) else { panic!("no TrialStart") };
+        let state = |step: u64, z: f64| {
+            let mut o = initial;
+            o.position[2] += z;
+            Message::State { trial: 0, step, time_ns: step * timing.step_ns, outputs: o, measured: o }.encode(key)
+        };
+        for k in 0..4u64 {
+            t.send(&state(k, 0.0)).unwrap();
+            let _ = next(t);
+        }
+        // State 3 again, other values: the controller has the first; this one contradicts it.
+        t.send(&state(3, 0.5)).unwrap();
+        controller.join().unwrap()
+    });
+    let failure = c.outcome.failure.expect("the controller flew on");
+    assert_eq!(failure.exit, Exit::Tampered, "{failure:?}");
+    assert!(failure.message.contains("two different States for trial 0, step 3"), "{failure:?}");
 }

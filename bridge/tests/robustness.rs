@@ -84,12 +84,14 @@ fn a_stale_command_after_the_trial_is_dropped() {
 #[test]
 fn a_second_node_on_the_session_is_refused_and_the_pair_carries_on() {
     let d = dir("duplicate");
-    let s = scenario(&d, "duplicate", 6.0, 2, 5000);
+    let s = scenario(&d, "duplicate", 3.0, 2, 5000);
     let sess = session("duplicate");
     let trace = d.join("trace.csv");
     let digest = d.join("digest.txt");
     let (trace_arg, digest_arg) = (trace.display().to_string(), digest.display().to_string());
-    let plant = spawn(node(PLANT, &s, &sess, "iceoryx2", &["--trace", &trace_arg, "--digest-file", &digest_arg]));
+    // Paced in real time (6 s), so the pair is still flying when the second nodes come, on a
+    // loaded machine too (unpaced it ends in half a second); pacing never changes the digest.
+    let plant = spawn(node(PLANT, &s, &sess, "iceoryx2", &["--trace", &trace_arg, "--digest-file", &digest_arg, "--real-time", "1.0"]));
     let controller = spawn(node(CONTROLLER, &s, &sess, "iceoryx2", &[]));
     wait_for_rows(&trace, 20);
     let second_plant = run(node(PLANT, &s, &sess, "iceoryx2", &[]), Duration::from_secs(60));

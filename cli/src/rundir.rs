@@ -136,6 +136,9 @@ pub enum Verdict {
     Interrupted,
     /// The plant's state became non-finite (NaN or infinity): the trial was stopped there.
     Diverged,
+    /// Two different messages of the run for one step: someone forges messages; the results
+    /// are void.
+    Tampered,
     /// A node or file failed (the error says which).
     Failed,
 }
@@ -205,6 +208,8 @@ impl Summary {
                 Verdict::Diverged
             } else if e.is_interruption() {
                 Verdict::Interrupted
+            } else if e.exit == quadhil_sim::Exit::Tampered {
+                Verdict::Tampered
             } else {
                 Verdict::Failed
             }

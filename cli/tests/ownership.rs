@@ -269,6 +269,7 @@ fn huge_files_are_streamed_or_refused_and_nothing_reads_them_whole() {
     copy_dir(&cut, &r);
     std::fs::OpenOptions::new().write(true).open(r.join("trace.csv")).unwrap().set_len(2 << 30).unwrap();
     let (peak, status) = peak_rss(Command::new(assert_cmd::cargo::cargo_bin("quadhil")).args(["resume", "--quiet"]).arg(&r));
+    eprintln!("huge files: resuming beside a 2 GiB trace peaked at {} MB, exit {:?}", peak / 1024, status.code());
     assert!(peak < 200 * 1024, "resuming beside a 2 GiB trace peaked at {} MB", peak / 1024);
     match status.code() {
         Some(0) => assert_eq!(summary(&r)["trace_digest"], summary(&whole)["trace_digest"]),
@@ -290,6 +291,7 @@ fn huge_files_are_streamed_or_refused_and_nothing_reads_them_whole() {
     }
     let (peak, status) = peak_rss(Command::new(assert_cmd::cargo::cargo_bin("quadhil")).arg("plot").arg(&run));
     assert!(status.success(), "the plot failed");
+    eprintln!("huge files: plotting a 10^7-row trace peaked at {} MB", peak / 1024);
     assert!(peak < 200 * 1024, "plotting a 10^7-row trace peaked at {} MB", peak / 1024);
 }
 

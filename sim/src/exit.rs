@@ -23,6 +23,9 @@ pub enum Exit {
     Diverged,
     /// The run directory is locked by another run, resume or plot (the holder is named).
     Busy,
+    /// Two different messages of the run for one step (re-sends are byte-identical): someone
+    /// who knows the run key forges messages. Verdict `tampered`; the run's results are void.
+    Tampered,
     /// Stopped by a signal (or its launcher gone): verdict `interrupted`.
     Interrupted(StopReason),
 }
@@ -39,6 +42,7 @@ impl Exit {
             Exit::Refused => 5,
             Exit::Diverged => 6,
             Exit::Busy => 7,
+            Exit::Tampered => 8,
             Exit::Interrupted(StopReason::Interrupt) => 130,
             Exit::Interrupted(StopReason::Terminate | StopReason::Hangup | StopReason::OwnerGone) => 143,
         }
@@ -55,6 +59,7 @@ impl Exit {
             5 => Exit::Refused,
             6 => Exit::Diverged,
             7 => Exit::Busy,
+            8 => Exit::Tampered,
             130 => Exit::Interrupted(StopReason::Interrupt),
             143 => Exit::Interrupted(StopReason::Terminate),
             _ => Exit::Other,
@@ -62,7 +67,7 @@ impl Exit {
     }
 
     /// Every code with what it means, as README's table lists them.
-    pub const TABLE: [(u8, &'static str); 10] = [
+    pub const TABLE: [(u8, &'static str); 11] = [
         (0, "done"),
         (1, "anything else failed (the FMU, a file)"),
         (2, "bad input (a scenario file, a flag): nothing was run or written"),
@@ -71,6 +76,7 @@ impl Exit {
         (5, "refused: the peer runs another scenario or timing, a controller without a digest and no `--any-controller`, or a run is already under way on the session"),
         (6, "diverged"),
         (7, "busy: the run directory is locked by another run, resume or plot (the holder is named)"),
+        (8, "tampered: two different messages of the run for one step, so someone who knows the run key forges messages (use TLS); the results are void"),
         (130, "interrupted by SIGINT (Ctrl-C): what was written is kept, summary.json says `interrupted`"),
         (143, "stopped by SIGTERM or SIGHUP (or the launcher died): the same"),
     ];
@@ -101,6 +107,7 @@ mod tests {
             Exit::Refused,
             Exit::Diverged,
             Exit::Busy,
+            Exit::Tampered,
             Exit::Interrupted(StopReason::Interrupt),
             Exit::Interrupted(StopReason::Terminate),
         ];
