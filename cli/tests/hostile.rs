@@ -278,7 +278,9 @@ fn a_frozen_or_killed_controller_ends_the_run_with_exit_3() {
     std::fs::write(&f, PAPER.replace("duration = 45.0", "duration = 20.0").replace("timeout_ms = 5000", "timeout_ms = 1000")).unwrap();
     for (how, sig) in [("frozen", "-STOP"), ("killed", "-KILL")] {
         let out = d.join(how);
-        let session = format!("{how}-{}", std::process::id());
+        // Nothing with "killed-PID" in it: the killed-node test of this binary runs beside it
+        // under that name and kills by it.
+        let session = format!("ctl-{}-{}", &how[..4], std::process::id());
         let child = std::process::Command::new(assert_cmd::cargo::cargo_bin("quadhil"))
             .args(["run", "--quiet", "--transport", "iceoryx2", "--session", &session])
             .arg(&f)
