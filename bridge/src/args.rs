@@ -1,8 +1,9 @@
 //! The command-line settings every node and launcher shares: the session name and the
 //! scenario overrides (transport, endpoints, timeout, iterations), parsed once by clap.
 
-use quadhil_scenario::{Overrides, ScenarioError, Setup};
-use std::path::Path;
+use crate::lab::{Bundle, LabError, LabRole};
+use quadhil_scenario::{Overrides, ScenarioError, Setup, TransportKind, ZenohMode};
+use std::path::{Path, PathBuf};
 
 #[derive(Clone, Debug, clap::Args)]
 pub struct TransportArgs {
@@ -13,11 +14,85 @@ pub struct TransportArgs {
     pub overrides: Overrides,
 }
 
+/// Why a node's or launcher's settings cannot be used (exit 2: nothing was started).
+#[derive(Debug)]
+pub enum SettingsError {
+    Scenario(ScenarioError),
+    Lab(LabError),
+}
+
+impl std::fmt::Display for SettingsError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SettingsError::Scenario(e) => write!(f, "{e}"),
+            SettingsError::Lab(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl std::error::Error for SettingsError {}
+
+impl From<ScenarioError> for SettingsError {
+    fn from(e: ScenarioError) -> Self {
+        SettingsError::Scenario(e)
+    }
+}
+
+impl From<LabError> for SettingsError {
+    fn from(e: LabError) -> Self {
+        SettingsError::Lab(e)
+    }
+}
+
+/// The folder of identity `name` in the lab `lab`.
+pub fn lab_bundle(lab: &str, name: &str) -> PathBuf {
+    Path::new(lab).join(name)
+}
+
 impl TransportArgs {
-    /// Loads `path` with these overrides; the error (file, line, field) is the one to print
-    /// before exiting with 2.
-    pub fn load(&self, path: &Path) -> Result<Setup, ScenarioError> {
-        Setup::load(path, &self.overrides)
+    /// Loads `path` with these overrides; with `--lab`, through the lab's router unless
+    /// `--zenoh-router` says otherwise. The error (file, line, field) is the one to print before
+    /// exiting with 2.
+    pub fn load(&self, path: &Path) -> Result<Setup, SettingsError> {
+        let mut o = self.overrides.clone();
+        if let Some(lab) = &o.lab {
+            let (router, _) = Bundle::load(&lab_bundle(lab, "router"))?;
+            o.transport.get_or_insert(TransportKind::Zenoh);
+            o.zenoh_router.get_or_insert(router.router);
+        }
+        Ok(Setup::load(path, &o)?)
+    }
+
+    /// As [`TransportArgs::load`] for a node of `role`, with its lab bundle if it has one: the
+    /// bundle's config and router (unless --zenoh-router), client mode, and the session with the
+    /// bundle's vehicle (returned). With `--lab` and no bundle, the lab's identity of this role
+    /// for the session's vehicle (0 unless the session ends in /vK).
+    pub fn load_node(&self, path: &Path, bundle: Option<&Path>, role: LabRole) -> Result<(Setup, String), SettingsError> {
+        // Given the whole lab, the node takes its vehicle's identity from it.
+        let from_lab = self.overrides.lab.as_deref().map(|lab| {
+            let k = crate::lab::vehicle_of(&self.session).unwrap_or(0);
+            lab_bundle(lab, &format!("{role}-v{k}"))
+        });
+        let Some(dir) = bundle.map(Path::to_path_buf).or(from_lab) else { return Ok((self.load(path)?, self.session.clone())) };
+        let (b, config) = Bundle::load(&dir)?;
+        b.check_role(role)?;
+        if self.overrides.zenoh_config.is_some() {
+            return Err(LabError::Bundle("--bundle and --zenoh-config: the bundle brings its own config; give one of them".into()).into());
+        }
+        if self.overrides.transport.is_some_and(|t| t != TransportKind::Zenoh) || self.overrides.zenoh_mode == Some(ZenohMode::Peer) {
+            return Err(LabError::Bundle("--bundle: a lab identity flies over zenoh through the lab's router (client mode)".into()).into());
+        }
+        let mut o = self.overrides.clone();
+        o.lab = None;
+        o.transport = Some(TransportKind::Zenoh);
+        o.zenoh_mode = Some(ZenohMode::Client);
+        o.zenoh_router.get_or_insert(b.router.clone());
+        o.zenoh_config = Some(config.display().to_string());
+        let session = b.session(&self.session)?;
+        let mut setup = Setup::load(path, &o)?;
+        // The launcher's lab (if the scenario names one) is the launcher's business.
+        setup.scenario.transport.zenoh.lab = None;
+        Ok((setup, session))
     }
 }
 

@@ -506,9 +506,11 @@ fn handshake<'t>(t: &'t mut dyn Transport, me: Role, terms: RunTerms, any: bool,
         return Ok(link);
     }
     // The plant has no nonce yet: the first controller's Hello (under its own nonce, which it
-    // repeats in the payload) opens the run. Anything else first means another run already
-    // uses this session.
+    // repeats in the payload) opens the run. A run already under way on this session shows as
+    // a stream of its messages under one key with rising steps; anything less (one stray
+    // message, a flood under made-up nonces) is dropped and counted, and the wait goes on.
     let deadline = Instant::now() + timeout;
+    let mut other_run: Option<(u64, u64, u32)> = None;
     loop {
         check_stop(stop)?;
         let left = deadline.saturating_duration_since(Instant::now());
@@ -531,10 +533,24 @@ fn handshake<'t>(t: &'t mut dyn Transport, me: Role, terms: RunTerms, any: bool,
                 return Ok(link);
             }
             Ok(Frame { nonce, message }) if nonce != 0 && !matches!(message, Message::Hello { .. }) => {
-                return Err(RunError::new(
-                    Exit::Refused,
-                    format!("a run is already under way on this session ({} under nonce {nonce:016x}): use another --session", message.name()),
-                ))
+                link.foreign += 1;
+                let step = message.position().1;
+                other_run = match other_run {
+                    Some((key, last, n)) if key == nonce && step > last => Some((key, step, n + 1)),
+                    _ => Some((nonce, step, 1)),
+                };
+                if other_run.is_some_and(|(_, _, n)| n >= RUN_UNDER_WAY) {
+                    return Err(RunError::new(
+                        Exit::Refused,
+                        format!(
+                            "a run is already under way on this session ({RUN_UNDER_WAY} {}s and more under key {nonce:016x}, steps rising to {step}): use another --session",
+                            message.name()
+                        ),
+                    ));
+                }
+                if Instant::now() >= deadline {
+                    return Err(silent(peer, 0, 0, timeout));
+                }
             }
             Ok(_) | Err(_) => {
                 // A flood of strangers' bytes does not hold the deadline off.
@@ -546,6 +562,11 @@ fn handshake<'t>(t: &'t mut dyn Transport, me: Role, terms: RunTerms, any: bool,
         }
     }
 }
+
+/// How many messages of another run (one key, rising steps) a waiting plant takes as proof
+/// that the session is in use: a run's 16 ms at 1 kHz, which no flood under made-up nonces or
+/// stray copy gives.
+const RUN_UNDER_WAY: u32 = 16;
 
 fn hex(d: &[u8]) -> String {
     d.iter().take(6).map(|b| format!("{b:02x}")).collect()

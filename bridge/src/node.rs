@@ -73,6 +73,10 @@ pub struct PlantNodeArgs {
     pub telemetry_listen: Option<String>,
     #[command(flatten)]
     pub pacing: PacingArgs,
+    /// A lab identity's bundle (a folder `quadhil lab-certs` wrote): its zenoh config and
+    /// router, through which it flies only its own vehicle (the session gets its /vK)
+    #[arg(long, value_name = "DIR")]
+    pub bundle: Option<PathBuf>,
     #[command(flatten)]
     pub life: NodeLife,
     #[command(flatten)]
@@ -132,6 +136,10 @@ pub struct ControllerNodeArgs {
     /// Write the link's counts (stale, foreign, re-sent messages; JSON) here
     #[arg(long)]
     pub link_report: Option<PathBuf>,
+    /// A lab identity's bundle (a folder `quadhil lab-certs` wrote): its zenoh config and
+    /// router, through which it flies only its own vehicle (the session gets its /vK)
+    #[arg(long, value_name = "DIR")]
+    pub bundle: Option<PathBuf>,
     #[command(flatten)]
     pub life: NodeLife,
     #[command(flatten)]
@@ -141,7 +149,7 @@ pub struct ControllerNodeArgs {
 /// The plant node; `stop` is set by this process's signals (and its lifeline, if it has one).
 pub fn plant_main(args: &PlantNodeArgs, stop: &Stop) -> ExitCode {
     crate::log_sink::install("plant");
-    let setup = match args.transport.load(&args.scenario) {
+    let (setup, session) = match args.transport.load_node(&args.scenario, args.bundle.as_deref(), crate::lab::LabRole::Plant) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("plant-node: {e}");
@@ -178,7 +186,7 @@ pub fn plant_main(args: &PlantNodeArgs, stop: &Stop) -> ExitCode {
         if let Some(log) = &args.chain_log {
             trace.log_chain(ChainLog::continuing(log, resumed.as_ref().and_then(|(_, e)| e.as_ref())));
         }
-        let mut transport = transport::open(scenario, Side::Plant, &args.transport.session)?;
+        let mut transport = transport::open(scenario, Side::Plant, &session)?;
         let opts = NodeOptions {
             timeout: Duration::from_millis(scenario.transport.timeout_ms),
             chaos: Chaos::new(Some(args.chaos_seed.unwrap_or(7)), args.slow_us),
@@ -193,9 +201,9 @@ pub fn plant_main(args: &PlantNodeArgs, stop: &Stop) -> ExitCode {
             Some(endpoint) => Some(crate::telemetry::listen(endpoint, scenario.transport.zenoh.config_file.as_deref())?),
             None => None,
         };
-        let mut telemetry = own.or_else(|| transport.zenoh()).filter(|_| args.telemetry_ms > 0).and_then(|session| {
+        let mut telemetry = own.or_else(|| transport.zenoh()).filter(|_| args.telemetry_ms > 0).and_then(|zenoh_session| {
             let period = Duration::from_millis(args.telemetry_ms);
-            Telemetry::declare(&session, &args.transport.session, &scenario.name, &setup.trajectory, setup.timing(), period)
+            Telemetry::declare(&zenoh_session, &session, &scenario.name, &setup.trajectory, setup.timing(), period)
                 .map_err(|e| eprintln!("plant-node: no telemetry: {e}"))
                 .ok()
         });
@@ -363,7 +371,7 @@ impl Observer for MetricsLog {
 
 /// The controller node; `stop` as for [`plant_main`].
 pub fn controller_main(args: &ControllerNodeArgs, stop: &Stop) -> ExitCode {
-    let setup = match args.transport.load(&args.scenario) {
+    let (setup, session) = match args.transport.load_node(&args.scenario, args.bundle.as_deref(), crate::lab::LabRole::Controller) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("controller-node: {e}");
@@ -375,7 +383,7 @@ pub fn controller_main(args: &ControllerNodeArgs, stop: &Stop) -> ExitCode {
     let result = (|| -> Result<_, RunError> {
         let _hold = hold?;
         let mut log = MetricsLog::create(args.metrics.as_deref()).map_err(RunError::from)?;
-        let mut transport = transport::open(&setup.scenario, Side::Controller, &args.transport.session)?;
+        let mut transport = transport::open(&setup.scenario, Side::Controller, &session)?;
         let opts = NodeOptions {
             timeout: Duration::from_millis(setup.scenario.transport.timeout_ms),
             chaos: Chaos::new(args.chaos_seed, args.chaos_max_us),

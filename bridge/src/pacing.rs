@@ -409,7 +409,8 @@ mod tests {
         let due = p.deadline(0);
         p.answered(0, due + Duration::from_millis(3));
         p.start_step(1);
-        p.answered(1, Instant::now());
+        // On time by construction (not "now", which a loaded machine can make late).
+        p.answered(1, p.deadline(1));
         let r = p.report();
         assert_eq!((r.steps, r.late, r.late_per_trial.clone()), (2, 1, vec![1]));
         assert!(r.lateness_ns.max >= 3_000_000 && r.lateness_ns.max < 3_100_000, "{r:?}");

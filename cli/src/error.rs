@@ -12,6 +12,8 @@ pub enum CliError {
     Scenario(ScenarioError),
     /// A flag, or a combination of flags, cannot be honoured.
     Flag(String),
+    /// A lab (`--lab`, a bundle) cannot be used, or made.
+    Lab(quadhil_bridge::lab::LabError),
     /// The run directory is another process's.
     Locked(LockError),
     /// A run directory cannot be resumed: the file (and line or trial) that says why.
@@ -32,6 +34,8 @@ impl CliError {
     pub fn exit(&self) -> Exit {
         match self {
             CliError::Scenario(_) | CliError::Flag(_) | CliError::Resume { .. } => Exit::Input,
+            CliError::Lab(quadhil_bridge::lab::LabError::Make(_)) => Exit::Other,
+            CliError::Lab(_) => Exit::Input,
             CliError::Locked(LockError::Io { .. }) => Exit::Other,
             CliError::Locked(_) => Exit::Busy,
             CliError::File { .. } | CliError::Data(_) | CliError::Plot(_) | CliError::Other(_) => Exit::Other,
@@ -52,6 +56,7 @@ impl std::fmt::Display for CliError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             CliError::Scenario(e) => write!(f, "{e}"),
+            CliError::Lab(e) => write!(f, "{e}"),
             CliError::Flag(e) | CliError::Other(e) => f.write_str(e),
             CliError::Locked(e) => write!(f, "{e}"),
             CliError::Resume { path, reason } => write!(f, "cannot resume: {}: {reason}", path.display()),
@@ -68,6 +73,15 @@ impl std::error::Error for CliError {}
 impl From<ScenarioError> for CliError {
     fn from(e: ScenarioError) -> CliError {
         CliError::Scenario(e)
+    }
+}
+
+impl From<quadhil_bridge::args::SettingsError> for CliError {
+    fn from(e: quadhil_bridge::args::SettingsError) -> CliError {
+        match e {
+            quadhil_bridge::args::SettingsError::Scenario(e) => CliError::Scenario(e),
+            quadhil_bridge::args::SettingsError::Lab(e) => CliError::Lab(e),
+        }
     }
 }
 

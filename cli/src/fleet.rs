@@ -13,7 +13,8 @@ use quadhil_scenario::{Disturbance, Scenario, Setup, TransportKind, ZenohMode};
 use std::path::PathBuf;
 
 /// The largest fleet one launcher starts (2 processes per vehicle).
-pub const MAX_VEHICLES: u32 = 64;
+/// The lab has identities for as many (one definition of the limit).
+pub use quadhil_bridge::lab::MAX_VEHICLES;
 
 /// Vehicle `k` of a fleet: the scenario with its seeds advanced and its own endpoint.
 pub fn vehicle(base: &Scenario, k: u32, stride: u64) -> Result<Scenario, CliError> {

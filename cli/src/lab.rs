@@ -1,37 +1,42 @@
-//! `quadhil lab-certs`: a throw-away CA, certificates, passwords and filled zenoh configs for a
-//! secure lab (`quadhil_bridge::lab`; the templates are deploy/*.json5).
+//! `quadhil lab-certs`: a throw-away CA and one bundle per identity (router, plant-vK and
+//! controller-vK per vehicle, watcher) for a secure lab (`quadhil_bridge::lab`; the config
+//! templates are deploy/*.json5, compiled in).
 //!
-//!     quadhil lab-certs --out deploy/lab --san 10.0.0.1 --san lab-router
+//!     quadhil lab-certs --out lab --vehicles 3 --san 10.0.0.1 --san lab-router
 
+use quadhil_bridge::lab::{self, LabSpec};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(clap::Args)]
 pub struct LabArgs {
-    /// Directory to write into (created; existing files are replaced)
-    #[arg(long, default_value = "deploy/lab")]
+    /// Folder to write the lab into (new, or empty: an old lab is never overwritten)
+    #[arg(long, default_value = "lab")]
     pub out: PathBuf,
-    /// Host names and IP addresses the certificates are valid for (the router's and the plant's
-    /// addresses as the others connect to them); localhost and 127.0.0.1 are always in
-    #[arg(long)]
+    /// Vehicles: a plant-vK and a controller-vK identity each (K from 0, as fleets count)
+    #[arg(long, default_value_t = 1)]
+    pub vehicles: u32,
+    /// The router's host names and IP addresses as the nodes connect to it (the first is the
+    /// endpoint written into the bundles); only the router's certificate carries them
+    #[arg(long, required = true)]
     pub san: Vec<String>,
-    /// Where the config templates are
-    #[arg(long, default_value = "deploy")]
-    pub templates: PathBuf,
+    /// How long the certificates are valid, in days from now
+    #[arg(long, default_value_t = lab::DEFAULT_DAYS)]
+    pub days: u32,
+    /// The router's QUIC port
+    #[arg(long, default_value_t = lab::DEFAULT_PORT)]
+    pub port: u16,
 }
 
 pub fn lab_certs(args: &LabArgs) -> ExitCode {
-    match quadhil_bridge::lab::make(&args.out, &args.san, &args.templates) {
-        Ok((lab, names)) => {
-            println!(
-                "quadhil lab-certs: wrote a CA, {} certificates and keys, users.txt and the filled configs into {}",
-                quadhil_bridge::lab::IDENTITIES.len(),
-                lab.display()
-            );
-            println!("quadhil lab-certs: valid for {}", names.join(", "));
+    let made = LabSpec::new(args.vehicles, &args.san, args.days, args.port).and_then(|spec| lab::make(&args.out, &spec));
+    match made {
+        Ok(made) => {
+            println!("quadhil lab-certs: wrote {} bundles into {}: {}", made.bundles.len(), made.dir.display(), made.bundles.join(", "));
+            println!("quadhil lab-certs: the router listens on {}; copy each bundle to its own host only", made.router_endpoint);
+            eprintln!("quadhil lab-certs: warning: {} holds the CA key, which can make any identity of this lab: keep it off the lab hosts", made.ca.display());
             ExitCode::SUCCESS
         }
-        Err(quadhil_bridge::lab::LabError::Input(e)) => crate::error::report(&crate::error::CliError::Flag(format!("lab-certs: {e}"))),
-        Err(e) => crate::error::report(&crate::error::CliError::Other(format!("lab-certs: {e}"))),
+        Err(e) => crate::error::report(&crate::error::CliError::Lab(e)),
     }
 }

@@ -9,12 +9,16 @@ use std::time::{Duration, Instant};
 pub struct WatchArgs {
     /// The session to watch (the nodes' --session)
     pub session: String,
-    /// Where to reach it: the plant's peer endpoint or the zenoh router
-    #[arg(long, default_value = "tcp/127.0.0.1:7447")]
-    pub connect: String,
-    /// A zenoh JSON5 config file to start from (TLS, credentials)
+    /// Where to reach it: the plant's peer endpoint or the zenoh router (default: the bundle's
+    /// router, else tcp/127.0.0.1:7447)
     #[arg(long)]
+    pub connect: Option<String>,
+    /// A zenoh JSON5 config file to start from (TLS, credentials)
+    #[arg(long, conflicts_with = "bundle")]
     pub zenoh_config: Option<String>,
+    /// A lab's watcher bundle (`quadhil lab-certs`): its config and router
+    #[arg(long, value_name = "DIR")]
+    pub bundle: Option<std::path::PathBuf>,
     /// Give up after this many seconds without telemetry
     #[arg(long, default_value_t = 30)]
     pub silence: u64,
@@ -38,7 +42,14 @@ fn line(s: &Status) -> String {
 }
 
 pub fn watch(args: &WatchArgs, stop: &quadhil_sim::Stop) -> ExitCode {
-    let watcher = match Watcher::connect(&args.connect, args.zenoh_config.as_deref(), &args.session) {
+    let (connect, config) = match &args.bundle {
+        Some(dir) => match quadhil_bridge::lab::Bundle::load(dir) {
+            Ok((b, config)) => (args.connect.clone().unwrap_or(b.router), Some(config.display().to_string())),
+            Err(e) => return crate::error::report(&crate::error::CliError::Lab(e)),
+        },
+        None => (args.connect.clone().unwrap_or_else(|| "tcp/127.0.0.1:7447".into()), args.zenoh_config.clone()),
+    };
+    let watcher = match Watcher::connect(&connect, config.as_deref(), &args.session) {
         Ok(w) => w,
         Err(e) => {
             eprintln!("quadhil watch: {e}");

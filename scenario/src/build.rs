@@ -216,7 +216,7 @@ impl Scenario {
             return fail(
                 field,
                 format!(
-                    "{:?} is plain TCP to another host: anyone on that network can read and forge this run; use tls/ (README, Secure deployments) or say it is meant with --insecure (transport.zenoh.insecure = true)",
+                    "{:?} is plain TCP to another host: anyone on that network can read and forge this run; use quic/ with a lab bundle (docs/SECURITY.md) or say it is meant with --insecure (transport.zenoh.insecure = true)",
                     z.link()
                 ),
             );
@@ -242,6 +242,14 @@ impl Scenario {
         endpoint("transport.zenoh.router", &z.router)?;
         if z.config_file.as_deref().is_some_and(|f| f.trim().is_empty() || f.contains('\0')) {
             return fail("transport.zenoh.config_file", "not a file name");
+        }
+        if let Some(lab) = &z.lab {
+            if lab.trim().is_empty() || lab.contains('\0') {
+                return fail("transport.zenoh.lab", "not a folder name");
+            }
+            if z.mode != ZenohMode::Client {
+                return fail("transport.zenoh.lab", "a lab's nodes connect to its router with their own bundles: mode = \"client\"");
+            }
         }
         let dir = &self.output.dir;
         if dir.trim().is_empty() || dir.contains('\0') || dir.len() > 4096 {

@@ -157,6 +157,7 @@ pub const FIELDS: &[Field] = &[
     text("transport.zenoh.router", "client mode: the router's endpoint (the same forms)"),
     text("transport.zenoh.config_file", "a zenoh JSON5 config file to start from"),
     flag("transport.zenoh.shared_memory", "the lockstep's messages through zenoh's shared memory (one host)"),
+    text("transport.zenoh.lab", "a quadhil lab-certs folder: vehicle K's nodes get its bundles plant-vK and controller-vK (client mode; --lab)"),
     flag("transport.zenoh.insecure", "allow a plain tcp/ link to another host (anyone on that network can read and forge the run; --insecure)"),
     choice("transport.iceoryx2.wait", &["event", "spin-then-block"], "how an iceoryx2 receiver waits"),
     text("output.dir", "where run directories go (not empty)"),

@@ -38,6 +38,10 @@ pub struct Overrides {
     /// zenoh: allow a plain tcp/ link to another host (anyone on that network can read and forge the run)
     #[arg(long)]
     pub insecure: bool,
+    /// zenoh: a `quadhil lab-certs` folder; each node gets its vehicle's bundle from it, through
+    /// the lab's router (client mode; the router's endpoint from the lab unless --zenoh-router)
+    #[arg(long, value_name = "DIR")]
+    pub lab: Option<String>,
     /// iceoryx2: event or spin-then-block
     #[arg(long, value_enum)]
     pub iceoryx_wait: Option<WaitMode>,
@@ -72,6 +76,10 @@ impl Overrides {
         }
         if self.insecure {
             t.zenoh.insecure = true;
+        }
+        if let Some(lab) = &self.lab {
+            t.zenoh.lab = Some(lab.clone());
+            t.zenoh.mode = ZenohMode::Client;
         }
         if let Some(w) = self.iceoryx_wait {
             t.iceoryx2.wait = w;

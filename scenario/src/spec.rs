@@ -304,6 +304,9 @@ pub struct ZenohSpec {
     /// such word; tls/ and quic/ are the secure links.
     #[serde(default)]
     pub insecure: bool,
+    /// A `quadhil lab-certs` folder: the launcher gives vehicle K's plant node the bundle
+    /// LAB/plant-vK and its controller LAB/controller-vK (client mode, through the lab's router).
+    pub lab: Option<String>,
 }
 
 impl ZenohSpec {
@@ -333,13 +336,20 @@ impl ZenohSpec {
         host.eq_ignore_ascii_case("localhost") || host.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback())
     }
 
-    /// What a plain link lets anyone who can reach it do: the run-time warning (None on a
-    /// secure link).
-    pub fn plain_warning(&self) -> Option<String> {
-        self.is_plain().then(|| {
+    /// What is wrong with the link, said at run time and listed in summary.json: what a plain
+    /// link lets anyone who can reach it do, or that zenoh 1.10.2's tls/ link is the one that
+    /// crashed under load (None on quic/, a Unix socket or shared memory).
+    pub fn link_warning(&self) -> Option<String> {
+        if self.is_plain() {
             let who = if self.is_local() { "any process on this host" } else { "anyone on the network who can reach it" };
+            return Some(format!(
+                "the zenoh link {} is plain TCP: {who} can read every State and Command of this run, learn its key from them, and inject or forge messages; use quic/ with a lab bundle (quadhil lab-certs, docs/SECURITY.md)",
+                self.link()
+            ));
+        }
+        self.link().starts_with("tls/").then(|| {
             format!(
-                "the zenoh link {} is plain TCP: {who} can read every State and Command of this run, learn its key from them, and inject or forge messages; use tls/ with the lab's certificates (README, Secure deployments)",
+                "the zenoh link {} is tls/: zenoh 1.10.2's TLS link shares one stream between its reader and writer (upstream zenoh issue 2557) and crashed or wedged under an authenticated client's flood; quic/ with the same certificates survived it (docs/SECURITY.md)",
                 self.link()
             )
         })
@@ -363,6 +373,7 @@ impl Default for ZenohSpec {
             config_file: None,
             shared_memory: false,
             insecure: false,
+            lab: None,
         }
     }
 }

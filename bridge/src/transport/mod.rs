@@ -116,7 +116,7 @@ pub fn open(scenario: &Scenario, side: Side, session: &str) -> Result<Box<dyn Tr
                 ZenohMode::Client => zenoh::Endpoints::Client { router: t.zenoh.router.clone() },
             };
             let patience = Duration::from_millis(t.timeout_ms);
-            if let Some(w) = t.zenoh.plain_warning() {
+            if let Some(w) = t.zenoh.link_warning() {
                 let who = if side == Side::Plant { "plant" } else { "controller" };
                 eprintln!("{who}: warning: {w}");
             }

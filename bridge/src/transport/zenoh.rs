@@ -36,11 +36,41 @@ pub fn set(config: &mut zenoh::Config, key: &str, value: &str) -> Result<(), Tra
 /// [`config`]): a session that accepts shared-memory buffers takes them from any peer.
 pub fn base_config(base: Option<&str>) -> Result<zenoh::Config, TransportError> {
     let mut c = match base {
-        Some(path) => zenoh::Config::from_file(path).map_err(|e| TransportError::Open(format!("zenoh config file {path}: {e}")))?,
+        Some(path) => {
+            let mut c = zenoh::Config::from_file(path).map_err(|e| TransportError::Open(format!("zenoh config file {path}: {e}")))?;
+            relative_to_file(&mut c, path)?;
+            c
+        }
         None => zenoh::Config::default(),
     };
     set(&mut c, "transport/shared_memory/enabled", "false")?;
     Ok(c)
+}
+
+/// The config keys that name files.
+const FILE_KEYS: [&str; 6] = [
+    "transport/link/tls/root_ca_certificate",
+    "transport/link/tls/listen_private_key",
+    "transport/link/tls/listen_certificate",
+    "transport/link/tls/connect_private_key",
+    "transport/link/tls/connect_certificate",
+    "transport/auth/usrpwd/dictionary_file",
+];
+
+/// File names in a config file are relative to that file, not to the working directory, so
+/// that a lab bundle (`quadhil lab-certs`) works wherever it is copied.
+fn relative_to_file(c: &mut zenoh::Config, file: &str) -> Result<(), TransportError> {
+    let dir = std::path::Path::new(file).parent().unwrap_or(std::path::Path::new(""));
+    for key in FILE_KEYS {
+        let Ok(json) = c.get_json(key) else { continue };
+        let Ok(Some(name)) = serde_json::from_str::<Option<String>>(&json) else { continue };
+        if std::path::Path::new(&name).is_relative() {
+            let full = serde_json::to_string(&dir.join(&name).display().to_string())
+                .map_err(|e| TransportError::Open(format!("zenoh config file {file}: {key}: {e}")))?;
+            c.insert_json5(key, &full).map_err(|e| TransportError::Open(format!("zenoh config file {file}: {key}: {e}")))?;
+        }
+    }
+    Ok(())
 }
 
 pub fn config(side: Side, mode: &Endpoints, base: Option<&str>, shared_memory: bool) -> Result<zenoh::Config, TransportError> {

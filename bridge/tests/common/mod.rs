@@ -138,10 +138,14 @@ fn ip(args: &[&str]) {
 }
 
 impl Hosts {
+    /// A fresh pair (several tests of one binary may each have their own at once).
     pub fn new() -> Hosts {
-        let subnet = 100 + std::process::id() % 100;
-        let h = Hosts { a: format!("qh-a-{}", std::process::id()), b: format!("qh-b-{}", std::process::id()), subnet };
-        let (va, vb) = (format!("qha{}", std::process::id() % 10000), format!("qhb{}", std::process::id() % 10000));
+        static PAIRS: AtomicU32 = AtomicU32::new(0);
+        let n = PAIRS.fetch_add(1, Ordering::Relaxed);
+        let pid = std::process::id();
+        let subnet = 100 + (pid + 37 * n) % 100;
+        let h = Hosts { a: format!("qh-a-{pid}-{n}"), b: format!("qh-b-{pid}-{n}"), subnet };
+        let (va, vb) = (format!("qha{}x{n}", pid % 10000), format!("qhb{}x{n}", pid % 10000));
         ip(&["netns", "add", &h.a]);
         ip(&["netns", "add", &h.b]);
         ip(&["link", "add", &va, "netns", &h.a, "type", "veth", "peer", "name", &vb, "netns", &h.b]);

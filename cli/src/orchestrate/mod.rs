@@ -209,7 +209,7 @@ pub fn execute(planned: &Planned, show: Show, stop: &Stop, slot: u32) -> Result<
     }
     // The nodes said it on stderr as they opened the link; the summary keeps it.
     if scenario.transport.kind == TransportKind::Zenoh {
-        summary.warnings.extend(scenario.transport.zenoh.plain_warning());
+        summary.warnings.extend(scenario.transport.zenoh.link_warning());
     }
     summary.write(dir)?;
     let interrupted = failure.as_ref().is_some_and(RunError::is_interruption);

@@ -346,6 +346,14 @@ fn across_processes(
     }
     let mut controller_extra = vec!["--checkpoint".to_string(), path(LEARNING), "--link-report".into(), path("controller-link.json")];
     controller_extra.extend(["--run-lock".into(), path(NODES_LOCK_FILE)]);
+    // Through a lab: each node its own vehicle's identity (the router lets it use only that
+    // vehicle's keys; a fleet's sessions end in /vK, a single run is vehicle 0).
+    if let Some(lab) = &setup.scenario.transport.zenoh.lab {
+        let k = quadhil_bridge::lab::vehicle_of(session).unwrap_or(0);
+        let bundle = |role: &str| quadhil_bridge::args::lab_bundle(lab, &format!("{role}-v{k}")).display().to_string();
+        plant_extra.extend(["--bundle".into(), bundle("plant")]);
+        controller_extra.extend(["--bundle".into(), bundle("controller")]);
+    }
     if start.trials > 0 {
         plant_extra.extend(["--resume-trials".into(), start.trials.to_string()]);
         controller_extra.extend(["--resume".into(), path(LEARNING)]);
