@@ -522,6 +522,61 @@ mod tests {
         let _ = std::fs::remove_dir_all(&out);
     }
 
+    /// The DER of a PEM certificate.
+    fn der(pem: &str) -> Vec<u8> {
+        let b64: String = pem.lines().filter(|l| !l.starts_with("-----")).collect();
+        let value = |c: u8| match c {
+            b'A'..=b'Z' => c - b'A',
+            b'a'..=b'z' => c - b'a' + 26,
+            b'0'..=b'9' => c - b'0' + 52,
+            b'+' => 62,
+            _ => 63,
+        };
+        let digits: Vec<u8> = b64.bytes().filter(|&c| c != b'=').map(value).collect();
+        digits
+            .chunks(4)
+            .flat_map(|c| {
+                let n = c.iter().enumerate().fold(0u32, |n, (i, &d)| n | (u32::from(d) << (18 - 6 * i)));
+                n.to_be_bytes()[1..c.len()].to_vec()
+            })
+            .collect()
+    }
+
+    /// notBefore and notAfter (UTCTime YYMMDDHHMMSSZ, as rcgen writes dates before 2050).
+    fn validity(der: &[u8]) -> Vec<time::PrimitiveDateTime> {
+        der.windows(15)
+            .filter(|w| w[0] == 0x17 && w[1] == 13 && w[14] == b'Z')
+            .map(|w| {
+                let n = |i: usize| (w[i] - b'0') * 10 + (w[i + 1] - b'0');
+                let month = time::Month::try_from(n(4)).unwrap();
+                let date = time::Date::from_calendar_date(2000 + i32::from(n(2)), month, n(6)).unwrap();
+                date.with_hms(n(8), n(10), n(12)).unwrap()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn certificates_carry_their_role_and_a_validity_in_days() {
+        let out = std::env::temp_dir().join(format!("quadhil-lab-roles-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        let made = make(&out, &LabSpec::new(1, &["10.1.2.3".into()], 7, DEFAULT_PORT).unwrap()).unwrap();
+        // id-kp-serverAuth and id-kp-clientAuth (1.3.6.1.5.5.7.3.1 and .2) as DER.
+        let oid = |last: u8| vec![0x06, 0x08, 0x2b, 0x06, 0x01, 0x05, 0x05, 0x07, 0x03, last];
+        let has = |der: &[u8], needle: &[u8]| der.windows(needle.len()).any(|w| w == needle);
+        for (name, file, server) in [("router", "router.pem", true), ("plant-v0", "identity.pem", false), ("watcher", "identity.pem", false)] {
+            let der = der(&std::fs::read_to_string(made.dir.join(name).join(file)).unwrap());
+            assert_eq!(has(&der, &oid(1)), server, "{name}: server usage");
+            assert_eq!(has(&der, &oid(2)), !server, "{name}: client usage");
+            // The router's address only on the router's certificate (10.1.2.3 as an IP SAN).
+            assert_eq!(has(&der, &[0x87, 0x04, 10, 1, 2, 3]), server, "{name}: SAN");
+            let v = validity(&der);
+            assert_eq!(v.len(), 2, "{name}");
+            let days = (v[1] - v[0]).as_seconds_f64() / 86_400.0;
+            assert!((days - 7.0).abs() < 0.01, "{name}: valid {days} days");
+        }
+        let _ = std::fs::remove_dir_all(&out);
+    }
+
     #[test]
     fn a_bundle_flies_only_its_own_vehicle() {
         let b = Bundle { identity: "plant-v2".into(), role: LabRole::Plant, vehicle: Some(2), router: "quic/x:1".into(), config: "zenoh.json5".into() };

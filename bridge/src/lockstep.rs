@@ -227,7 +227,7 @@ impl Witness {
             Some(earlier) if *earlier != bits => Err(RunError::new(
                 Exit::Tampered,
                 format!(
-                    "two different {}s for trial {}, step {} under the run key: someone who knows it forges messages (use TLS: README, Secure deployments); this run's results are void",
+                    "two different {}s for trial {}, step {} under the run key: someone who knows it forges messages (use a lab over QUIC: docs/SECURITY.md); this run's results are void",
                     m.name(),
                     place.1,
                     place.2

@@ -178,6 +178,12 @@ struct Flight {
 /// Plant and controller of `scenario` through the lab's router with their bundles, the plant
 /// paced in real time (so that a run is under way for an attacker's whole window).
 fn fly_lab(s: &Path, d: &Path, at: (At, At), hosts: &Path, session: &str, vehicle: u32, extra: &[&str]) -> Flight {
+    fly_lab_within(s, d, at, hosts, session, vehicle, extra, Duration::from_secs(900))
+}
+
+/// As [`fly_lab`], waiting at most `limit` for the nodes.
+#[allow(clippy::too_many_arguments)]
+fn fly_lab_within(s: &Path, d: &Path, at: (At, At), hosts: &Path, session: &str, vehicle: u32, extra: &[&str], limit: Duration) -> Flight {
     let digest_file = d.join(format!("{}.digest", session.replace('/', "-")));
     let mut plant = at.0.cmd(&node(PLANT));
     plant.arg("--scenario").arg(s).args(["--session", session]).arg("--bundle").arg(bundle(hosts, &format!("plant-v{vehicle}")));
@@ -186,7 +192,6 @@ fn fly_lab(s: &Path, d: &Path, at: (At, At), hosts: &Path, session: &str, vehicl
     let mut controller = at.1.cmd(&node(CONTROLLER));
     controller.arg("--scenario").arg(s).args(["--session", session]).arg("--bundle").arg(bundle(hosts, &format!("controller-v{vehicle}"))).args(extra);
     let controller = controller.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
-    let limit = Duration::from_secs(900);
     let (controller, plant) = (wait(controller, limit), wait(plant, limit));
     Flight { digest: std::fs::read_to_string(&digest_file).ok().map(|t| t.trim().to_string()), plant, controller }
 }
@@ -332,8 +337,18 @@ fn flood_once(d: &Path, at: (At, At), lab: &Path, router: &str, insider: &Path, 
     let session = tag.clone();
     let attacker = attack(at.1, router, Some(insider), &format!("{session}/v0"), Mode::Flood, seconds + 2.0);
     std::thread::sleep(Duration::from_millis(800));
-    let f = fly_lab(&s, d, at, lab, &session, 0, &["--zenoh-router", router]);
-    let a = text(&wait(attacker, Duration::from_secs(120)));
+    // A flood slows the lockstep (the plant drains every message it is sent; measured: about a
+    // third of real time with two floods on this 2-core machine): the run may take longer than
+    // its simulated time, never fail.
+    let limit = Duration::from_secs_f64(4.0 * seconds + 300.0);
+    let f = fly_lab_within(&s, d, at, lab, &session, 0, &["--zenoh-router", router], limit);
+    if !(f.plant.status.success() && f.controller.status.success()) {
+        let mut attacker = attacker;
+        let _ = attacker.kill();
+        let _ = attacker.wait();
+        panic!("a node failed under the flood: plant {:?}, controller {:?}\n{}\n{}", f.plant.status, f.controller.status, text(&f.plant), text(&f.controller));
+    }
+    let a = text(&wait(attacker, Duration::from_secs(60)));
     let digest = ok(&f);
     let dropped = foreign(&text(&f.plant), "plant");
     assert!(dropped > 0 && count(&a, "puts").unwrap() > 1000, "the flood never reached the plant: the test proves nothing\n{a}\n{}", text(&f.plant));
@@ -412,6 +427,16 @@ fn soak() {
         let r = router(At::Here, &lab);
         let started = Instant::now();
         let result = std::panic::catch_unwind(|| flood_once(&d, (At::Here, At::Here), &lab, &endpoint, &insider, seconds));
+        let why = match &result {
+            Err(p) => p
+                .downcast_ref::<String>()
+                .map_or("", |s| s.as_str())
+                .lines()
+                .filter(|l| l.contains("error") || l.contains("failed") || l.contains("signal"))
+                .collect::<Vec<_>>()
+                .join(" | "),
+            Ok(_) => String::new(),
+        };
         let stderr = kill(r);
         let line = match &result {
             Ok((digest, s, a)) => {
@@ -423,11 +448,7 @@ fn soak() {
                     a.lines().find(|l| l.contains("puts")).unwrap_or("")
                 )
             }
-            Err(_) => format!(
-                "{link} run {i}: {:.0} s, FAILED (see the test's output); zenohd: {}",
-                started.elapsed().as_secs_f64(),
-                stderr.lines().last().unwrap_or("")
-            ),
+            Err(_) => format!("{link} run {i}: {:.0} s, FAILED: {why}; zenohd: {}", started.elapsed().as_secs_f64(), stderr.lines().last().unwrap_or("")),
         };
         eprintln!("{line}");
         use std::io::Write;

@@ -107,3 +107,59 @@ fn a_fleet_needs_plant_nodes() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--transport zenoh"));
 }
+
+/// A child process that ends with the test, however the test ends.
+struct Reaped(std::process::Child);
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// `quadhil lab-certs` and `quadhil run --lab`: a fleet and a watched run through the lab's
+/// QUIC router, each node with its vehicle's own identity (the router's access control admits
+/// nothing else: a wrong identity would leave its vehicle silent), no hand wiring.
+#[test]
+fn a_fleet_and_a_watched_run_through_a_secure_lab() {
+    let zenohd = std::env::var_os("PATH").and_then(|p| std::env::split_paths(&p).map(|d| d.join("zenohd")).find(|p| p.is_file()));
+    assert!(zenohd.is_some(), "zenohd is not on PATH: scripts/test installs it (cargo install zenohd --version 1.10.2 --locked)");
+    let d = dir("lab");
+    let s = scenario(&d);
+    let lab = d.join("lab");
+    let port = free_port();
+    let made = quadhil().args(["lab-certs", "--vehicles", "3", "--san", "127.0.0.1", "--port", &port.to_string(), "--out"]).arg(&lab).output().unwrap();
+    assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
+    assert!(String::from_utf8_lossy(&made.stderr).contains("CA key"), "no warning about the CA key");
+    let _router =
+        Reaped(std::process::Command::new(lab.join("router/start")).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().unwrap());
+    std::thread::sleep(std::time::Duration::from_millis(800));
+
+    let out = d.join("fleet");
+    let o = quadhil().args(["run", "-q", "--lab"]).arg(&lab).args(["--vehicles", "3", "--out"]).arg(&out).arg(&s).output().unwrap();
+    assert!(o.status.success(), "{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    check_fleet(&d, &out, 3);
+    let v0 = json(&out.join("vehicles/v0/summary.json"));
+    assert_eq!(v0["warnings"].as_array().map_or(0, Vec::len), 0, "a QUIC lab run warned: {}", v0["warnings"]);
+
+    // One run, paced, watched by the lab's read-only identity on the session's vehicle 0.
+    let session = format!("watched-{}", std::process::id());
+    let mut run = std::process::Command::new(assert_cmd::cargo::cargo_bin("quadhil"));
+    run.current_dir(root())
+        .args(["run", "-q", "--lab"])
+        .arg(&lab)
+        .args(["--session", &session, "--real-time", "1.0", "--iterations", "4", "--out"])
+        .arg(d.join("one"))
+        .arg(&s);
+    let _run = Reaped(run.stdout(std::process::Stdio::null()).spawn().unwrap());
+    let watch = quadhil().args(["watch", &format!("{session}/v0"), "--silence", "30", "--bundle"]).arg(lab.join("watcher")).output().unwrap();
+    let said = String::from_utf8_lossy(&watch.stdout);
+    assert!(watch.status.success() && said.contains("the run is done"), "{said}{}", String::from_utf8_lossy(&watch.stderr));
+    // The watched run went on to the end and has its digest.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    while !d.join("one/summary.json").is_file() && std::time::Instant::now() < deadline {
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    assert!(json(&d.join("one/summary.json"))["trace_digest"].is_string());
+}

@@ -332,6 +332,8 @@ fn exit_2_means_nothing_was_written_and_a_node_that_cannot_start_leaves_a_summar
         // lab-certs with an invalid router name, and too many vehicles.
         (["lab-certs", "--san", "999.1.1.1", "--out"].iter().map(|s| s.to_string()).collect(), d.join("lab")),
         (["lab-certs", "--san", "127.0.0.1", "--vehicles", "65", "--out"].iter().map(|s| s.to_string()).collect(), d.join("lab-65")),
+        // A run through a lab that is not there.
+        (["run", &fs, "--lab", "/nonexistent", "--out"].iter().map(|s| s.to_string()).collect(), d.join("no-lab")),
         // Free-run paced beyond what any link turns around.
         (
             ["run", &fs, "--transport", "iceoryx2", "--real-time", "1000", "--pacing", "free-run", "--out"].iter().map(|s| s.to_string()).collect(),
