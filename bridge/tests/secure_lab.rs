@@ -9,6 +9,7 @@
 //! (c) an insider holding the vehicle's own controller identity races the controller with
 //!     Commands under the run key: the run ends `tampered` (exit 8), never exit 0 with a
 //!     changed digest;
+//! (c') its messages larger than any of ours stop at the router (none reaches the plant);
 //! (d) the same insider floods garbage, foreign Commands and 10 MB payloads through the router:
 //!     the nodes survive, drop and count, and the digest is the clean run's;
 //! (e) in plain peer mode, where nothing stops them, a stranger's messages reach the plant and
@@ -63,6 +64,8 @@ enum Mode {
     Race,
     /// As fast as it can: garbage, foreign Commands, and a 10 MB payload every 200 ms.
     Flood,
+    /// 2 KB frames on the command key, 5 ms apart: more than any message of ours.
+    Oversize,
     /// Learns the fleet's session from its own vehicle's States (QH_ATTACK_OWN), then forges
     /// Commands and States for the other vehicles, and Commands for its own.
     Cross,
@@ -74,6 +77,7 @@ impl Mode {
             Mode::Forge => "forge",
             Mode::Race => "race",
             Mode::Flood => "flood",
+            Mode::Oversize => "oversize",
             Mode::Cross => "cross",
         }
     }
@@ -286,6 +290,17 @@ fn lab(hosts: Option<&Hosts>, tag: &str) {
     assert!(!raced.plant.status.success() || raced.digest.as_deref() == Some(reference.as_str()), "exit 0 with a changed digest");
     assert!(count(&a, "raced").unwrap() > 0, "the insider never raced: the test proves nothing\n{a}");
     eprintln!("{tag}: raced run: exits {codes:?}; {}", a.lines().find(|l| l.contains("raced")).unwrap_or(""));
+
+    // (c') The insider's oversize messages stop at the router (low_pass_filter): none reaches
+    // the plant, where (d) shows its small ones do.
+    let session_o = common::session("oversize");
+    let attacker = attack(far, &quic, Some(&insider), &format!("{session_o}/v0"), Mode::Oversize, 6.0);
+    std::thread::sleep(Duration::from_millis(800));
+    let oversize = fly_lab(&s, &d, (plant_at, far), &lab, &session_o, 0, &[]);
+    let a = text(&wait(attacker, Duration::from_secs(60)));
+    assert!(count(&a, "puts").unwrap() > 100, "{a}");
+    assert_eq!(ok(&oversize), reference);
+    assert_eq!(foreign(&text(&oversize.plant), "plant"), 0, "oversize messages crossed the router\n{a}");
 
     // (d) The insider floods: the nodes drop, count and carry on.
     let flood = flood_once(&d, (plant_at, far), &lab, &quic, &insider, 10.0);
@@ -553,6 +568,17 @@ fn attacker() {
                 k += 1;
             }
             println!("puts {puts} big {bigs}");
+        }
+        "oversize" => {
+            let mut k = 0u64;
+            while Instant::now() < end {
+                let mut m = Message::Command { trial: 0, step: k, rotor_speed: [200.0; 4] }.encode(0x0bad_0000 + k);
+                m.resize(2048, 0);
+                put(&command, m);
+                k += 1;
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            println!("puts {puts}");
         }
         "cross" => {
             // The fleet's session, from the keys of our own vehicle's States.

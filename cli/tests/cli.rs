@@ -384,3 +384,30 @@ fn docs_scenarios_md_is_the_field_table_check_prints() {
     assert_eq!(String::from_utf8_lossy(&o.stdout), doc, "docs/SCENARIOS.md is stale: quadhil check --fields > docs/SCENARIOS.md");
     assert!(doc.contains("| `timing.step` |") && doc.contains("| `mass` |"), "the table and the FMU's parameters");
 }
+
+/// README's secure-deployment recipe runs only what exists: every `./target/release/quadhil`
+/// line of it names a subcommand and flags that `quadhil SUB --help` lists, and the router's
+/// line is the bundle's own start script (which lab-certs writes, tested in fleet.rs).
+#[test]
+fn the_readme_lab_recipe_uses_only_flags_that_exist() {
+    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    let start = readme.find("### Secure deployments").unwrap();
+    let block = readme[start..].split("```sh").nth(1).unwrap().split("```").next().unwrap();
+    let commands: Vec<&str> = block.lines().filter_map(|l| l.trim().strip_prefix("./target/release/quadhil ")).collect();
+    assert!(commands.len() >= 5, "the recipe lost its commands:\n{block}");
+    for c in &commands {
+        let words: Vec<&str> = c.split_whitespace().collect();
+        let help = quadhil().args([words[0], "--help"]).output().unwrap();
+        assert!(help.status.success(), "README recipe: no subcommand {:?}", words[0]);
+        let help = String::from_utf8_lossy(&help.stdout).into_owned();
+        for flag in words.iter().filter(|w| w.starts_with("--")) {
+            assert!(help.contains(&format!("{flag} ")) || help.contains(&format!("{flag}\n")), "README recipe: `quadhil {}` has no {flag}", words[0]);
+        }
+    }
+    for sub in ["lab-certs", "plant-node", "controller-node", "watch", "run"] {
+        assert!(commands.iter().any(|c| c.starts_with(sub)), "the recipe does not show {sub}");
+    }
+    assert!(block.lines().any(|l| l.trim() == "router/start") && block.contains("cargo install zenohd --version 1.10.2 --locked"));
+    // scripts/test installs that very zenohd.
+    assert!(std::fs::read_to_string(root().join("scripts/test")).unwrap().contains("cargo install zenohd --version 1.10.2 --locked"));
+}
