@@ -59,6 +59,11 @@ impl TransportArgs {
             let (router, _) = Bundle::load(&lab_bundle(lab, "router"))?;
             o.transport.get_or_insert(TransportKind::Zenoh);
             o.zenoh_router.get_or_insert(router.router);
+            // Kept in the run directory's scenario.toml: absolute, so that `resume` finds the
+            // lab from any working directory.
+            if let Ok(full) = std::fs::canonicalize(lab) {
+                o.lab = Some(full.display().to_string());
+            }
         }
         Ok(Setup::load(path, &o)?)
     }
