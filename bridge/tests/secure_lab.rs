@@ -157,6 +157,31 @@ fn router(at: At, hosts: &Path) -> Router {
     Router(Some(c))
 }
 
+/// The router's config listening on `link` (quic or tls) instead of quic, with or without its
+/// size filter.
+fn router_config(lab: &Path, link: &str, filter: bool) {
+    let config = bundle(lab, "router").join("zenohd.json5");
+    let mut text = std::fs::read_to_string(&config).unwrap();
+    text = text.replace("quic/0.0.0.0", &format!("{link}/0.0.0.0"));
+    if !filter {
+        let start = text.find("low_pass_filter: [").unwrap();
+        let end = start + text[start..].find("  ],\n").unwrap() + 5;
+        text.replace_range(start..end, "");
+        assert!(!text.contains("low_pass_filter"));
+    }
+    std::fs::write(&config, text).unwrap();
+}
+
+/// The lab's router config run by zenoh-router (the library build) on this host.
+fn library_router(lab: &Path, seconds: f64) -> Router {
+    let config = bundle(lab, "router").join("zenohd.json5");
+    let lifetime = format!("{}", (8.0 * seconds) as u64 + 600);
+    let c =
+        Command::new(node(ROUTER)).arg("--config").arg(&config).args(["--lifetime-s", &lifetime]).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+    std::thread::sleep(Duration::from_millis(800));
+    Router(Some(c))
+}
+
 /// Stops the router; what it said on stderr.
 fn kill(mut r: Router) -> String {
     let Some(mut c) = r.0.take() else { return String::new() };
@@ -383,6 +408,22 @@ fn a_secure_lab_across_two_hosts() {
     lab(Some(&hosts), "secure-netns");
 }
 
+/// The tls/ link with this workspace's zenoh-link-tls (reader and writer on separate halves of the
+/// stream) in the nodes and in zenoh-router, which runs the lab's router config: a 10 s flood
+/// without the size filter (10 MB payloads reach the plant) changes nothing. Stock zenoh-link-tls
+/// aborted the plant in 4 of 4 floods (docs/SECURITY.md); the soak below measures the long form.
+#[test]
+fn a_tls_link_with_reader_and_writer_apart_survives_an_insider_flood() {
+    let d = dir("secure-tls-apart");
+    let port = free_port();
+    let lab = make_lab(&d, "127.0.0.1", port, 1);
+    router_config(&lab, "tls", false);
+    let _r = library_router(&lab, 10.0);
+    let insider = bundle(&lab, "controller-v0").join("zenoh.json5");
+    let (digest, s, _) = flood_once(&d, (At::Here, At::Here), &lab, &format!("tls/127.0.0.1:{port}"), &insider, 10.0);
+    assert_eq!(digest, reference_digest(&s));
+}
+
 /// (f): three vehicles through the router, router and plants on one host, controllers and the
 /// attacker on the other; controller-v1's identity cannot reach v0 or v2.
 #[test]
@@ -432,14 +473,16 @@ fn soak() {
     let d = dir(&format!("soak-{link}"));
     let port = free_port();
     let lab = make_lab(&d, "127.0.0.1", port, 1);
-    if link == "tls" {
-        let config = bundle(&lab, "router").join("zenohd.json5");
-        std::fs::write(&config, std::fs::read_to_string(&config).unwrap().replace("quic/0.0.0.0", "tls/0.0.0.0")).unwrap();
-    }
+    // QH_SOAK_FILTER=off: without the router's size filter, so that the 10 MB payloads reach the
+    // plant and load its link as they did before the filter existed.
+    router_config(&lab, &link, env("QH_SOAK_FILTER", "on") == "on");
     let endpoint = format!("{link}/127.0.0.1:{port}");
     let insider = bundle(&lab, "controller-v0").join("zenoh.json5");
+    // QH_SOAK_ROUTER=library: the lab's router config in zenoh-router (the zenoh library with this
+    // workspace's patched zenoh-link-tls) instead of zenohd (stock zenoh-link-tls).
+    let library = env("QH_SOAK_ROUTER", "zenohd") == "library";
     for i in 0..runs {
-        let r = router(At::Here, &lab);
+        let r = if library { library_router(&lab, seconds) } else { router(At::Here, &lab) };
         let started = Instant::now();
         let result = std::panic::catch_unwind(|| flood_once(&d, (At::Here, At::Here), &lab, &endpoint, &insider, seconds));
         let why = match &result {
