@@ -7,7 +7,7 @@
 //! ends the run with an error naming the peer, trial and step.
 
 use crate::pacing::{DeadlineReport, Pacer, Pacing, Policy};
-use crate::protocol::{Frame, Message, Role, RunTerms};
+use crate::protocol::{DecodeError, Frame, Header, Message, Role, RunTerms, KIND_HELLO, VERSION};
 use crate::telemetry::Telemetry;
 use crate::transport::Transport;
 use quadhil_controller::learning::TrialMetrics;
@@ -186,6 +186,9 @@ struct Link<'t> {
     foreign: u64,
     /// The peer already knows why the run stopped (it said so, or we told it).
     peer_knows: bool,
+    /// The protocol version the peer spoke (ours, unless a Hello of another version is being
+    /// refused: the refusal goes out in the peer's version, `Message::encode_for`).
+    peer_version: u8,
     /// The last message sent, re-sent when the link has been quiet for `resend_after` while
     /// we wait: a message lost in a router outage is sent again once the link is back, and the
     /// copies the peer already had are dropped as stale. Never changes what either side computes.
@@ -303,7 +306,7 @@ impl<'t> Link<'t> {
         }
         self.peer_knows = true;
         let m = Message::Error { trial, step, code: e.exit.code(), reason: e.message.clone() };
-        if self.t.send(&m.encode(self.nonce_for(&m))).is_ok() {
+        if self.t.send(&m.encode_for(self.nonce_for(&m), self.peer_version)).is_ok() {
             std::thread::sleep(ERROR_GRACE);
         }
     }
@@ -363,13 +366,37 @@ impl<'t> Link<'t> {
         }
     }
 
+    /// Bytes that do not decode but are the run's (under its key, or a peer's refusal in
+    /// another protocol version under our Hello's nonce) end the run with what is wrong with
+    /// them: a NaN in the peer's Command is the peer's fault, not a silence.
+    fn malformed(&mut self, bytes: &[u8], e: &DecodeError) -> Result<(), RunError> {
+        if let Some((version, Frame { nonce, message: Message::Error { code, reason, .. } })) = Message::decode_error_of_any_version(bytes) {
+            if nonce == self.hello_nonce || (self.nonce != 0 && nonce == self.nonce) {
+                self.peer_knows = true;
+                let exit = if Exit::from_code(code) == Exit::Refused { Exit::Refused } else { Exit::Other };
+                return Err(RunError::new(exit, format!("the {} speaks protocol version {version}, this node {VERSION}; it stopped: {reason}", self.peer())));
+            }
+        }
+        match Header::peek(bytes) {
+            Some(h) if h.version == VERSION && self.nonce != 0 && h.nonce == self.nonce => Err(RunError::new(
+                Exit::Protocol,
+                format!("the {} sent a malformed message of this run at trial {}, step {}: {e}", self.peer(), h.trial, h.step),
+            )),
+            _ => Ok(()),
+        }
+    }
+
     /// The message in `bytes` if it is of this run; else counts it as foreign (answering a
     /// second controller's Hello with a refusal). An Error of this run ends it with its reason.
     fn take(&mut self, bytes: &[u8]) -> Result<Option<Message>, RunError> {
-        let Ok(Frame { nonce, message }) = Message::decode(bytes) else {
-            // Bytes that are not a message of ours at all.
-            self.foreign += 1;
-            return Ok(None);
+        let Frame { nonce, message } = match Message::decode(bytes) {
+            Ok(frame) => frame,
+            Err(e) => {
+                self.malformed(bytes, &e)?;
+                // Bytes that are not a message of ours at all.
+                self.foreign += 1;
+                return Ok(None);
+            }
         };
         let of_run = self.nonce != 0 && nonce == self.nonce;
         let hello_nonce = nonce == self.hello_nonce;
@@ -486,6 +513,7 @@ fn handshake<'t>(t: &'t mut dyn Transport, me: Role, terms: RunTerms, any: bool,
         witness: Witness::default(),
         foreign: 0,
         peer_knows: false,
+        peer_version: VERSION,
         last_sent: None,
         resend_after: resend_period(timeout),
         resent: 0,
@@ -551,6 +579,22 @@ fn handshake<'t>(t: &'t mut dyn Transport, me: Role, terms: RunTerms, any: bool,
                 if Instant::now() >= deadline {
                     return Err(silent(peer, 0, 0, timeout));
                 }
+            }
+            // A controller's Hello this plant cannot read (another protocol version, a bad
+            // payload): the controller is told why, in its own version, and the plant stops as
+            // for any refused Hello. Old clients hear it at once instead of timing out.
+            Err(e) if Header::peek(&bytes).is_some_and(|h| h.kind == KIND_HELLO && h.nonce != 0) => {
+                let Some(h) = Header::peek(&bytes) else { continue };
+                link.hello_nonce = h.nonce;
+                link.peer_version = h.version;
+                let refusal = match e {
+                    DecodeError::Version { theirs } => RunError::new(
+                        Exit::Refused,
+                        format!("the controller speaks protocol version {theirs}, this plant {VERSION} (docs/PROTOCOL.md): update one of the two"),
+                    ),
+                    e => RunError::new(Exit::Protocol, format!("the controller's Hello is malformed: {e}")),
+                };
+                return Err(link.fail(0, 0, refusal));
             }
             Ok(_) | Err(_) => {
                 // A flood of strangers' bytes does not hold the deadline off.

@@ -48,6 +48,42 @@ impl RunTerms {
     }
 }
 
+/// The oldest protocol version whose header and Error message are laid out as this one's. From
+/// version 3 on both are frozen: whatever else a later version changes, a refusal (an Error)
+/// sent in the peer's own version reaches a peer of any version since this one.
+pub const FROZEN_SINCE: u8 = 3;
+
+/// Message kinds on the wire.
+pub const KIND_HELLO: u8 = 1;
+pub const KIND_ERROR: u8 = 7;
+
+/// The header of bytes that start as a message of any version since [`FROZEN_SINCE`] (magic
+/// and a whole header), whatever follows: what a refusal needs to answer a peer of another
+/// version, or to tell a malformed message of the run from a stranger's.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Header {
+    pub version: u8,
+    pub kind: u8,
+    pub trial: u32,
+    pub step: u64,
+    pub nonce: u64,
+}
+
+impl Header {
+    pub fn peek(bytes: &[u8]) -> Option<Header> {
+        if bytes.len() < HEADER || bytes[..2] != MAGIC || bytes[2] < FROZEN_SINCE {
+            return None;
+        }
+        let mut b = [0u8; 8];
+        let mut u64_at = |i: usize| {
+            b.copy_from_slice(&bytes[i..i + 8]);
+            u64::from_le_bytes(b)
+        };
+        let (step, nonce) = (u64_at(8), u64_at(24));
+        Some(Header { version: bytes[2], kind: bytes[3], trial: u32::from_le_bytes([bytes[4], bytes[5], bytes[6], bytes[7]]), step, nonce })
+    }
+}
+
 /// Payload bytes of a Hello.
 const HELLO_LEN: usize = 1 + 32 + 8 + 8 + 8;
 
@@ -155,13 +191,13 @@ pub struct Frame {
 impl Message {
     fn kind(&self) -> u8 {
         match self {
-            Message::Hello { .. } => 1,
+            Message::Hello { .. } => KIND_HELLO,
             Message::TrialStart { .. } => 2,
             Message::State { .. } => 3,
             Message::Command { .. } => 4,
             Message::TrialEnd { .. } => 5,
             Message::Shutdown => 6,
-            Message::Error { .. } => 7,
+            Message::Error { .. } => KIND_ERROR,
         }
     }
 
@@ -234,6 +270,28 @@ impl Message {
         out
     }
 
+    /// An Error in protocol `version` (any since [`FROZEN_SINCE`]: the layout is the same), for
+    /// a peer that speaks another version than ours; every other message in ours.
+    pub fn encode_for(&self, nonce: u64, version: u8) -> Vec<u8> {
+        let mut out = self.encode(nonce);
+        if matches!(self, Message::Error { .. }) && version >= FROZEN_SINCE {
+            out[2] = version;
+        }
+        out
+    }
+
+    /// An Error of any version since [`FROZEN_SINCE`] (its version, and the Error as ours):
+    /// a peer of another version says why it refuses us in a layout we can read.
+    pub fn decode_error_of_any_version(bytes: &[u8]) -> Option<(u8, Frame)> {
+        let header = Header::peek(bytes)?;
+        if header.kind != KIND_ERROR {
+            return None;
+        }
+        let mut ours = bytes.to_vec();
+        ours[2] = VERSION;
+        Message::decode(&ours).ok().map(|frame| (header.version, frame))
+    }
+
     pub fn decode(bytes: &[u8]) -> Result<Frame, DecodeError> {
         if bytes.len() < 3 {
             return Err(DecodeError::Short { len: bytes.len() });
@@ -270,7 +328,7 @@ impl Message {
             Ok(v)
         }
         let message = match kind {
-            1 => {
+            KIND_HELLO => {
                 want(HELLO_LEN, "Hello")?;
                 let role = match body[0] {
                     1 => Role::Plant,
@@ -298,7 +356,7 @@ impl Message {
             }
             5 => want(0, "TrialEnd").map(|_| Message::TrialEnd { trial })?,
             6 => want(0, "Shutdown").map(|_| Message::Shutdown)?,
-            7 => {
+            KIND_ERROR => {
                 if body.len() < 3 {
                     return Err(DecodeError::Payload { what: "Error", need: 3, got: body.len() });
                 }
@@ -379,6 +437,27 @@ mod tests {
         let mut bad = Message::Error { trial: 0, step: 0, code: 1, reason: "ab".into() }.encode(0);
         bad[HEADER + 3] = 0xff;
         assert!(Message::decode(&bad).unwrap_err().to_string().contains("UTF-8"));
+    }
+
+    #[test]
+    fn a_refusal_reaches_a_peer_of_another_frozen_version() {
+        let refusal = Message::Error { trial: 0, step: 0, code: 5, reason: "speaks 3, this plant 4".into() };
+        let old = refusal.encode_for(0x77, 3);
+        assert_eq!(old[2], 3);
+        // A peer of version 3 decodes it with its own (identical) rules; we read it back too.
+        assert_eq!(Message::decode(&old).unwrap_err(), DecodeError::Version { theirs: 3 });
+        assert_eq!(Message::decode_error_of_any_version(&old), Some((3, Frame { nonce: 0x77, message: refusal.clone() })));
+        // Versions before the freeze keep ours: their layout is not known to be the same.
+        assert_eq!(refusal.encode_for(0x77, 2)[2], VERSION);
+        // Only Errors are re-versioned, and only Errors are read in another version.
+        let command = Message::Command { trial: 0, step: 1, rotor_speed: [1.0; 4] };
+        assert_eq!(command.encode_for(1, 3), command.encode(1));
+        let mut other = command.encode(1);
+        other[2] = 5;
+        assert_eq!(Message::decode_error_of_any_version(&other), None);
+        let h = Header::peek(&other).unwrap();
+        assert_eq!((h.version, h.kind, h.step, h.nonce), (5, 4, 1, 1));
+        assert_eq!(Header::peek(&other[..HEADER - 1]), None);
     }
 
     #[test]

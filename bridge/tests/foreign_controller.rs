@@ -8,7 +8,7 @@ mod common;
 
 use common::*;
 use quadhil_bridge::lockstep::{serve_plant, NodeOptions, PlantReport};
-use quadhil_bridge::protocol::{run_key, Message, Role, RunTerms};
+use quadhil_bridge::protocol::{run_key, Message, Role, RunTerms, HEADER, VERSION};
 use quadhil_bridge::transport::{channel, Transport};
 use quadhil_scenario::Setup;
 use quadhil_sim::trace::TraceWriter;
@@ -102,4 +102,65 @@ fn other_timing_is_refused() {
         }
     });
     assert_eq!(report.failure.unwrap().exit, Exit::Refused);
+}
+
+/// A controller of protocol version 3 (the header and Error layout are the same since then)
+/// hears at once, in its own version, why it is refused: both version numbers.
+#[test]
+fn an_old_version_hello_is_answered_at_once_in_its_version() {
+    let setup = setup("foreign-version");
+    let report = serve(&setup, true, |t| {
+        let mut old = Message::Hello { role: Role::Controller, terms: RunTerms::default(), nonce: NONCE }.encode(NONCE);
+        old[2] = 3;
+        t.send(&old).unwrap();
+        // Within a second (the plant answers as it reads it; an old client used to time out).
+        let bytes = t.recv(Duration::from_secs(1)).unwrap().expect("no answer within a second");
+        assert_eq!(bytes[2], 3, "the refusal is not in the client's version");
+        let (version, frame) = Message::decode_error_of_any_version(&bytes).unwrap();
+        assert_eq!((version, frame.nonce), (3, NONCE));
+        match frame.message {
+            Message::Error { code, reason, .. } => {
+                assert_eq!(code, Exit::Refused.code());
+                assert!(reason.contains("version 3") && reason.contains(&format!("this plant {VERSION}")), "{reason}");
+            }
+            other => panic!("{other:?}"),
+        }
+    });
+    let failure = report.failure.unwrap();
+    assert_eq!(failure.exit, Exit::Refused);
+    assert!(failure.message.contains("version 3"), "{}", failure.message);
+}
+
+/// The run's own malformed messages (a NaN rotor command, a NaN start state) end the run with a
+/// refusal naming the value, not as a silent controller.
+#[test]
+fn a_non_finite_command_or_start_state_is_refused_naming_it() {
+    for (what, slot) in [("Command", 2usize), ("TrialStart", 5)] {
+        let setup = setup(&format!("foreign-nan-{what}"));
+        let report = serve(&setup, true, |t| {
+            hello(t, RunTerms::default());
+            let Message::Hello { nonce: plant, .. } = recv(t) else { panic!() };
+            let key = run_key(NONCE, plant);
+            let initial = PlantOutputs { rotor_speed: [100.0; 4], ..PlantOutputs::default() };
+            let mut start = Message::TrialStart { trial: 0, initial }.encode(key);
+            let mut command = Message::Command { trial: 0, step: 0, rotor_speed: [100.0; 4] }.encode(key);
+            let bad = if what == "Command" { &mut command } else { &mut start };
+            bad[HEADER + 8 * slot..HEADER + 8 * slot + 8].copy_from_slice(&f64::NAN.to_le_bytes());
+            t.send(&start).unwrap();
+            if what == "Command" {
+                let Message::State { step: 0, .. } = recv(t) else { panic!() };
+                t.send(&command).unwrap();
+            }
+            match recv(t) {
+                Message::Error { code, reason, .. } => {
+                    assert_eq!(code, Exit::Protocol.code(), "{reason}");
+                    assert!(reason.contains(&format!("{what} value {slot} is not finite (NaN)")), "{reason}");
+                }
+                other => panic!("{other:?}"),
+            }
+        });
+        let failure = report.failure.unwrap();
+        assert_eq!(failure.exit, Exit::Protocol, "{}", failure.message);
+        assert!(failure.message.contains("malformed message of this run"), "{}", failure.message);
+    }
 }
