@@ -5,11 +5,15 @@ use crate::lab::{Bundle, LabError, LabRole};
 use quadhil_scenario::{Overrides, ScenarioError, Setup, TransportKind, ZenohMode};
 use std::path::{Path, PathBuf};
 
+/// A node's session when none is given (`quadhil run` and `sweep` pick one of their own).
+pub const DEFAULT_SESSION: &str = "default";
+
 #[derive(Clone, Debug, clap::Args)]
 pub struct TransportArgs {
-    /// Names this run's topics, so runs side by side do not meet
-    #[arg(long, default_value = "default")]
-    pub session: String,
+    /// Names this run's topics, so runs side by side do not meet (default: `default` for a
+    /// node; `quadhil run`: run-<its pid>)
+    #[arg(long)]
+    pub session: Option<String>,
     #[command(flatten)]
     pub overrides: Overrides,
 }
@@ -50,6 +54,11 @@ pub fn lab_bundle(lab: &str, name: &str) -> PathBuf {
 }
 
 impl TransportArgs {
+    /// The session a node uses: the one given, or [`DEFAULT_SESSION`].
+    pub fn session(&self) -> &str {
+        self.session.as_deref().unwrap_or(DEFAULT_SESSION)
+    }
+
     /// Loads `path` with these overrides; with `--lab`, through the lab's router unless
     /// `--zenoh-router` says otherwise. The error (file, line, field) is the one to print before
     /// exiting with 2.
@@ -75,10 +84,10 @@ impl TransportArgs {
     pub fn load_node(&self, path: &Path, bundle: Option<&Path>, role: LabRole) -> Result<(Setup, String), SettingsError> {
         // Given the whole lab, the node takes its vehicle's identity from it.
         let from_lab = self.overrides.lab.as_deref().map(|lab| {
-            let k = crate::lab::vehicle_of(&self.session).unwrap_or(0);
+            let k = crate::lab::vehicle_of(self.session()).unwrap_or(0);
             lab_bundle(lab, &format!("{role}-v{k}"))
         });
-        let Some(dir) = bundle.map(Path::to_path_buf).or(from_lab) else { return Ok((self.load(path)?, self.session.clone())) };
+        let Some(dir) = bundle.map(Path::to_path_buf).or(from_lab) else { return Ok((self.load(path)?, self.session().to_string())) };
         let (b, config) = Bundle::load(&dir)?;
         b.check_role(role)?;
         if self.overrides.zenoh_config.is_some() {
@@ -93,7 +102,7 @@ impl TransportArgs {
         o.zenoh_mode = Some(ZenohMode::Client);
         o.zenoh_router.get_or_insert(b.router.clone());
         o.zenoh_config = Some(config.display().to_string());
-        let session = b.session(&self.session)?;
+        let session = b.session(self.session())?;
         let mut setup = Setup::load(path, &o)?;
         // The launcher's lab (if the scenario names one) is the launcher's business.
         setup.scenario.transport.zenoh.lab = None;

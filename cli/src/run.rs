@@ -55,8 +55,8 @@ pub struct ResumeArgs {
     pub show: Show,
     /// Names the topics of a cross-process run (default: one of its own, run-<pid>; a fleet's
     /// vehicles get <session>/vK)
-    #[arg(long, default_value = "default")]
-    pub session: String,
+    #[arg(long)]
+    pub session: Option<String>,
 }
 
 pub fn run(args: &RunArgs, stop: &Stop) -> ExitCode {
@@ -106,7 +106,7 @@ fn plan(args: &RunArgs) -> Result<Plan, CliError> {
         telemetry_listen: args.telemetry_listen.clone(),
         vehicles: None,
     };
-    let session = own_session(&args.transport.session);
+    let session = own_session(args.transport.session.as_deref());
     if let Some(n) = args.vehicles {
         return crate::fleet::plan(&setup, dir, n, args.seed_stride, &record, &session).map(Plan::Many);
     }
@@ -121,7 +121,7 @@ fn plan_files(args: &RunArgs) -> Result<Batch, CliError> {
         setups.push((file, args.transport.load(file)?));
     }
     let dir = args.out.clone().unwrap_or_else(|| Path::new("runs").join(format!("batch-{}", orchestrate::timestamp())));
-    let prefix = own_session(&args.transport.session);
+    let prefix = own_session(args.transport.session.as_deref());
     let runs: Vec<Planned> = setups
         .into_iter()
         .enumerate()
@@ -150,7 +150,7 @@ pub fn resume(args: &ResumeArgs, stop: &Stop) -> ExitCode {
         Ok(r) => r.unwrap_or_default(),
         Err(e) => return crate::error::report(&CliError::resume(dir, e)),
     };
-    let session = own_session(&args.session);
+    let session = own_session(args.session.as_deref());
     match record.kind {
         RecordKind::Run => {
             if !args.show.json && !args.show.quiet {

@@ -37,8 +37,8 @@ pub struct SweepArgs {
     pub no_plots: bool,
     /// Prefix of the points' sessions (each point gets <session>/<its directory>-<random>, so
     /// points at once never meet; default run-<pid>)
-    #[arg(long, default_value = "default")]
-    pub session: String,
+    #[arg(long)]
+    pub session: Option<String>,
 }
 
 /// One swept field and its values, as TOML values.
@@ -134,7 +134,7 @@ fn plan(args: &SweepArgs) -> Result<Batch, CliError> {
     let grid = points(&axes)?;
     let dir =
         args.out.clone().unwrap_or_else(|| Path::new(&base.scenario.output.dir).join(format!("{}-sweep-{}", base.scenario.name, orchestrate::timestamp())));
-    let prefix = own_session(&args.session);
+    let prefix = own_session(args.session.as_deref());
     let mut runs = Vec::new();
     for (i, point) in grid.iter().enumerate() {
         let labels: Vec<(String, String)> = axes.iter().zip(point).map(|(a, v)| (a.key.clone(), shown(v))).collect();

@@ -411,3 +411,75 @@ fn the_readme_lab_recipe_uses_only_flags_that_exist() {
     // scripts/test installs that very zenohd.
     assert!(std::fs::read_to_string(root().join("scripts/test")).unwrap().contains("cargo install zenohd --version 1.10.2 --locked"));
 }
+
+/// `quadhil SUB --help`, and the flags it lists with their `[default: X]` where it shows one.
+fn flags_of(sub: &str) -> std::collections::BTreeMap<String, Option<String>> {
+    let o = quadhil().args([sub, "--help"]).output().unwrap();
+    assert!(o.status.success(), "quadhil {sub} --help");
+    let help = String::from_utf8_lossy(&o.stdout).into_owned();
+    let mut flags = std::collections::BTreeMap::new();
+    let mut last: Option<String> = None;
+    for line in help.lines() {
+        let t = line.trim_start();
+        if let Some(rest) = t.strip_prefix("--").or_else(|| t.split_once(", --").map(|(_, r)| r)) {
+            let name = format!("--{}", rest.split([' ', '\t', '=']).next().unwrap());
+            flags.insert(name.clone(), None);
+            last = Some(name);
+        }
+        if let (Some(name), Some(d)) = (&last, t.strip_prefix("[default: ")) {
+            flags.insert(name.clone(), Some(d.trim_end_matches(']').to_string()));
+        }
+    }
+    flags
+}
+
+/// PROTOCOL.md's table of defaults and flags says what each command takes and what its default
+/// is: every flag it names exists on that command, every default it states is the command's
+/// (`[default: X]` in --help) or the scenario's (the code's defaults), and every flag the page
+/// names anywhere exists on the plant node, the controller node or `quadhil run`.
+#[test]
+fn protocol_md_flags_and_defaults_are_the_commands() {
+    let doc = std::fs::read_to_string(root().join("docs/PROTOCOL.md")).unwrap();
+    let start = doc.find("## Defaults and flags").unwrap();
+    let table: Vec<Vec<String>> = doc[start..]
+        .lines()
+        .skip_while(|l| !l.starts_with('|'))
+        .take_while(|l| l.starts_with('|'))
+        .skip(2)
+        .map(|l| l.trim_matches('|').split('|').map(|c| c.trim().to_string()).collect())
+        .collect();
+    assert!(table.len() >= 14, "the table lost rows: {table:?}");
+    let commands = [flags_of("plant-node"), flags_of("controller-node"), flags_of("run")];
+    let flag_in = |cell: &str| cell.split('`').nth(1).filter(|f| f.starts_with("--")).map(str::to_string);
+    let mut row_of = std::collections::BTreeMap::new();
+    for row in &table {
+        assert_eq!(row.len(), 5, "{row:?}");
+        row_of.insert(row[0].clone(), row[4].clone());
+        for (cell, (flags, name)) in row[1..4].iter().zip(commands.iter().zip(["plant node", "controller node", "quadhil run"])) {
+            let Some(flag) = flag_in(cell) else {
+                assert!(cell.is_empty(), "{row:?}: a cell is a flag or empty");
+                continue;
+            };
+            assert!(flags.contains_key(&flag), "PROTOCOL.md: the {name} has no {flag} ({row:?})");
+            if let Some(Some(default)) = flags.get(&flag) {
+                assert!(row[4].contains(&format!("`{default}`")), "PROTOCOL.md says {flag} defaults to {:?}; `quadhil` --help says {default}", row[4]);
+            }
+        }
+    }
+    // Defaults that live in the scenario code, not in --help.
+    let zenoh = quadhil_scenario::ZenohSpec::default();
+    let expect = [
+        ("peer endpoint (the plant listens)", zenoh.endpoint),
+        ("router endpoint (client mode)", zenoh.router),
+        ("timeout per message [ms]", quadhil_scenario::TransportSpec::default().timeout_ms.to_string()),
+        ("session", quadhil_bridge::args::DEFAULT_SESSION.to_string()),
+    ];
+    for (row, value) in expect {
+        let cell = row_of.get(row).unwrap_or_else(|| panic!("PROTOCOL.md's table has no row {row:?}"));
+        assert!(cell.starts_with(&format!("`{value}`")), "PROTOCOL.md: {row} defaults to {cell:?}; the code says {value}");
+    }
+    // Every flag the page names is one of the three commands'.
+    for flag in doc.split('`').filter(|w| w.starts_with("--")).map(|w| w.split([' ', '=']).next().unwrap()) {
+        assert!(flag == "--help" || commands.iter().any(|c| c.contains_key(flag)), "PROTOCOL.md names {flag}, which no node and not `quadhil run` takes");
+    }
+}

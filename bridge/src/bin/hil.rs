@@ -222,7 +222,7 @@ fn processes(args: &Args, setup: &Setup, resolved: &std::path::Path, stop: &Stop
     let nodes = Nodes {
         programs,
         scenario_file: resolved,
-        session: &args.transport.session,
+        session: args.transport.session(),
         timeout: Duration::from_millis(setup.scenario.transport.timeout_ms),
         fmu: args.fmu.as_deref(),
         out: &args.out,

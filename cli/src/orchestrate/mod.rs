@@ -109,13 +109,9 @@ pub fn batch_session(prefix: &str, dir: &Path) -> String {
     format!("{prefix}/{name}-{r:08x}")
 }
 
-/// The session a launcher uses when none is given: its own.
-pub fn own_session(given: &str) -> String {
-    if given == "default" {
-        format!("run-{}", std::process::id())
-    } else {
-        given.to_string()
-    }
+/// The session a launcher uses: the one given (even `default`), else its own.
+pub fn own_session(given: Option<&str>) -> String {
+    given.map_or_else(|| format!("run-{}", std::process::id()), str::to_string)
 }
 
 /// `tcp/host:port` with the port moved on by `k` (refused past 65535).
