@@ -2,9 +2,12 @@
 //!
 //! Pacing decides only *when* a step happens, never what it computes: step k of a trial starts
 //! (its state is published) at `origin + k * step / FACTOR`, with `origin` the trial's first
-//! step, and the command for step k is due at the start of step k + 1. The schedule is absolute:
-//! a step that starts late does not move the ones after it, so a run keeps its wall time unless
-//! the controller is slower than the clock for good. Two policies for a command that is late:
+//! step, and the command for step k is due at the start of step k + 1. The schedule is absolute
+//! (a step that starts a little late does not move the ones after it, so a run keeps its wall
+//! time) until a **stall**: a command more than one step past its deadline, or a step that
+//! starts more than one step past its slot (the plant itself was held up). A stall is counted
+//! and the schedule re-anchored at that moment, so the steps after it are not all counted late
+//! while they catch up. Two policies for a command that is late:
 //! - `lockstep`: the plant waits for it, as unpaced (the trace is bit-identical); the step is
 //!   counted late with its lateness;
 //! - `free-run`: the plant does not wait past the deadline; it applies the last command it
@@ -226,6 +229,11 @@ pub struct DeadlineReport {
     pub lateness_ns: Quantiles,
     /// Free-run: steps flown with a held (older) command.
     pub held: u64,
+    /// Stalls: a command more than one step past its deadline, or a step started more than one
+    /// step past its slot; each re-anchors the schedule (the steps after it are measured from
+    /// then). Absent in files written before it existed: 0.
+    #[serde(default)]
+    pub stalls: u64,
     /// When each step really started against its schedule [ns]: the pacing jitter.
     pub start_error_ns: Quantiles,
     /// From publishing a state to receiving its command [ns].
@@ -238,6 +246,9 @@ pub struct Pacer {
     /// Wall-clock length of one step [ns].
     period_ns: f64,
     origin: Option<Instant>,
+    /// How far the trial's schedule has moved on after stalls.
+    shift: Duration,
+    stalls: u64,
     published: Instant,
     steps: u64,
     late: u64,
@@ -254,6 +265,8 @@ impl Pacer {
             pacing,
             period_ns: step_ns as f64 / pacing.factor,
             origin: None,
+            shift: Duration::ZERO,
+            stalls: 0,
             published: Instant::now(),
             steps: 0,
             late: 0,
@@ -269,11 +282,12 @@ impl Pacer {
     /// between trials is not the plant's lateness).
     pub fn begin_trial(&mut self) {
         self.origin = None;
+        self.shift = Duration::ZERO;
         self.late_per_trial.push(0);
     }
 
     fn scheduled(&self, step: u64) -> Instant {
-        let origin = self.origin.unwrap_or(self.published);
+        let origin = self.origin.unwrap_or(self.published) + self.shift;
         origin + Duration::from_nanos((step as f64 * self.period_ns) as u64)
     }
 
@@ -290,9 +304,23 @@ impl Pacer {
         let target = self.scheduled(step);
         wait_until(target);
         let now = Instant::now();
-        self.start_error.add(now.saturating_duration_since(target));
+        let error = now.saturating_duration_since(target);
+        self.start_error.add(error);
+        if error > self.period() {
+            self.stall(error);
+        }
         self.published = now;
         self.steps += 1;
+    }
+
+    fn period(&self) -> Duration {
+        Duration::from_nanos(self.period_ns as u64)
+    }
+
+    /// The schedule moves on by `by`: what comes after a stall is measured from it.
+    fn stall(&mut self, by: Duration) {
+        self.stalls += 1;
+        self.shift += by;
     }
 
     fn count_late(&mut self) {
@@ -309,6 +337,9 @@ impl Pacer {
         if at > due {
             self.count_late();
             self.lateness.add(at - due);
+            if at - due > self.period() {
+                self.stall(at - due);
+            }
         }
     }
 
@@ -337,6 +368,7 @@ impl Pacer {
             late_per_trial: self.late_per_trial.clone(),
             lateness_ns: self.lateness.quantiles(),
             held: self.held,
+            stalls: self.stalls,
             start_error_ns: self.start_error.quantiles(),
             response_ns: self.response.quantiles(),
         }
@@ -415,5 +447,35 @@ mod tests {
         assert_eq!((r.steps, r.late, r.late_per_trial.clone()), (2, 1, vec![1]));
         assert!(r.lateness_ns.max >= 3_000_000 && r.lateness_ns.max < 3_100_000, "{r:?}");
         assert!(r.bit_identical);
+        // 3 ms past the deadline of a 1 ms step is past the next one too: a stall.
+        assert_eq!(r.stalls, 1, "{r:?}");
+    }
+
+    /// A command far past its deadline is one late step and one stall; the steps after it are
+    /// measured from the re-anchored schedule, not all counted late while they catch up.
+    #[test]
+    fn a_stall_re_anchors_the_schedule() {
+        let mut p = Pacer::new(Pacing { factor: 1.0, policy: Policy::Lockstep }, 1_000_000);
+        p.begin_trial();
+        p.start_step(0);
+        let stalled = p.deadline(0) + Duration::from_millis(20);
+        p.answered(0, stalled);
+        // The next step's slot is the moment of the stall's answer: not 20 steps in the past.
+        assert_eq!(p.scheduled(1), stalled);
+        for k in 1..5 {
+            p.start_step(k);
+            p.answered(k, p.deadline(k));
+        }
+        // Half a step late: late, not a stall; the schedule stays.
+        p.start_step(5);
+        let (due, slot) = (p.deadline(5), p.scheduled(6));
+        p.answered(5, due + Duration::from_micros(500));
+        assert_eq!(p.scheduled(6), slot);
+        let r = p.report();
+        assert_eq!((r.late, r.stalls, r.steps), (2, 1, 6), "{r:?}");
+        assert!(r.lateness_ns.max >= 20_000_000, "{r:?}");
+        // A new trial starts its own schedule.
+        p.begin_trial();
+        assert_eq!(p.shift, Duration::ZERO);
     }
 }

@@ -102,13 +102,22 @@ pub struct ChannelErrors {
     pub y: f64,
     pub z: f64,
     pub psi: f64,
-    pub theta: f64,
-    pub phi: f64,
+    /// Pitch and roll against the attitude our controller commands: unknown for a controller
+    /// of another team (its desired attitude never reaches the plant), so left out, not 0.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub theta: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub phi: Option<f64>,
 }
 
 impl ChannelErrors {
     fn of(v: &[f64; 6]) -> ChannelErrors {
-        ChannelErrors { x: v[0], y: v[1], z: v[2], psi: v[3], theta: v[4], phi: v[5] }
+        ChannelErrors { x: v[0], y: v[1], z: v[2], psi: v[3], theta: Some(v[4]), phi: Some(v[5]) }
+    }
+
+    fn forget_attitude(&mut self) {
+        self.theta = None;
+        self.phi = None;
     }
 }
 
@@ -154,7 +163,9 @@ impl std::fmt::Display for Verdict {
 pub struct Summary {
     pub scenario: String,
     pub transport: TransportKind,
-    pub scheme: Scheme,
+    /// Our controller's law; absent when an external controller flew (what it ran is its own).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub scheme: Option<Scheme>,
     pub iterations: Vec<IterationSummary>,
     pub epsilon: Option<f64>,
     /// First iteration whose max position error is within epsilon.
@@ -223,7 +234,7 @@ impl Summary {
         Summary {
             scenario: scenario.name.clone(),
             transport: scenario.transport.kind,
-            scheme: scenario.controller.scheme,
+            scheme: Some(scenario.controller.scheme),
             iterations: metrics
                 .iter()
                 .map(|m| IterationSummary {
@@ -247,6 +258,20 @@ impl Summary {
             deadlines: None,
             link: None,
             warnings: vec![],
+        }
+    }
+
+    /// An external controller flew: what the plant cannot know (the law, the attitude the
+    /// controller commanded) is left out rather than reported as ours or as 0.
+    pub fn flown_by(&mut self, controller: quadhil_bridge::args::ControllerKind) {
+        self.controller = controller;
+        if controller == quadhil_bridge::args::ControllerKind::External {
+            self.scheme = None;
+            for i in &mut self.iterations {
+                for e in [&mut i.max_abs, &mut i.max_at, &mut i.rms] {
+                    e.forget_attitude();
+                }
+            }
         }
     }
 

@@ -483,3 +483,34 @@ fn protocol_md_flags_and_defaults_are_the_commands() {
         assert!(flag == "--help" || commands.iter().any(|c| c.contains_key(flag)), "PROTOCOL.md names {flag}, which no node and not `quadhil run` takes");
     }
 }
+
+/// An external controller's run (here our own controller node, started by hand as another
+/// team's would be): summary.json says who flew and leaves out what the plant cannot know (the
+/// law, the attitude errors) instead of naming the scenario's scheme and reporting 0.0.
+#[test]
+fn an_external_runs_summary_leaves_out_what_the_plant_cannot_know() {
+    let d = dir("external-summary");
+    let f = short(&d, "external-summary", 2, "fuzzy-pid-ilc");
+    let out = d.join("run");
+    let session = format!("ext-summary-{}", std::process::id());
+    let (fs, outs) = (f.display().to_string(), out.display().to_string());
+    let plant = std::process::Command::new(assert_cmd::cargo::cargo_bin("quadhil"))
+        .args(["run", "--quiet", "--no-plots", "--transport", "iceoryx2", "--controller", "external", "--session", &session, &fs, "--out", &outs])
+        .current_dir(root())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let controller = quadhil().args(["controller-node", "--scenario", &fs, "--transport", "iceoryx2", "--session", &session]).output().unwrap();
+    let plant = plant.wait_with_output().unwrap();
+    assert!(controller.status.success() && plant.status.success(), "{}\n{}", stderr(&controller), stderr(&plant));
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["controller"], "external");
+    assert!(summary.get("scheme").is_none(), "{summary}");
+    let first = &summary["iterations"][0];
+    for which in ["max_abs", "max_at", "rms"] {
+        let e = &first[which];
+        assert!(e["x"].as_f64().unwrap() > 0.0 && e["psi"].is_number(), "{which}: {e}");
+        assert!(e.get("theta").is_none() && e.get("phi").is_none(), "{which}: {e}");
+    }
+}
