@@ -349,7 +349,7 @@ impl ZenohSpec {
         }
         self.link().starts_with("tls/").then(|| {
             format!(
-                "the zenoh link {} is tls/: zenoh 1.10.2's TLS link shares one stream between its reader and writer (upstream zenoh issue 2557) and crashed or wedged under an authenticated client's flood; quic/ with the same certificates survived it (docs/SECURITY.md)",
+                "the zenoh link {} is tls/: stock zenoh-link-tls 1.10.2 shares one stream between its reader and writer (upstream zenoh issue 2557) and crashed under an authenticated client's flood; this build's nodes carry a patched link (vendor/zenoh-link-tls), but a stock zenohd does not (run the router as zenoh-router --config); quic/ with the same certificates needs no patch (docs/SECURITY.md)",
                 self.link()
             )
         })
