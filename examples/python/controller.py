@@ -1,10 +1,12 @@
 #!/usr/bin/env python3
 """A quadrotor controller that is not ours: a PID position loop, a PD attitude loop and a hover
-mixer, flying the quadhil plant over zenoh. Written against docs/PROTOCOL.md only (see
-quadhil_protocol.py); it needs nothing of quadhil but the plant node to talk to.
+mixer, flying the quadhil plant over zenoh or iceoryx2. Written against docs/PROTOCOL.md only
+(see quadhil_protocol.py); it needs nothing of quadhil but the plant node to talk to.
 
-    quadhil run scenarios/hover.toml --transport zenoh --controller external &
-    python3 examples/python/controller.py --session run-1234 --hover 0 0 1
+    quadhil run scenarios/hover.toml --transport zenoh --controller external --session lab1 &
+    python3 examples/python/controller.py --session lab1 --hover 0 0 1
+    quadhil run scenarios/hover.toml --transport iceoryx2 --controller external --session lab2 &
+    python3 examples/python/controller.py --transport iceoryx2 --session lab2 --hover 0 0 1
 
 The plant tells the step and the trial length in its Hello; the reference is this controller's
 own (--hover X Y Z or --circle CX CY CZ RADIUS RATE): fly the scenario's, and the plant's
@@ -16,9 +18,8 @@ import math
 import queue
 import random
 import sys
+import threading
 import time
-
-import zenoh
 
 import quadhil_protocol as qp
 
@@ -87,6 +88,8 @@ def start_state(reference):
 
 
 def zenoh_config(args):
+    import zenoh
+
     conf = zenoh.Config()
     conf.insert_json5("mode", '"client"' if args.router else '"peer"')
     conf.insert_json5("connect/endpoints", f'["{args.router or args.endpoint}"]')
@@ -101,15 +104,12 @@ def zenoh_config(args):
 def fly(args):
     reference = Reference(hover=args.hover, circle=args.circle)
     inbox = queue.Queue()
-    session = zenoh.open(zenoh_config(args))
+    link = open_link(args, inbox)
     try:
-        prefix = f"quadhil/{args.session}"
-        publisher = session.declare_publisher(f"{prefix}/command")
-        session.declare_subscriber(f"{prefix}/state", lambda sample: inbox.put(bytes(sample.payload)))
         nonce = random.getrandbits(64) or 1
         # Until the plant's Hello: its Hello comes under our nonce; then the run key.
         run = {"key": nonce}
-        send = publisher.put
+        send = link.send
 
         def receive(timeout):
             """The next message of this run (others' are dropped), or ProtocolError."""
@@ -170,13 +170,59 @@ def fly(args):
         send(qp.shutdown(key))
         time.sleep(0.3)  # let the Shutdown leave before the session closes
     finally:
-        session.close()
+        link.close()
+
+
+class ZenohLink:
+    """Publishes on quadhil/<session>/command; the plant's States land in `inbox`."""
+
+    def __init__(self, args, inbox):
+        import zenoh
+
+        self.session = zenoh.open(zenoh_config(args))
+        prefix = f"quadhil/{args.session}"
+        self.publisher = self.session.declare_publisher(f"{prefix}/command")
+        self.session.declare_subscriber(f"{prefix}/state", lambda sample: inbox.put(bytes(sample.payload)))
+        self.send = self.publisher.put
+
+    def close(self):
+        self.session.close()
+
+
+class Iceoryx2Pump:
+    """iceoryx2 (iceoryx2_link.py) with the same shape: a thread moves its samples to `inbox`."""
+
+    def __init__(self, args, inbox):
+        from iceoryx2_link import Iceoryx2Link
+
+        self.link = Iceoryx2Link(args.session)
+        self.link.wait_for_plant(args.wait)
+        self.send = self.link.send
+        self.running = True
+        self.thread = threading.Thread(target=self._pump, args=(inbox,), daemon=True)
+        self.thread.start()
+
+    def _pump(self, inbox):
+        while self.running:
+            data = self.link.receive(0.05)
+            if data is not None:
+                inbox.put(data)
+
+    def close(self):
+        self.running = False
+        self.thread.join()
+        self.link.close()
+
+
+def open_link(args, inbox):
+    return Iceoryx2Pump(args, inbox) if args.transport == "iceoryx2" else ZenohLink(args, inbox)
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--session", required=True, help="the plant's --session")
-    ap.add_argument("--endpoint", default="tcp/127.0.0.1:7447", help="the plant's peer endpoint")
+    ap.add_argument("--transport", choices=["zenoh", "iceoryx2"], default="zenoh", help="the plant's --transport")
+    ap.add_argument("--endpoint", default="tcp/127.0.0.1:7461", help="the plant's peer endpoint (zenoh)")
     ap.add_argument("--router", help="a zenoh router to connect to instead (client mode)")
     ap.add_argument("--hover", type=float, nargs=3, metavar=("X", "Y", "Z"))
     ap.add_argument("--circle", type=float, nargs=5, metavar=("CX", "CY", "CZ", "RADIUS", "RATE"))

@@ -1,5 +1,5 @@
-"""The Python examples against the real plant node, over zenoh: a controller nobody compiled
-with our crates flies hover and a slow circle; telemetry and status are read while a run is
+"""The Python examples against the real plant node, over zenoh and iceoryx2: a controller nobody
+compiled with our crates flies hover (the same trace over both links) and a slow circle; telemetry and status are read while a run is
 under way, by this client, by watch.py and by `quadhil watch`.
 
 Run by scripts/test after the workspace is built (target/release/quadhil)."""
@@ -34,17 +34,18 @@ def quadhil():
     return QUADHIL
 
 
-def start_plant(quadhil, scenario, out, session, port, *extra):
-    cmd = [str(quadhil), "run", str(scenario), "--transport", "zenoh", "--zenoh-endpoint", f"tcp/127.0.0.1:{port}",
-           "--session", session, "--out", str(out), "-q", *extra]
+def start_plant(quadhil, scenario, out, session, port, *extra, transport="zenoh"):
+    link = ["--transport", "zenoh", "--zenoh-endpoint", f"tcp/127.0.0.1:{port}"] if transport == "zenoh" else ["--transport", transport]
+    cmd = [str(quadhil), "run", str(scenario), *link, "--session", session, "--out", str(out), "-q", *extra]
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
-def fly_external(quadhil, tmp_path, scenario, tag, reference):
+def fly_external(quadhil, tmp_path, scenario, tag, reference, transport="zenoh"):
     """quadhil run --controller external, and controller.py flying `reference`; the summary."""
     port, session, out = free_port(), f"{tag}-{os.getpid()}", tmp_path / tag
-    plant = start_plant(quadhil, ROOT / "scenarios" / scenario, out, session, port, "--controller", "external")
-    ctrl = subprocess.run([sys.executable, str(HERE / "controller.py"), "--session", session, "--endpoint", f"tcp/127.0.0.1:{port}", *reference],
+    plant = start_plant(quadhil, ROOT / "scenarios" / scenario, out, session, port, "--controller", "external", transport=transport)
+    link = ["--endpoint", f"tcp/127.0.0.1:{port}"] if transport == "zenoh" else ["--transport", transport]
+    ctrl = subprocess.run([sys.executable, str(HERE / "controller.py"), "--session", session, *link, *reference],
                           capture_output=True, text=True, timeout=LIMIT)
     plant_out, _ = plant.communicate(timeout=LIMIT)
     assert ctrl.returncode == 0, ctrl.stdout + ctrl.stderr + plant_out
@@ -77,6 +78,15 @@ def test_a_python_controller_flies_hover_reproducibly(quadhil, tmp_path):
     assert summary["final_max_position_error"] < 0.1
     # The same controller and scenario: the same plant trace, bit for bit.
     assert summary["trace_digest"] and summary["trace_digest"] == again["trace_digest"]
+
+
+def test_a_python_controller_flies_the_same_hover_over_iceoryx2(quadhil, tmp_path):
+    """iceoryx2 from Python (its 0.10.0 wheel), as PROTOCOL.md says to open it: the same
+    controller and scenario give the zenoh run's trace, bit for bit."""
+    shm, _ = fly_external(quadhil, tmp_path, "hover.toml", "hover-iox", ["--hover", "0", "0", "1"], transport="iceoryx2")
+    net, _ = fly_external(quadhil, tmp_path, "hover.toml", "hover-zenoh", ["--hover", "0", "0", "1"])
+    assert shm["transport"] == "iceoryx2" and shm["controller"] == "external"
+    assert shm["trace_digest"] and shm["trace_digest"] == net["trace_digest"]
 
 
 def test_a_python_controller_flies_a_slow_circle(quadhil, tmp_path):
