@@ -163,3 +163,30 @@ def test_telemetry_and_status_while_a_run_is_under_way(quadhil, tmp_path):
     py, _ = watch_py.communicate(timeout=LIMIT)
     assert watch_py.returncode == 0 and "done: 2 trials" in py, py
     assert png.is_file() and png.stat().st_size > 10_000
+
+
+def test_an_old_version_client_hears_why_within_a_second(quadhil, tmp_path):
+    """A controller of protocol version 3 is answered at once, in version 3, with both numbers;
+    the plant exits 5 (refused) and summary.json says why."""
+    import quadhil_protocol as qp
+    from iceoryx2_link import Iceoryx2Link
+
+    session, out = f"oldv-{os.getpid()}", tmp_path / "oldv"
+    plant = start_plant(quadhil, ROOT / "scenarios" / "hover.toml", out, session, 0, "--controller", "external", transport="iceoryx2")
+    link = Iceoryx2Link(session)
+    try:
+        link.wait_for_plant(60)
+        old = bytearray(qp.hello(77))
+        old[2] = 3
+        link.send(bytes(old))
+        answer = link.receive(1.0)
+    finally:
+        link.close()
+    plant_out, _ = plant.communicate(timeout=LIMIT)
+    assert answer is not None, "no answer within a second\n" + plant_out
+    assert answer[2] == 3 and answer[3] == qp.ERROR and answer[32] == 5, answer[:36]
+    reason = answer[35:].decode()
+    assert "version 3" in reason and "this plant 4" in reason, reason
+    assert plant.returncode == 5, plant_out
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["verdict"] == "failed" and "version 3" in summary["error"], summary
