@@ -378,10 +378,14 @@ impl<'t> Link<'t> {
             }
         }
         match Header::peek(bytes) {
-            Some(h) if h.version == VERSION && self.nonce != 0 && h.nonce == self.nonce => Err(RunError::new(
-                Exit::Protocol,
-                format!("the {} sent a malformed message of this run at trial {}, step {}: {e}", self.peer(), h.trial, h.step),
-            )),
+            Some(h) if h.version == VERSION && self.nonce != 0 && h.nonce == self.nonce => {
+                // A non-finite rotor command is what a diverging controller sends: the verdict a
+                // direct run of the same controller gets (its plant steps into a non-finite
+                // state), so that no transport changes how a run ends. Anything else malformed
+                // is a protocol error.
+                let exit = if matches!(e, DecodeError::NotFinite { what: "Command", .. }) { Exit::Diverged } else { Exit::Protocol };
+                Err(RunError::new(exit, format!("the {} sent a malformed message of this run at trial {}, step {}: {e}", self.peer(), h.trial, h.step)))
+            }
             _ => Ok(()),
         }
     }

@@ -131,11 +131,12 @@ fn an_old_version_hello_is_answered_at_once_in_its_version() {
     assert!(failure.message.contains("version 3"), "{}", failure.message);
 }
 
-/// The run's own malformed messages (a NaN rotor command, a NaN start state) end the run with a
-/// refusal naming the value, not as a silent controller.
+/// The run's own malformed messages end the run naming the value, not as a silent controller: a
+/// NaN rotor command as diverged (what the same command does to a direct run), a NaN start state
+/// as a protocol error.
 #[test]
 fn a_non_finite_command_or_start_state_is_refused_naming_it() {
-    for (what, slot) in [("Command", 2usize), ("TrialStart", 5)] {
+    for (what, slot, exit) in [("Command", 2usize, Exit::Diverged), ("TrialStart", 5, Exit::Protocol)] {
         let setup = setup(&format!("foreign-nan-{what}"));
         let report = serve(&setup, true, |t| {
             hello(t, RunTerms::default());
@@ -153,14 +154,14 @@ fn a_non_finite_command_or_start_state_is_refused_naming_it() {
             }
             match recv(t) {
                 Message::Error { code, reason, .. } => {
-                    assert_eq!(code, Exit::Protocol.code(), "{reason}");
+                    assert_eq!(code, exit.code(), "{reason}");
                     assert!(reason.contains(&format!("{what} value {slot} is not finite (NaN)")), "{reason}");
                 }
                 other => panic!("{other:?}"),
             }
         });
         let failure = report.failure.unwrap();
-        assert_eq!(failure.exit, Exit::Protocol, "{}", failure.message);
+        assert_eq!(failure.exit, exit, "{}", failure.message);
         assert!(failure.message.contains("malformed message of this run"), "{}", failure.message);
     }
 }
