@@ -284,7 +284,8 @@ impl Message {
     /// a peer of another version says why it refuses us in a layout we can read.
     pub fn decode_error_of_any_version(bytes: &[u8]) -> Option<(u8, Frame)> {
         let header = Header::peek(bytes)?;
-        if header.kind != KIND_ERROR {
+        // Longer than any Error: not one (and a stranger's 10 MB frame is not copied).
+        if header.kind != KIND_ERROR || bytes.len() > MAX_MESSAGE {
             return None;
         }
         let mut ours = bytes.to_vec();
