@@ -66,21 +66,31 @@ pub struct Header {
     pub kind: u8,
     pub trial: u32,
     pub step: u64,
+    pub time_ns: u64,
     pub nonce: u64,
 }
 
+/// The little-endian u64 at `i` (the caller has checked the length).
+fn u64_at(bytes: &[u8], i: usize) -> u64 {
+    let mut b = [0u8; 8];
+    b.copy_from_slice(&bytes[i..i + 8]);
+    u64::from_le_bytes(b)
+}
+
 impl Header {
+    /// The one reading of a header's fields (`Message::decode` uses it too).
     pub fn peek(bytes: &[u8]) -> Option<Header> {
         if bytes.len() < HEADER || bytes[..2] != MAGIC || bytes[2] < FROZEN_SINCE {
             return None;
         }
-        let mut b = [0u8; 8];
-        let mut u64_at = |i: usize| {
-            b.copy_from_slice(&bytes[i..i + 8]);
-            u64::from_le_bytes(b)
-        };
-        let (step, nonce) = (u64_at(8), u64_at(24));
-        Some(Header { version: bytes[2], kind: bytes[3], trial: u32::from_le_bytes([bytes[4], bytes[5], bytes[6], bytes[7]]), step, nonce })
+        Some(Header {
+            version: bytes[2],
+            kind: bytes[3],
+            trial: u32::from_le_bytes([bytes[4], bytes[5], bytes[6], bytes[7]]),
+            step: u64_at(bytes, 8),
+            time_ns: u64_at(bytes, 16),
+            nonce: u64_at(bytes, 24),
+        })
     }
 }
 
@@ -307,13 +317,11 @@ impl Message {
         if bytes.len() < HEADER {
             return Err(DecodeError::Short { len: bytes.len() });
         }
-        let u32_at = |i: usize| u32::from_le_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
-        let u64_at = |i: usize| {
-            let mut b = [0u8; 8];
-            b.copy_from_slice(&bytes[i..i + 8]);
-            u64::from_le_bytes(b)
+        // Magic, version and length are checked: the header is there.
+        let Some(Header { kind, trial, step, time_ns, nonce, .. }) = Header::peek(bytes) else {
+            return Err(DecodeError::Short { len: bytes.len() });
         };
-        let (kind, trial, step, time_ns, nonce) = (bytes[3], u32_at(4), u64_at(8), u64_at(16), u64_at(24));
+        let u64_at = |i: usize| u64_at(bytes, i);
         let body = &bytes[HEADER..];
         let want = |need: usize, what: &'static str| if body.len() == need { Ok(()) } else { Err(DecodeError::Payload { what, need, got: body.len() }) };
         fn floats<const N: usize>(body: &[u8], what: &'static str) -> Result<[f64; N], DecodeError> {
