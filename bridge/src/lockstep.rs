@@ -70,6 +70,9 @@ pub enum Fault {
     /// Lose the command of this step of the first trial (as a network would): only the
     /// re-send on a quiet link brings it to the plant.
     LoseAt(u64),
+    /// Lose the run's final Shutdown: only the re-send on a quiet link, while the controller
+    /// waits for the plant to confirm the end, brings it to the plant.
+    LoseShutdown,
 }
 
 impl std::fmt::Display for Fault {
@@ -80,6 +83,7 @@ impl std::fmt::Display for Fault {
             Fault::WrongStepAt(s) => write!(f, "wrong-step-at:{s}"),
             Fault::DuplicateAt(s) => write!(f, "duplicate-at:{s}"),
             Fault::LoseAt(s) => write!(f, "lose-at:{s}"),
+            Fault::LoseShutdown => write!(f, "lose-shutdown"),
         }
     }
 }
@@ -87,9 +91,13 @@ impl std::fmt::Display for Fault {
 impl std::str::FromStr for Fault {
     type Err = String;
 
-    /// `silent-at:STEP`, `wrong-step-at:STEP`, `duplicate-at:STEP` or `lose-at:STEP`.
+    /// `silent-at:STEP`, `wrong-step-at:STEP`, `duplicate-at:STEP`, `lose-at:STEP` or
+    /// `lose-shutdown`.
     fn from_str(s: &str) -> Result<Fault, String> {
-        let usage = || format!("{s:?}: want silent-at:STEP, wrong-step-at:STEP, duplicate-at:STEP or lose-at:STEP");
+        let usage = || format!("{s:?}: want silent-at:STEP, wrong-step-at:STEP, duplicate-at:STEP, lose-at:STEP or lose-shutdown");
+        if s == "lose-shutdown" {
+            return Ok(Fault::LoseShutdown);
+        }
         let (kind, step) = s.split_once(':').ok_or_else(usage)?;
         let step: u64 = step.parse().map_err(|_| format!("{s:?}: STEP must be an integer"))?;
         match kind {
@@ -732,6 +740,32 @@ impl RemoteController<'_> {
         }
     }
 
+    /// Answers the controller's Shutdown with Shutdown, and each repeat of it for a while: the
+    /// controller waits for this answer (re-sending its Shutdown on a quiet link), so neither
+    /// side's last message of a run can be lost unnoticed. The answer may be lost too, so the
+    /// plant stays two re-send periods after the last Shutdown it heard (the controller's
+    /// re-send comes within one), at most the message timeout in all (a flood of Shutdowns
+    /// under the key cannot hold it). Best effort: the run is complete and recorded; a peer
+    /// gone, an Error or a stop only ends the wait.
+    fn confirm_end(&mut self) {
+        if self.link.send(&Message::Shutdown).is_err() {
+            return;
+        }
+        let (linger, until) = (self.link.resend_after * 2, Instant::now() + self.opts.timeout);
+        let mut deadline = (Instant::now() + linger).min(until);
+        while let Ok(Some(m)) = self.link.poll(deadline) {
+            match m {
+                Message::Shutdown => {
+                    if self.link.send(&Message::Shutdown).is_err() {
+                        return;
+                    }
+                    deadline = (Instant::now() + linger).min(until);
+                }
+                _ => self.dropped += 1,
+            }
+        }
+    }
+
     /// Drops a stale message; anything else while a command is awaited breaks the protocol.
     fn unexpected(&mut self, m: Message, step: u64) -> Result<(), RunError> {
         let trial = self.trial;
@@ -877,9 +911,12 @@ pub fn serve_plant(
     };
     let mut recorder = Recorder { trace, applied, telemetry: telemetry.as_deref_mut(), stop: opts.stop.clone() };
     let outcome = quadhil_sim::run(plant, &mut remote, timing, Some(&setup.trajectory), &mut recorder);
-    if let Some(e) = &outcome.failure {
-        let (trial, step) = (remote.trial, remote.step);
-        remote.link.tell(trial, step, e);
+    match &outcome.failure {
+        Some(e) => {
+            let (trial, step) = (remote.trial, remote.step);
+            remote.link.tell(trial, step, e);
+        }
+        None => remote.confirm_end(),
     }
     if let Some(tm) = telemetry {
         tm.finish(outcome.failure.as_ref());
@@ -973,6 +1010,8 @@ pub struct RemotePlant<'t> {
     rng: Option<(Chaos, XorShift)>,
     /// Stale messages of this run dropped (States already had, repeated Hellos).
     dropped: u64,
+    /// The plant did not confirm the Shutdown within the timeout.
+    unconfirmed: bool,
 }
 
 impl RemotePlant<'_> {
@@ -1049,8 +1088,31 @@ impl Plant for RemotePlant<'_> {
         self.link.send(&Message::TrialEnd { trial })
     }
 
+    /// Says Shutdown and waits for the plant's Shutdown that confirms it (re-sending ours on a
+    /// quiet link, as every message): a node that left right after its last message could lose
+    /// it, and the plant would end a completed run as failed. A plant that never confirms
+    /// (its answers lost, or it is gone after recording the run) is a warning, not a failure
+    /// of the controller's run; an Error from the plant (it never heard the Shutdown, or could
+    /// not keep what it recorded) ends it as any Error does.
     fn finish(&mut self) -> Result<(), RunError> {
-        self.link.send(&Message::Shutdown)
+        if self.opts.fault == Some(Fault::LoseShutdown) {
+            self.link.last_sent = Some(Message::Shutdown.encode(self.link.nonce));
+        } else {
+            self.link.send(&Message::Shutdown)?;
+        }
+        let deadline = Instant::now() + self.opts.timeout;
+        loop {
+            match self.link.poll(deadline)? {
+                Some(Message::Shutdown) => return Ok(()),
+                // The plant re-sends its last State (or its Hello) while it waits on a quiet link.
+                Some(Message::State { .. } | Message::Hello { role: Role::Plant, .. }) => self.dropped += 1,
+                Some(other) => return Err(self.fail(protocol(format!("expected the plant's Shutdown, got {}", other.name())))),
+                None => {
+                    self.unconfirmed = true;
+                    return Ok(());
+                }
+            }
+        }
     }
 }
 
@@ -1070,6 +1132,8 @@ pub struct ControllerReport {
     pub resent: u64,
     /// Stale messages of the run dropped.
     pub stale: u64,
+    /// Why the end of a completed run is uncertain: the plant never confirmed the Shutdown.
+    pub unconfirmed: Option<String>,
 }
 
 impl ControllerReport {
@@ -1081,7 +1145,13 @@ impl ControllerReport {
 /// The controller side: runs the scenario's learning over the transport; `observer` sees each
 /// trial's metrics as it completes. Any failure is told to the peer.
 pub fn drive_plant(setup: &Setup, t: &mut dyn Transport, opts: &NodeOptions, files: &LearningFiles, observer: &mut dyn Observer) -> ControllerReport {
-    let failed = |e: RunError| ControllerReport { outcome: RunOutcome { failure: Some(e), ..RunOutcome::default() }, foreign: 0, resent: 0, stale: 0 };
+    let failed = |e: RunError| ControllerReport {
+        outcome: RunOutcome { failure: Some(e), ..RunOutcome::default() },
+        foreign: 0,
+        resent: 0,
+        stale: 0,
+        unconfirmed: None,
+    };
     let mut controller = setup.controller();
     let learning = &setup.scenario.learning;
     let mut learner = Learner::new(&mut controller, learning.iterations, learning.epsilon);
@@ -1100,12 +1170,18 @@ pub fn drive_plant(setup: &Setup, t: &mut dyn Transport, opts: &NodeOptions, fil
         Ok(link) => link,
         Err(e) => return failed(e),
     };
-    let mut remote = RemotePlant { link, opts: opts.clone(), trial: 0, expected: 0, rng: opts.chaos.map(|c| (c, c.rng())), dropped: 0 };
+    let mut remote = RemotePlant { link, opts: opts.clone(), trial: 0, expected: 0, rng: opts.chaos.map(|c| (c, c.rng())), dropped: 0, unconfirmed: false };
     let mut observer = Stoppable { inner: observer, stop: &opts.stop };
     let outcome = quadhil_sim::run(&mut remote, &mut learner, setup.timing(), Some(&setup.trajectory), &mut observer);
     if let Some(e) = &outcome.failure {
         let (trial, step) = (remote.trial, remote.expected);
         remote.link.tell(trial, step, e);
     }
-    ControllerReport { outcome, foreign: remote.link.foreign, resent: remote.link.resent, stale: remote.dropped }
+    let unconfirmed = remote.unconfirmed.then(|| {
+        format!(
+            "the plant did not confirm the end of the run within {} ms: its own exit and files say whether it recorded the last trial",
+            opts.timeout.as_millis()
+        )
+    });
+    ControllerReport { outcome, foreign: remote.link.foreign, resent: remote.link.resent, stale: remote.dropped, unconfirmed }
 }

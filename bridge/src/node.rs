@@ -121,7 +121,7 @@ pub struct ControllerNodeArgs {
     pub chaos_max_us: Option<u64>,
     #[arg(long)]
     pub chaos_seed: Option<u64>,
-    /// Inject a fault: silent-at:STEP, wrong-step-at:STEP or duplicate-at:STEP (first trial)
+    /// Inject a fault: silent-at:STEP, wrong-step-at:STEP, duplicate-at:STEP, lose-at:STEP (first trial) or lose-shutdown
     #[arg(long)]
     pub fault: Option<Fault>,
     /// If the run fails, write "<exit code> <reason>" here (for the launcher's summary)
@@ -397,6 +397,9 @@ pub fn controller_main(args: &ControllerNodeArgs, stop: &Stop) -> ExitCode {
             "controller: {} trials, {} stale and {} foreign messages dropped, {} re-sent",
             report.outcome.trials, report.stale, report.foreign, report.resent
         );
+        if let Some(w) = &report.unconfirmed {
+            eprintln!("controller-node: warning: {w}");
+        }
         if let Err(e) = write_link(args.link_report.as_deref(), &report.link()) {
             eprintln!("controller-node: {e}");
         }

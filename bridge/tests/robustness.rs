@@ -200,3 +200,30 @@ fn a_lost_command_in_a_strangers_flood_is_resent_and_the_run_completes() {
     assert!(!c.contains("dropped, 0 re-sent"), "the lost command was re-sent: {c}");
     assert_eq!(std::fs::read_to_string(&digest).unwrap().trim(), reference_digest(&s));
 }
+
+/// The run's last message lost (the secure-lab CI run and one soak run of 20 ended "controller
+/// silent at trial N, step 0" after all trials: the controller left right after its Shutdown):
+/// the controller waits for the plant's Shutdown that confirms the end, re-sends its own on the
+/// quiet link, and both end the completed run with exit 0 and the digest it has alone.
+#[test]
+fn a_lost_final_shutdown_is_resent_until_the_plant_confirms_it() {
+    let d = dir("lost-end");
+    let s = scenario(&d, "lost-end", 1.0, 2, 2000);
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let sess = session("lostend");
+    let digest = d.join("digest.txt");
+    let digest_arg = digest.display().to_string();
+    let plant = spawn(node(PLANT, &s, &sess, "zenoh", &["--zenoh-endpoint", &endpoint, "--digest-file", &digest_arg]));
+    let controller = spawn(node(CONTROLLER, &s, &sess, "zenoh", &["--zenoh-endpoint", &endpoint, "--fault", "lose-shutdown"]));
+    let (c, p) = (wait(controller, Duration::from_secs(60)), wait(plant, Duration::from_secs(60)));
+    let (ct, pt) = (text(&c), text(&p));
+    assert!(c.status.success() && p.status.success(), "{ct}\n{pt}");
+    assert!(!ct.contains("dropped, 0 re-sent"), "the Shutdown was re-sent: {ct}");
+    assert!(!ct.contains("did not confirm"), "the plant confirmed the end: {ct}");
+    assert!(pt.contains("plant: 2 trials"), "{pt}");
+    assert_eq!(std::fs::read_to_string(&digest).unwrap().trim(), reference_digest(&s));
+    // In process (over channels) too.
+    let (o, digest) = hil(&s, "in-process", &d.join("in-process"), &["--fault", "lose-shutdown"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(digest, reference_digest(&s));
+}

@@ -101,6 +101,10 @@ def zenoh_config(args):
     return conf
 
 
+class PlantSilent(qp.ProtocolError):
+    """No message of the run came within the wait."""
+
+
 def fly(args):
     reference = Reference(hover=args.hover, circle=args.circle)
     inbox = queue.Queue()
@@ -117,7 +121,7 @@ def fly(args):
             while True:
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    raise qp.ProtocolError(f"the plant was silent for {timeout} s")
+                    raise PlantSilent(f"the plant was silent for {timeout} s")
                 try:
                     data = inbox.get(timeout=left)
                 except queue.Empty:
@@ -167,8 +171,18 @@ def fly(args):
                     send(qp.command(key, trial, k, controller.command(t, y)))
             send(qp.trial_end(key, trial))
             print(f"controller.py: trial {trial}: max measured position error {worst:.4f} m", flush=True)
-        send(qp.shutdown(key))
-        time.sleep(0.3)  # let the Shutdown leave before the session closes
+        # The plant confirms the end with a Shutdown of its own; until it does ours may be
+        # lost, so it goes out again on a quiet link (docs/PROTOCOL.md, "End of run").
+        deadline = time.monotonic() + args.timeout
+        while True:
+            send(qp.shutdown(key))
+            try:
+                if receive(0.2)["kind"] == qp.SHUTDOWN:
+                    break
+            except PlantSilent:
+                if time.monotonic() > deadline:
+                    print("controller.py: warning: the plant did not confirm the end of the run", flush=True)
+                    break
     finally:
         link.close()
 

@@ -35,7 +35,7 @@ struct Args {
     slow_us: Option<u64>,
     #[arg(long)]
     chaos_seed: Option<u64>,
-    /// Controller fault: silent-at:STEP, wrong-step-at:STEP or duplicate-at:STEP
+    /// Controller fault: silent-at:STEP, wrong-step-at:STEP, duplicate-at:STEP, lose-at:STEP (first trial) or lose-shutdown
     #[arg(long)]
     fault: Option<Fault>,
     /// Whose controller flies the plant (external: only the plant node is started)
