@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """A quadrotor controller that is not ours: a PID position loop, a PD attitude loop and a hover
 mixer, flying the quadhil plant over zenoh or iceoryx2. Written against docs/PROTOCOL.md only
-(see quadhil_protocol.py); it needs nothing of quadhil but the plant node to talk to.
+and the quadhil_client package (pip install "./clients/python[iceoryx2]"); it needs nothing of
+quadhil but the plant node to talk to.
 
     quadhil run scenarios/hover.toml --transport zenoh --controller external --session lab1 &
     python3 examples/python/controller.py --session lab1 --hover 0 0 1
@@ -15,13 +16,9 @@ judgement (metrics.csv, summary.json) measures it.
 
 import argparse
 import math
-import queue
-import random
 import sys
-import threading
-import time
 
-import quadhil_protocol as qp
+from quadhil_client import ProtocolError, Session
 
 # The vehicle this controller assumes (Table 1 of the paper, docs/MODEL.md).
 MASS, GRAVITY, ARM = 1.0, 9.81, 0.25
@@ -87,149 +84,34 @@ def start_state(reference):
     return list(p) + list(v) + [0.0] * 6 + [hover] * 4
 
 
-def zenoh_config(args):
-    import zenoh
-
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"' if args.router else '"peer"')
-    conf.insert_json5("connect/endpoints", f'["{args.router or args.endpoint}"]')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    if not args.router:
-        # The plant's peer link is zenoh's low-latency transport without QoS (PROTOCOL.md).
-        conf.insert_json5("transport/unicast/lowlatency", "true")
-        conf.insert_json5("transport/unicast/qos/enabled", "false")
-    return conf
-
-
-class PlantSilent(qp.ProtocolError):
-    """No message of the run came within the wait."""
+def open_session(args):
+    if args.transport == "iceoryx2":
+        return Session.iceoryx2(args.session, timeout=args.timeout)
+    return Session.zenoh(args.session, endpoint=args.endpoint, router=args.router, timeout=args.timeout)
 
 
 def fly(args):
     reference = Reference(hover=args.hover, circle=args.circle)
-    inbox = queue.Queue()
-    link = open_link(args, inbox)
-    try:
-        nonce = random.getrandbits(64) or 1
-        # Until the plant's Hello: its Hello comes under our nonce; then the run key.
-        run = {"key": nonce}
-        send = link.send
-
-        def receive(timeout):
-            """The next message of this run (others' are dropped), or ProtocolError."""
-            deadline = time.monotonic() + timeout
-            while True:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise PlantSilent(f"the plant was silent for {timeout} s")
-                try:
-                    data = inbox.get(timeout=left)
-                except queue.Empty:
-                    continue
-                try:
-                    m = qp.decode(data)
-                except qp.ProtocolError:
-                    continue
-                if m["nonce"] != run["key"]:
-                    continue
-                if m["kind"] == qp.ERROR:
-                    raise qp.ProtocolError(f"the plant stopped (exit code {m['code']}): {m['reason']}")
-                return m
-
-        # Hello until the plant answers (it drops repeats): its Hello says the step and the
-        # trial length.
-        deadline = time.monotonic() + args.wait
-        while True:
-            send(qp.hello(nonce))
-            try:
-                m = receive(0.2)
-                if m["kind"] == qp.HELLO and m["role"] == qp.ROLE_PLANT:
-                    key = qp.run_key(nonce, m["sender_nonce"])
-                    run["key"] = key
-                    break
-            except qp.ProtocolError:
-                if time.monotonic() > deadline:
-                    raise
-        step_ns, steps = m["step_ns"], m["steps"]
-        h = step_ns * 1e-9
-        print(f"controller.py: plant on session {args.session}: {steps} steps of {step_ns} ns, scenario {m['digest'][:6].hex()}", flush=True)
+    with open_session(args) as run:
+        # The plant's Hello says the step and the trial length.
+        plant = run.hello(wait=args.wait)
+        print(f"controller.py: plant on session {args.session}: {plant.steps} steps of {plant.step_ns} ns, scenario {plant.digest[:6].hex()}", flush=True)
         for trial in range(args.trials):
-            controller = Controller(reference, h)
-            send(qp.trial_start(key, trial, start_state(reference)))
+            controller = Controller(reference, plant.step_s)
+            run.start_trial(trial, start_state(reference))
             worst = 0.0
-            for k in range(steps + 1):
-                m = receive(args.timeout)
-                if m["kind"] != qp.STATE or m["trial"] != trial or m["step"] != k:
-                    if m["kind"] == qp.STATE and (m["trial"], m["step"]) < (trial, k):
-                        continue  # a stale copy
-                    raise qp.ProtocolError(f"expected State {k} of trial {trial}, got kind {m['kind']} ({m['trial']}, {m['step']})")
+            for k in range(plant.steps + 1):
+                m = run.state(trial, k)
                 t = m["time_ns"] * 1e-9
                 y = m["measured"]
                 pr = reference.at(t)[0]
                 worst = max(worst, max(abs(y[i] - pr[i]) for i in range(3)))
-                if k < steps:
-                    send(qp.command(key, trial, k, controller.command(t, y)))
-            send(qp.trial_end(key, trial))
+                if k < plant.steps:
+                    run.command(trial, k, controller.command(t, y))
+            run.end_trial(trial)
             print(f"controller.py: trial {trial}: max measured position error {worst:.4f} m", flush=True)
-        # The plant confirms the end with a Shutdown of its own; until it does ours may be
-        # lost, so it goes out again on a quiet link (docs/PROTOCOL.md, "End of run").
-        deadline = time.monotonic() + args.timeout
-        while True:
-            send(qp.shutdown(key))
-            try:
-                if receive(0.2)["kind"] == qp.SHUTDOWN:
-                    break
-            except PlantSilent:
-                if time.monotonic() > deadline:
-                    print("controller.py: warning: the plant did not confirm the end of the run", flush=True)
-                    break
-    finally:
-        link.close()
-
-
-class ZenohLink:
-    """Publishes on quadhil/<session>/command; the plant's States land in `inbox`."""
-
-    def __init__(self, args, inbox):
-        import zenoh
-
-        self.session = zenoh.open(zenoh_config(args))
-        prefix = f"quadhil/{args.session}"
-        self.publisher = self.session.declare_publisher(f"{prefix}/command")
-        self.session.declare_subscriber(f"{prefix}/state", lambda sample: inbox.put(bytes(sample.payload)))
-        self.send = self.publisher.put
-
-    def close(self):
-        self.session.close()
-
-
-class Iceoryx2Pump:
-    """iceoryx2 (iceoryx2_link.py) with the same shape: a thread moves its samples to `inbox`."""
-
-    def __init__(self, args, inbox):
-        from iceoryx2_link import Iceoryx2Link
-
-        self.link = Iceoryx2Link(args.session)
-        self.link.wait_for_plant(args.wait)
-        self.send = self.link.send
-        self.running = True
-        self.thread = threading.Thread(target=self._pump, args=(inbox,), daemon=True)
-        self.thread.start()
-
-    def _pump(self, inbox):
-        while self.running:
-            data = self.link.receive(0.05)
-            if data is not None:
-                inbox.put(data)
-
-    def close(self):
-        self.running = False
-        self.thread.join()
-        self.link.close()
-
-
-def open_link(args, inbox):
-    return Iceoryx2Pump(args, inbox) if args.transport == "iceoryx2" else ZenohLink(args, inbox)
+        if not run.shutdown():
+            print("controller.py: warning: the plant did not confirm the end of the run", flush=True)
 
 
 def main():
@@ -248,7 +130,7 @@ def main():
         args.hover = [0.0, 0.0, 1.0]
     try:
         fly(args)
-    except qp.ProtocolError as e:
+    except ProtocolError as e:
         print(f"controller.py: {e}", file=sys.stderr)
         return 1
     return 0

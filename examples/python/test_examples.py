@@ -168,8 +168,8 @@ def test_telemetry_and_status_while_a_run_is_under_way(quadhil, tmp_path):
 def test_an_old_version_client_hears_why_within_a_second(quadhil, tmp_path):
     """A controller of protocol version 3 is answered at once, in version 3, with both numbers;
     the plant exits 5 (refused) and summary.json says why."""
-    import quadhil_protocol as qp
-    from iceoryx2_link import Iceoryx2Link
+    from quadhil_client import Iceoryx2Link
+    from quadhil_client import protocol as qp
 
     session, out = f"oldv-{os.getpid()}", tmp_path / "oldv"
     plant = start_plant(quadhil, ROOT / "scenarios" / "hover.toml", out, session, 0, "--controller", "external", transport="iceoryx2")
