@@ -199,8 +199,9 @@ impl FmuPlant {
 }
 
 impl Plant for FmuPlant {
-    fn start_trial(&mut self, _trial: u32, initial: &PlantOutputs) -> Result<(), RunError> {
-        self.start(initial).map_err(RunError::from)
+    fn start_trial(&mut self, _trial: u32, initial: &PlantOutputs) -> Result<PlantOutputs, RunError> {
+        self.start(initial).map_err(RunError::from)?;
+        Ok(*initial)
     }
 
     fn outputs(&mut self, _step: u64) -> Result<Sample, RunError> {

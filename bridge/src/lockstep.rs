@@ -910,7 +910,7 @@ pub fn serve_plant(
         pending: None,
     };
     let mut recorder = Recorder { trace, applied, telemetry: telemetry.as_deref_mut(), stop: opts.stop.clone() };
-    let outcome = quadhil_sim::run(plant, &mut remote, timing, Some(&setup.trajectory), &mut recorder);
+    let outcome = quadhil_sim::run(plant, &mut remote, timing, Some(&setup.reference), &mut recorder);
     match &outcome.failure {
         Some(e) => {
             let (trial, step) = (remote.trial, remote.step);
@@ -1037,10 +1037,11 @@ impl RemotePlant<'_> {
 }
 
 impl Plant for RemotePlant<'_> {
-    fn start_trial(&mut self, trial: u32, initial: &PlantOutputs) -> Result<(), RunError> {
+    fn start_trial(&mut self, trial: u32, initial: &PlantOutputs) -> Result<PlantOutputs, RunError> {
         self.trial = trial;
         self.expected = 0;
-        self.link.send(&Message::TrialStart { trial, initial: *initial })
+        self.link.send(&Message::TrialStart { trial, initial: *initial })?;
+        Ok(*initial)
     }
 
     fn outputs(&mut self, step: u64) -> Result<Sample, RunError> {
@@ -1084,8 +1085,9 @@ impl Plant for RemotePlant<'_> {
         Ok(())
     }
 
-    fn end_trial(&mut self, trial: u32) -> Result<(), RunError> {
-        self.link.send(&Message::TrialEnd { trial })
+    fn end_trial(&mut self, trial: u32) -> Result<bool, RunError> {
+        self.link.send(&Message::TrialEnd { trial })?;
+        Ok(true)
     }
 
     /// Says Shutdown and waits for the plant's Shutdown that confirms it (re-sending ours on a
@@ -1172,7 +1174,7 @@ pub fn drive_plant(setup: &Setup, t: &mut dyn Transport, opts: &NodeOptions, fil
     };
     let mut remote = RemotePlant { link, opts: opts.clone(), trial: 0, expected: 0, rng: opts.chaos.map(|c| (c, c.rng())), dropped: 0, unconfirmed: false };
     let mut observer = Stoppable { inner: observer, stop: &opts.stop };
-    let outcome = quadhil_sim::run(&mut remote, &mut learner, setup.timing(), Some(&setup.trajectory), &mut observer);
+    let outcome = quadhil_sim::run(&mut remote, &mut learner, setup.timing(), Some(&setup.reference), &mut observer);
     if let Some(e) = &outcome.failure {
         let (trial, step) = (remote.trial, remote.expected);
         remote.link.tell(trial, step, e);

@@ -5,7 +5,7 @@ use crate::fuzzy::{Defuzzification, FuzzySets};
 use crate::ilc::{self, ChannelLaw};
 use crate::inner_loop::{self, CommandFilter, InnerLoopConfig, StepOutput};
 use crate::norm_optimal::{self, ChannelModel, NormOptimal};
-use crate::trajectory::Trajectory;
+use crate::trajectory::ReferenceTable;
 use crate::Measurement;
 use nalgebra::Vector3;
 
@@ -120,9 +120,9 @@ impl TrialMetrics {
 pub struct LearningController {
     pub inner: InnerLoopConfig,
     pub learning: LearningConfig,
-    pub trajectory: Trajectory,
+    /// What the controller follows: the scenario's trajectory at every step, or the plant's plan.
+    pub reference: ReferenceTable,
     step_s: f64,
-    step_ns: u64,
     steps: usize,
     /// Learned feed-forward u_k per channel, one value per control step.
     learned: [Vec<f64>; 6],
@@ -137,15 +137,15 @@ pub struct LearningController {
 }
 
 impl LearningController {
-    /// `steps` control steps of `step_ns` nanoseconds make one trial.
-    pub fn new(inner: InnerLoopConfig, learning: LearningConfig, trajectory: Trajectory, step_ns: u64, steps: usize) -> Self {
+    /// The trial is the reference's: its steps of its step length.
+    pub fn new(inner: InnerLoopConfig, learning: LearningConfig, reference: ReferenceTable) -> Self {
+        let (step_ns, steps) = (reference.step_ns(), reference.steps() as usize);
         let zeros = || vec![0.0; steps];
         LearningController {
             inner,
             learning,
-            trajectory,
+            reference,
             step_s: step_ns as f64 * 1e-9,
-            step_ns,
             steps,
             learned: std::array::from_fn(|_| zeros()),
             errors: std::array::from_fn(|_| Vec::with_capacity(steps + 1)),
@@ -162,6 +162,22 @@ impl LearningController {
 
     pub fn learned(&self) -> &[Vec<f64>; 6] {
         &self.learned
+    }
+
+    /// Follows `reference` from now on (the plant's plan): it must be of this trial's steps and
+    /// step length.
+    pub fn follow(&mut self, reference: ReferenceTable) -> Result<(), String> {
+        if reference.steps() as usize != self.steps || reference.step_ns() != self.reference.step_ns() {
+            return Err(format!(
+                "a reference of {} steps of {} ns for a trial of {} steps of {} ns",
+                reference.steps(),
+                reference.step_ns(),
+                self.steps,
+                self.reference.step_ns()
+            ));
+        }
+        self.reference = reference;
+        Ok(())
     }
 
     /// Continues after `trial` complete trials that learned `learned` (a resumed run): the
@@ -183,11 +199,6 @@ impl LearningController {
         &self.errors
     }
 
-    /// Start of `step` [s]: integer nanoseconds, converted as everywhere else in the bench.
-    fn time(&self, step: usize) -> f64 {
-        (step as u64 * self.step_ns) as f64 * 1e-9
-    }
-
     /// The learned input at `step`; the final sample (step = steps) sees the last step's input,
     /// as the plant did.
     fn feedforward(&self, step: usize) -> [f64; 6] {
@@ -198,7 +209,7 @@ impl LearningController {
     /// Roll and pitch that make the thrust point along the acceleration the loop demands at
     /// `step` when it is exactly on the reference (feedback zero, learned input only).
     fn trim_attitude(&self, step: usize) -> [f64; 3] {
-        let r = self.trajectory.sample(self.time(step));
+        let r = *self.reference.at(step);
         let u = self.feedforward(step);
         let model = &self.inner.nominal;
         let a = Vector3::new(r.acceleration[0] + u[0], r.acceleration[1] + u[1], r.acceleration[2] + u[2]);
@@ -210,7 +221,7 @@ impl LearningController {
     /// The plant state the coming trial starts from (eq 20: the same position and velocity every
     /// trial; with `learned_initial_trim`, the attitude and rates the learned input demands).
     pub fn initial_state(&self) -> Measurement {
-        let r = self.trajectory.sample(0.0);
+        let r = *self.reference.at(0);
         let model = &self.inner.nominal;
         let mut s = Measurement {
             position: r.position,
@@ -253,15 +264,15 @@ impl LearningController {
     /// `step`, changing nothing. A node sends it, then calls [`LearningController::record_step`]
     /// while the plant steps.
     pub fn command(&self, step: usize, m: &Measurement) -> StepOutput {
-        let r = self.trajectory.sample(self.time(step));
-        inner_loop::control(&self.inner, &r, &self.feedforward(step), &self.filters, m, self.step_s)
+        let r = self.reference.at(step);
+        inner_loop::control(&self.inner, r, &self.feedforward(step), &self.filters, m, self.step_s)
     }
 
     fn record(&mut self, step: usize, m: &Measurement) {
         // A measurement `delay` steps old is compared with what was asked for then; before the
         // trial began, the vehicle was at its start.
         let delay = self.learning.sensor_delay_steps;
-        let r = self.trajectory.sample(self.time(step.saturating_sub(delay)));
+        let r = *self.reference.at(step.saturating_sub(delay));
         self.past_filters.push_back(self.filters);
         while self.past_filters.len() > delay + 1 {
             self.past_filters.pop_front();

@@ -127,9 +127,85 @@ impl Trajectory {
     }
 }
 
+/// The reference at every step of a trial, 0 to `steps` (the final sample included), each at
+/// its step's start time (integer nanoseconds to seconds, as everywhere in the bench): what a
+/// controller follows and what a trial is judged against. Made from the scenario's trajectory
+/// ([`ReferenceTable::sample`]) or received from the plant in its plan, value for value the same,
+/// so the run is the same either way.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReferenceTable {
+    step_ns: u64,
+    rows: Vec<Reference>,
+}
+
+impl ReferenceTable {
+    /// `trajectory` at steps 0..=`steps` of `step_ns` nanoseconds.
+    pub fn sample(trajectory: &Trajectory, step_ns: u64, steps: u64) -> ReferenceTable {
+        let rows = (0..=steps).map(|k| trajectory.sample((k * step_ns) as f64 * 1e-9)).collect();
+        ReferenceTable { step_ns, rows }
+    }
+
+    /// A table of given rows (one per step, the final sample included); None if empty.
+    pub fn from_rows(step_ns: u64, rows: Vec<Reference>) -> Option<ReferenceTable> {
+        (!rows.is_empty()).then_some(ReferenceTable { step_ns, rows })
+    }
+
+    /// The reference at `step` (the last row past the end: the trial's end holds).
+    pub fn at(&self, step: usize) -> &Reference {
+        let last = self.rows.len().saturating_sub(1);
+        // `from_rows` and `sample` never make an empty table.
+        &self.rows[step.min(last)]
+    }
+
+    pub fn rows(&self) -> &[Reference] {
+        &self.rows
+    }
+
+    pub fn step_ns(&self) -> u64 {
+        self.step_ns
+    }
+
+    /// The control steps of the trial (one row fewer: the final sample has no step).
+    pub fn steps(&self) -> u64 {
+        self.rows.len() as u64 - 1
+    }
+}
+
+impl Reference {
+    /// Its 15 numbers in wire order: position, velocity, acceleration, jerk (x, y, z each),
+    /// yaw and its first two derivatives.
+    pub const LEN: usize = 15;
+
+    pub fn to_array(&self) -> [f64; Reference::LEN] {
+        let mut a = [0.0; Reference::LEN];
+        for (i, v) in self.position.iter().chain(&self.velocity).chain(&self.acceleration).chain(&self.jerk).chain(&self.yaw).enumerate() {
+            a[i] = *v;
+        }
+        a
+    }
+
+    pub fn from_array(a: &[f64; Reference::LEN]) -> Reference {
+        let three = |i: usize| [a[i], a[i + 1], a[i + 2]];
+        Reference { position: three(0), velocity: three(3), acceleration: three(6), jerk: three(9), yaw: three(12) }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_table_is_the_trajectory_at_each_step_and_its_rows_round_trip() {
+        let traj = Trajectory::paper();
+        let t = ReferenceTable::sample(&traj, 1_000_000, 45_000);
+        assert_eq!(t.rows().len(), 45_001);
+        assert_eq!(t.steps(), 45_000);
+        assert_eq!(*t.at(12_345), traj.sample((12_345u64 * 1_000_000) as f64 * 1e-9));
+        assert_eq!(*t.at(99_999), *t.at(45_000));
+        let r = *t.at(777);
+        assert_eq!(Reference::from_array(&r.to_array()), r);
+        assert!(ReferenceTable::from_rows(1, vec![]).is_none());
+    }
 
     /// Central differences of the sampled path agree with the analytic derivatives.
     fn check_derivatives(traj: &Trajectory) {

@@ -4,7 +4,7 @@ use crate::spec::*;
 use crate::Overrides;
 use quadhil_controller::inner_loop::InnerLoopConfig;
 use quadhil_controller::learning::{LearningConfig, LearningController, Scheme};
-use quadhil_controller::trajectory::{Path, Trajectory};
+use quadhil_controller::trajectory::{Path, ReferenceTable, Trajectory};
 use quadhil_sim::{DirectPlant, Instrumented, Plant, SensorModel, Timing};
 use quadrotor::model::Quadrotor;
 use std::fmt;
@@ -553,6 +553,9 @@ pub struct Setup {
     pub inner: InnerLoopConfig,
     pub learning: LearningConfig,
     pub trajectory: Trajectory,
+    /// The trajectory at every step of a trial: what the controller follows and the trial is
+    /// judged against (the plant's plan sends it to a controller of another process).
+    pub reference: ReferenceTable,
 }
 
 impl Setup {
@@ -653,7 +656,8 @@ impl Setup {
         let step_ns = (t.step * 1e9).round() as u64;
         let steps = (t.duration / t.step).round() as usize;
         let trajectory = Trajectory { path: scenario.trajectory.clone(), yaw: scenario.heading.psi, yaw_rate: scenario.heading.psi_rate };
-        Ok(Setup { scenario, steps, step_ns, plant, inner, learning, trajectory })
+        let reference = ReferenceTable::sample(&trajectory, step_ns, steps as u64);
+        Ok(Setup { scenario, steps, step_ns, plant, inner, learning, trajectory, reference })
     }
 
     pub fn timing(&self) -> Timing {
@@ -681,7 +685,7 @@ impl Setup {
     }
 
     pub fn controller(&self) -> LearningController {
-        LearningController::new(self.inner.clone(), self.learning.clone(), self.trajectory.clone(), self.step_ns, self.steps)
+        LearningController::new(self.inner.clone(), self.learning.clone(), self.reference.clone())
     }
 
     /// FMU parameters to set before each trial, by FMU variable name (the scenario's plant

@@ -4,11 +4,11 @@
 
 use crate::run::Timing;
 use quadhil_controller::learning::TrialMetrics;
-use quadhil_controller::trajectory::Trajectory;
+use quadhil_controller::trajectory::ReferenceTable;
 use quadrotor::outputs::PlantOutputs;
 
 pub struct Evaluator {
-    trajectory: Trajectory,
+    reference: ReferenceTable,
     timing: Timing,
     /// True errors per channel (x, y, z, psi, theta, phi), one per step plus the final sample.
     errors: [Vec<f64>; 6],
@@ -29,9 +29,9 @@ fn peak(e: &[f64]) -> (usize, f64) {
 }
 
 impl Evaluator {
-    pub fn new(trajectory: &Trajectory, timing: Timing) -> Evaluator {
+    pub fn new(reference: &ReferenceTable, timing: Timing) -> Evaluator {
         let n = timing.steps as usize + 1;
-        Evaluator { trajectory: trajectory.clone(), timing, errors: std::array::from_fn(|_| Vec::with_capacity(n)) }
+        Evaluator { reference: reference.clone(), timing, errors: std::array::from_fn(|_| Vec::with_capacity(n)) }
     }
 
     pub fn begin_trial(&mut self) {
@@ -42,7 +42,7 @@ impl Evaluator {
     /// against `attitude_reference` (phi, theta), the attitude the controller's inner loop
     /// tracks, NaN-free zero when the controller does not say (a remote or foreign one).
     pub fn record(&mut self, step: u64, truth: &PlantOutputs, attitude_reference: Option<[f64; 2]>) {
-        let r = self.trajectory.sample(self.timing.time(step));
+        let r = self.reference.at(step as usize);
         let [phi_ref, theta_ref] = attitude_reference.unwrap_or([truth.attitude[0], truth.attitude[1]]);
         let e = [
             r.position[0] - truth.position[0],

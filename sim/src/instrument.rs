@@ -99,11 +99,12 @@ impl<P: Plant> Instrumented<P> {
 }
 
 impl<P: Plant> Plant for Instrumented<P> {
-    fn start_trial(&mut self, trial: u32, initial: &PlantOutputs) -> Result<(), RunError> {
+    fn start_trial(&mut self, trial: u32, initial: &PlantOutputs) -> Result<PlantOutputs, RunError> {
         self.trial = trial;
         self.truths.clear();
-        self.commands = std::iter::repeat_n(initial.rotor_speed, self.actuator_delay).collect();
-        self.plant.start_trial(trial, initial)
+        let start = self.plant.start_trial(trial, initial)?;
+        self.commands = std::iter::repeat_n(start.rotor_speed, self.actuator_delay).collect();
+        Ok(start)
     }
 
     fn outputs(&mut self, step: u64) -> Result<Sample, RunError> {
@@ -124,7 +125,7 @@ impl<P: Plant> Plant for Instrumented<P> {
         self.plant.step(step, time, h, &applied)
     }
 
-    fn end_trial(&mut self, trial: u32) -> Result<(), RunError> {
+    fn end_trial(&mut self, trial: u32) -> Result<bool, RunError> {
         self.plant.end_trial(trial)
     }
 
@@ -153,9 +154,9 @@ mod tests {
     struct Echo(PlantOutputs, Vec<[f64; 4]>);
 
     impl Plant for Echo {
-        fn start_trial(&mut self, _trial: u32, initial: &PlantOutputs) -> Result<(), RunError> {
+        fn start_trial(&mut self, _trial: u32, initial: &PlantOutputs) -> Result<PlantOutputs, RunError> {
             self.0 = *initial;
-            Ok(())
+            Ok(*initial)
         }
         fn outputs(&mut self, _step: u64) -> Result<Sample, RunError> {
             Ok(Sample::exact(self.0))

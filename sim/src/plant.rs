@@ -8,15 +8,18 @@ use quadrotor::outputs::PlantOutputs;
 
 /// A plant the runner steps: direct dynamics, an FMU, or a proxy for one in another process.
 pub trait Plant {
-    /// Puts the vehicle in `initial` (what it reports at step 0) for trial `trial`.
-    fn start_trial(&mut self, trial: u32, initial: &PlantOutputs) -> Result<(), RunError>;
+    /// Puts the vehicle in `initial` (what it reports at step 0) for trial `trial`; returns the
+    /// state it starts in (a proxy: the far plant's, which decides; any other: `initial`).
+    fn start_trial(&mut self, trial: u32, initial: &PlantOutputs) -> Result<PlantOutputs, RunError>;
     /// What the vehicle reports at `step` of the current trial: the truth and its measurement.
     fn outputs(&mut self, step: u64) -> Result<Sample, RunError>;
     /// Holds `command` (rotor speeds [rad/s]) over [time, time + h) and advances.
     fn step(&mut self, step: u64, time: f64, h: f64, command: &[f64; 4]) -> Result<(), RunError>;
-    /// Trial `trial` is over (after the controller's end of trial; a proxy tells its peer).
-    fn end_trial(&mut self, _trial: u32) -> Result<(), RunError> {
-        Ok(())
+    /// Trial `trial` is over (before the controller learns); whether the plant runs another
+    /// (a proxy: the far plant ends the run when its plan is done; any other leaves it to the
+    /// controller).
+    fn end_trial(&mut self, _trial: u32) -> Result<bool, RunError> {
+        Ok(true)
     }
     /// The run is over (a proxy tells its peer).
     fn finish(&mut self) -> Result<(), RunError> {
@@ -43,10 +46,10 @@ impl DirectPlant {
 }
 
 impl Plant for DirectPlant {
-    fn start_trial(&mut self, _trial: u32, initial: &PlantOutputs) -> Result<(), RunError> {
+    fn start_trial(&mut self, _trial: u32, initial: &PlantOutputs) -> Result<PlantOutputs, RunError> {
         self.state = initial.to_state();
         self.command = initial.rotor_speed;
-        Ok(())
+        Ok(*initial)
     }
 
     fn outputs(&mut self, _step: u64) -> Result<Sample, RunError> {

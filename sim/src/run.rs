@@ -10,7 +10,7 @@ use crate::plant::Plant;
 use crate::stop::StopReason;
 use quadhil_controller::inner_loop::StepOutput;
 use quadhil_controller::learning::{LearningController, TrialMetrics};
-use quadhil_controller::trajectory::Trajectory;
+use quadhil_controller::trajectory::ReferenceTable;
 use quadrotor::outputs::PlantOutputs;
 
 /// Why a run stopped early: what kind of end it is (`exit`, which decides the exit code) and
@@ -104,8 +104,13 @@ pub struct Command {
 /// controller uses `sample.measured` only; a proxy forwards the truth too, for the bench's
 /// evaluation on the other side.
 pub trait Controller {
-    /// The next trial, or None: the run is over.
+    /// The next trial, or None: the run is over. Its `initial` is what this side asks for; the
+    /// plant says where the trial really starts (`begin_trial`).
     fn next_trial(&mut self) -> Result<Option<TrialStart>, RunError>;
+    /// The trial begins from `start`, the state the plant put the vehicle in.
+    fn begin_trial(&mut self, _trial: u32, _start: &PlantOutputs) -> Result<(), RunError> {
+        Ok(())
+    }
     /// The roll and pitch (phi, theta) the controller tracks at the coming step, if it can say:
     /// what the bench judges the true attitude against.
     fn attitude_reference(&self) -> Option<[f64; 2]> {
@@ -217,7 +222,13 @@ fn checked(y: Sample, trial: u32, step: u64) -> Result<Sample, RunError> {
 /// the plant the run is over. With a `reference`, the runner judges each trial by its true error
 /// (`RunOutcome::metrics`). A failure ends the run where it happened: the outcome keeps every
 /// completed trial and says why (`failure`).
-pub fn run(plant: &mut dyn Plant, controller: &mut dyn Controller, timing: Timing, reference: Option<&Trajectory>, observer: &mut dyn Observer) -> RunOutcome {
+pub fn run(
+    plant: &mut dyn Plant,
+    controller: &mut dyn Controller,
+    timing: Timing,
+    reference: Option<&ReferenceTable>,
+    observer: &mut dyn Observer,
+) -> RunOutcome {
     let mut outcome = RunOutcome::default();
     let mut evaluator = reference.map(|r| Evaluator::new(r, timing));
     if let Err(e) = run_trials(plant, controller, timing, evaluator.as_mut(), observer, &mut outcome) {
@@ -238,7 +249,8 @@ fn run_trials(
     // Where a step's bookkeeping goes (see below): a property of the controller, not of a step.
     let remote = controller.computes_remotely();
     while let Some(TrialStart { trial, initial }) = controller.next_trial()? {
-        plant.start_trial(trial, &initial)?;
+        let start = plant.start_trial(trial, &initial)?;
+        controller.begin_trial(trial, &start)?;
         if let Some(e) = evaluator.as_deref_mut() {
             e.begin_trial();
         }
@@ -292,11 +304,15 @@ fn run_trials(
         // close the trial's records (the digest chain) before the controller's end of trial
         // writes its checkpoint: a run killed between the two has its chain one trial ahead,
         // which a resume cuts, never behind.
-        plant.end_trial(trial)?;
+        let another = plant.end_trial(trial)?;
         observer.trial_ended(trial, metrics.as_ref())?;
         controller.end_trial(&last, metrics.as_ref())?;
         outcome.trials += 1;
         outcome.metrics.extend(metrics);
+        // The plant's plan is done (a plant of another process ends the run).
+        if !another {
+            break;
+        }
     }
     plant.finish()
 }
@@ -354,9 +370,12 @@ impl Controller for Learner<'_> {
         if self.done || trial >= self.iterations {
             return Ok(None);
         }
-        let initial = self.controller.initial_state();
-        self.controller.begin_trial(&initial);
-        Ok(Some(TrialStart { trial, initial }))
+        Ok(Some(TrialStart { trial, initial: self.controller.initial_state() }))
+    }
+
+    fn begin_trial(&mut self, _trial: u32, start: &PlantOutputs) -> Result<(), RunError> {
+        self.controller.begin_trial(start);
+        Ok(())
     }
 
     fn attitude_reference(&self) -> Option<[f64; 2]> {
@@ -459,7 +478,7 @@ mod tests {
         use quadhil_controller::learning::Scheme;
         let mut split = crate::session::Session::paper_with(Scheme::FuzzyPidIlc, 3000);
         let mut whole = crate::session::Session::paper_with(Scheme::FuzzyPidIlc, 3000);
-        let reference = split.controller.trajectory.clone();
+        let reference = split.controller.reference.clone();
         let a = run(&mut split.plant, &mut Learner::new(&mut split.controller, 3, None), split.timing, Some(&reference), &mut ());
         let b = run(&mut whole.plant, &mut OneCall(Learner::new(&mut whole.controller, 3, None), [0.0; 4]), whole.timing, Some(&reference), &mut ());
         assert!(a.failure.is_none() && b.failure.is_none(), "{a:?} {b:?}");

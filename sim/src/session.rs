@@ -6,7 +6,7 @@ use crate::plant::DirectPlant;
 use crate::run::{self, Learner, RunError, Timing};
 use quadhil_controller::inner_loop::InnerLoopConfig;
 use quadhil_controller::learning::{LearningConfig, LearningController, Scheme, TrialMetrics};
-use quadhil_controller::trajectory::Trajectory;
+use quadhil_controller::trajectory::{ReferenceTable, Trajectory};
 use quadrotor::disturbance::Wind;
 use quadrotor::dynamics::Params;
 
@@ -26,7 +26,7 @@ impl Session {
     pub fn paper_with(scheme: Scheme, steps: usize) -> Session {
         let step_ns = 1_000_000;
         let learning = LearningConfig { scheme, ..Default::default() };
-        let controller = LearningController::new(InnerLoopConfig::default(), learning, Trajectory::paper(), step_ns, steps);
+        let controller = LearningController::new(InnerLoopConfig::default(), learning, ReferenceTable::sample(&Trajectory::paper(), step_ns, steps as u64));
         let plant = DirectPlant::new(Params::default(), 1e-3, Wind::Paper);
         Session { controller, plant, timing: Timing { step_ns, steps: steps as u64 } }
     }
@@ -40,7 +40,7 @@ impl Session {
     /// `iterations` more trials; their metrics.
     pub fn run(&mut self, iterations: u32) -> Result<Vec<TrialMetrics>, RunError> {
         let target = self.controller.trial() + iterations;
-        let reference = self.controller.trajectory.clone();
+        let reference = self.controller.reference.clone();
         let mut learner = Learner::new(&mut self.controller, target, None);
         Ok(run::run(&mut self.plant, &mut learner, self.timing, Some(&reference), &mut ()).into_result()?.metrics)
     }

@@ -6,7 +6,7 @@
 
 use quadhil_controller::inner_loop::InnerLoopConfig;
 use quadhil_controller::learning::{LearningConfig, LearningController, Scheme};
-use quadhil_controller::trajectory::Trajectory;
+use quadhil_controller::trajectory::{ReferenceTable, Trajectory};
 use quadhil_sim::{run, DirectPlant, Learner, Timing};
 use quadrotor::disturbance::Wind;
 use quadrotor::dynamics::Params;
@@ -15,11 +15,11 @@ use quadrotor::dynamics::Params;
 fn attitude_error(step_ns: u64) -> f64 {
     let steps = (20_000_000_000 / step_ns) as usize;
     let learning = LearningConfig { scheme: Scheme::Backstepping, ..Default::default() };
-    let mut controller = LearningController::new(InnerLoopConfig::default(), learning, Trajectory::paper(), step_ns, steps);
+    let mut controller = LearningController::new(InnerLoopConfig::default(), learning, ReferenceTable::sample(&Trajectory::paper(), step_ns, steps as u64));
     let internal_step = step_ns as f64 * 1e-9;
     let mut plant = DirectPlant::new(Params::default(), internal_step, Wind::Paper);
     let timing = Timing { step_ns, steps: steps as u64 };
-    let reference = Trajectory::paper();
+    let reference = controller.reference.clone();
     let outcome = run(&mut plant, &mut Learner::new(&mut controller, 1, None), timing, Some(&reference), &mut ()).into_result().unwrap();
     let m = &outcome.metrics[0];
     m.max_abs[4].max(m.max_abs[5])

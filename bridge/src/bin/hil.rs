@@ -139,7 +139,7 @@ fn direct(args: &Args, setup: &Setup, stop: &Stop) -> u8 {
             let mut controller = setup.controller();
             let l = &setup.scenario.learning;
             let mut learner = Learner::new(&mut controller, l.iterations, l.epsilon);
-            quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), Some(&setup.trajectory), &mut Both(&mut trace, &mut log, stop))
+            quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), Some(&setup.reference), &mut Both(&mut trace, &mut log, stop))
                 .into_result()?;
             std::fs::write(args.out.join("digest.txt"), format!("{}\n", trace.digest.hex())).map_err(|e| RunError::other(e.to_string()))
         })(),

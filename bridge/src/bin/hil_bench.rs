@@ -203,7 +203,7 @@ fn lockstep(setup: &Setup, case: &Case) -> Result<Vec<f64>, BenchError> {
 struct Encoded(FmuPlant);
 
 impl Plant for Encoded {
-    fn start_trial(&mut self, trial: u32, initial: &PlantOutputs) -> Result<(), RunError> {
+    fn start_trial(&mut self, trial: u32, initial: &PlantOutputs) -> Result<PlantOutputs, RunError> {
         self.0.start_trial(trial, initial)
     }
 
@@ -248,7 +248,7 @@ fn compute_per_step(setup: &Setup) -> Result<f64, BenchError> {
     let trials = 3;
     let mut learner = Learner::new(&mut controller, trials, None);
     let mut digest = Digest(TraceWriter::new(None, 1).map_err(|e| e.to_string())?, Marks(vec![Instant::now()]));
-    quadhil_sim::run(&mut Encoded(fmu), &mut learner, setup.timing(), Some(&setup.trajectory), &mut digest).into_result().map_err(|e| e.message)?;
+    quadhil_sim::run(&mut Encoded(fmu), &mut learner, setup.timing(), Some(&setup.reference), &mut digest).into_result().map_err(|e| e.message)?;
     let trials: Vec<f64> = digest.1 .0.windows(2).map(|w| (w[1] - w[0]).as_secs_f64()).collect();
     Ok(best(&trials) / (setup.steps + 1) as f64 * 1e6)
 }

@@ -73,7 +73,7 @@ pub fn reference_digest(path: &Path) -> String {
     let mut controller = setup.controller();
     let mut learner = Learner::new(&mut controller, setup.scenario.learning.iterations, None);
     let mut digest = Digest(TraceDigest::default());
-    quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), Some(&setup.trajectory), &mut digest).into_result().unwrap();
+    quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), Some(&setup.reference), &mut digest).into_result().unwrap();
     digest.0.hex()
 }
 

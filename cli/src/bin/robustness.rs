@@ -132,7 +132,7 @@ fn run(text: &str) -> Result<Outcome, RunError> {
     let mut controller = setup.controller();
     let mut learner = Learner::new(&mut controller, setup.scenario.learning.iterations, None);
     let start = Instant::now();
-    let outcome = quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), Some(&setup.trajectory), &mut ());
+    let outcome = quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), Some(&setup.reference), &mut ());
     Ok(Outcome { metrics: outcome.into_result()?.metrics, seconds: start.elapsed().as_secs_f64() })
 }
 

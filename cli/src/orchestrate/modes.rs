@@ -274,7 +274,7 @@ fn direct(setup: &Setup, dir: &Path, progress: &Progress, stop: &Stop, start: &S
     if let Some(c) = &files.resume {
         learner.resume(c)?;
     }
-    let mut outcome = quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), Some(&setup.trajectory), &mut Both(&mut traces, &mut iters));
+    let mut outcome = quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), Some(&setup.reference), &mut Both(&mut traces, &mut iters));
     // An interrupted or failed trial's trace stays on disk as far as it went.
     let digest = match traces.finish() {
         Ok(writer) => writer.digest.hex(),
