@@ -7,10 +7,11 @@
 //! ends the run with an error naming the peer, trial and step.
 
 use crate::pacing::{DeadlineReport, Pacer, Pacing, Policy};
-use crate::protocol::{DecodeError, Frame, Header, Message, Role, RunTerms, KIND_HELLO, VERSION};
+use crate::protocol::{DecodeError, Frame, Header, Judgement, Message, Plan, Role, RunTerms, SoFar, StartLimits, Trim, KIND_HELLO, REFERENCE_CHUNK, VERSION};
 use crate::telemetry::Telemetry;
 use crate::transport::Transport;
 use quadhil_controller::learning::TrialMetrics;
+use quadhil_controller::trajectory::ReferenceTable;
 use quadhil_scenario::Setup;
 use quadhil_sim::checkpoint::{Checkpoint, CheckpointFile};
 use quadhil_sim::trace::TraceWriter;
@@ -70,8 +71,8 @@ pub enum Fault {
     /// Lose the command of this step of the first trial (as a network would): only the
     /// re-send on a quiet link brings it to the plant.
     LoseAt(u64),
-    /// Lose the run's final Shutdown: only the re-send on a quiet link, while the controller
-    /// waits for the plant to confirm the end, brings it to the plant.
+    /// Lose the controller's Shutdown at the end of the run (its answer to the plant's, or its
+    /// own when it ends the run): only a re-send brings the end to the other side.
     LoseShutdown,
 }
 
@@ -130,11 +131,14 @@ pub struct NodeOptions {
 /// What one side's link saw besides the run's own messages: stale copies of the run dropped,
 /// foreign messages (other nonces, undecodable bytes) dropped, and its own re-sends on a quiet
 /// link. Never fatal, never used: reported at the end of each node and in summary.json.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct LinkCounts {
     pub stale: u64,
     pub foreign: u64,
     pub resent: u64,
+    /// The peer's name and version, from its Hello (what an external run's summary names).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub peer: String,
 }
 
 /// What the plant side did: trials completed, samples recorded, the trace digest so far, stale
@@ -157,11 +161,15 @@ pub struct PlantReport {
     pub resent: u64,
     /// Where the vehicle first came near the Euler-angle singularity (eq 7), if it did.
     pub singularity: Option<quadhil_sim::Singularity>,
+    /// The controller's name and version, from its Hello.
+    pub controller: String,
+    /// Why the end of a completed run is uncertain: the controller never confirmed it.
+    pub unconfirmed: Option<String>,
 }
 
 impl PlantReport {
     pub fn link(&self) -> LinkCounts {
-        LinkCounts { stale: self.dropped, foreign: self.foreign, resent: self.resent }
+        LinkCounts { stale: self.dropped, foreign: self.foreign, resent: self.resent, peer: self.controller.clone() }
     }
 }
 
@@ -186,8 +194,10 @@ struct Link<'t> {
     /// run is bound to it. Until then a new controller Hello replaces the pending one (a
     /// replayed Hello cannot hold the plant).
     bound: bool,
-    /// Plant: its terms and whether it takes any scenario, to answer a controller's Hello.
+    /// Plant: its terms and whether it takes any scenario, to answer a controller's Hello, and
+    /// the plan that follows its Hello.
     answer: Option<(RunTerms, bool)>,
+    plan: Option<Plan>,
     /// Contradictions under the run key (`Witness`).
     witness: Witness,
     /// Messages under another nonce, and undecodable ones, dropped.
@@ -197,11 +207,18 @@ struct Link<'t> {
     /// The protocol version the peer spoke (ours, unless a Hello of another version is being
     /// refused: the refusal goes out in the peer's version, `Message::encode_for`).
     peer_version: u8,
-    /// The last message sent, re-sent when the link has been quiet for `resend_after` while
-    /// we wait: a message lost in a router outage is sent again once the link is back, and the
-    /// copies the peer already had are dropped as stale. Never changes what either side computes.
-    last_sent: Option<Vec<u8>>,
+    /// What we sent since we last heard a message of the run (the plant's TrialStart and State
+    /// 0, say), all re-sent when nothing has gone out for `resend_after` while we wait: a
+    /// message lost in a router outage is sent again once the link is back, and the copies the
+    /// peer already had are dropped as stale. Never changes what either side computes.
+    unanswered: Vec<Vec<u8>>,
+    /// A message of the run arrived since the last send: the next send starts a new batch.
+    heard: bool,
+    /// When something last went out (a send or a re-send).
+    sent_at: Instant,
     resend_after: Duration,
+    /// The peer's name and version, from its Hello.
+    peer_name: String,
     /// Times the last message was re-sent.
     pub resent: u64,
     /// Checked between the slices of every wait (`STOP_POLL`).
@@ -301,10 +318,67 @@ impl<'t> Link<'t> {
         let (trial, step) = m.position();
         let bytes = m.encode(self.nonce_for(m));
         let sent = self.t.send(&bytes);
-        self.last_sent = Some(bytes);
+        self.hold(bytes);
         sent.map_err(|e| {
             RunError::new(Exit::PeerSilent, format!("peer gone: cannot send {} at trial {trial}, step {step} over {}: {e}", m.name(), self.t.name()))
         })
+    }
+
+    /// Keeps `bytes` with what is unanswered, as if sent (the fault tests' lost messages).
+    fn hold(&mut self, bytes: Vec<u8>) {
+        if std::mem::take(&mut self.heard) {
+            self.unanswered.clear();
+        }
+        self.unanswered.push(bytes);
+        self.sent_at = Instant::now();
+    }
+
+    /// Ends the run from this side: Shutdown, then the peer's Shutdown that answers it (ours
+    /// re-sent while we wait, as every message); false if no answer came within `wait`. What
+    /// else arrives meanwhile is a stale copy (counted in `stale`). `lose`: the fault test's lost
+    /// Shutdown, which only the re-send brings.
+    fn end_run(&mut self, wait: Duration, lose: bool, stale: &mut u64) -> Result<bool, RunError> {
+        if lose {
+            self.hold(Message::Shutdown.encode(self.nonce));
+        } else {
+            self.send(&Message::Shutdown)?;
+        }
+        let deadline = Instant::now() + wait;
+        loop {
+            match self.poll(deadline)? {
+                Some(Message::Shutdown) => return Ok(true),
+                Some(_) => *stale += 1,
+                None => return Ok(false),
+            }
+        }
+    }
+
+    /// Answers the peer's Shutdown with ours, and each repeat of it for a while: the peer waits
+    /// for this answer (re-sending its Shutdown), so neither side's last message of a run is
+    /// lost unnoticed. Ours may be lost too, so this side stays two re-send periods after the
+    /// last Shutdown it heard (the peer's re-send comes within one), at most `timeout` in all
+    /// (a flood of Shutdowns under the key cannot hold it). Best effort: the run is complete;
+    /// a peer gone, an Error or a stop only ends the wait.
+    /// `lose`: the fault test's lost answer (only the answer to the peer's re-send arrives).
+    fn answer_end(&mut self, timeout: Duration, lose: bool, stale: &mut u64) {
+        if lose {
+            self.hold(Message::Shutdown.encode(self.nonce));
+        } else if self.send(&Message::Shutdown).is_err() {
+            return;
+        }
+        let (linger, until) = (self.resend_after * 2, Instant::now() + timeout);
+        let mut deadline = (Instant::now() + linger).min(until);
+        while let Ok(Some(m)) = self.poll(deadline) {
+            match m {
+                Message::Shutdown => {
+                    if self.send(&Message::Shutdown).is_err() {
+                        return;
+                    }
+                    deadline = (Instant::now() + linger).min(until);
+                }
+                _ => *stale += 1,
+            }
+        }
     }
 
     /// Tells the peer why we stop (best effort: it may be gone), once.
@@ -333,28 +407,24 @@ impl<'t> Link<'t> {
         self.poll(Instant::now() + timeout)?.ok_or_else(|| silent(self.peer(), trial, step, timeout))
     }
 
-    /// The next message of this run before `deadline`, or None. Every `resend_after` without a
-    /// message of this run the last message goes out again: a stranger's flood neither holds
-    /// the re-send back nor the deadline off.
+    /// The next message of this run before `deadline`, or None. Whenever nothing has gone out
+    /// for `resend_after`, what is unanswered goes out again: neither a stranger's flood nor
+    /// the peer's stale copies hold the re-send back, nor the deadline off.
     fn poll(&mut self, deadline: Instant) -> Result<Option<Message>, RunError> {
-        let mut quiet_since = Instant::now();
         // Past the deadline, what is already queued is still read, up to this many strangers'
         // messages (a late free-run command may sit behind a flood).
         let mut drain = MAX_DRAIN;
         loop {
             check_stop(&self.stop)?;
             let now = Instant::now();
-            if now >= quiet_since + self.resend_after {
-                quiet_since = now;
-                if let Some(last) = &self.last_sent {
-                    // Best effort: while the link is down the send may fail; the deadline decides.
-                    if self.t.send(last).is_ok() {
-                        self.resent += 1;
-                    }
-                }
+            if now >= self.sent_at + self.resend_after {
+                self.sent_at = now;
+                // Best effort: while the link is down the send may fail; the deadline decides.
+                let resent = self.unanswered.iter().filter(|bytes| self.t.send(bytes).is_ok()).count();
+                self.resent += resent as u64;
             }
             let left = deadline.saturating_duration_since(now);
-            let until_resend = (quiet_since + self.resend_after).saturating_duration_since(now);
+            let until_resend = (self.sent_at + self.resend_after).saturating_duration_since(now);
             let bytes = match self.t.recv(left.min(until_resend).min(STOP_POLL)) {
                 Ok(Some(b)) => b,
                 Ok(None) if Instant::now() >= deadline => return Ok(None),
@@ -428,12 +498,13 @@ impl<'t> Link<'t> {
             }
             m if of_run => {
                 self.bound = true;
+                self.heard = true;
                 self.witness.check(&m)?;
                 Ok(Some(m))
             }
             // A repeated Hello of this run (the peer's re-send; ours answers on a quiet link).
             m @ Message::Hello { .. } if hello_nonce => Ok(Some(m)),
-            Message::Hello { role: Role::Controller, terms, nonce: theirs } if self.me == Role::Plant && nonce != 0 && theirs == nonce => {
+            Message::Hello { role: Role::Controller, terms, nonce: theirs, name } if self.me == Role::Plant && nonce != 0 && theirs == nonce => {
                 self.foreign += 1;
                 let Some((ours, any)) = self.answer else { return Ok(None) };
                 let refuse = |reason: String| Message::Error { trial: 0, step: 0, code: Exit::Refused.code(), reason };
@@ -447,7 +518,12 @@ impl<'t> Link<'t> {
                     let plant = new_nonce();
                     self.hello_nonce = nonce;
                     self.nonce = crate::protocol::run_key(nonce, plant);
-                    self.send(&Message::Hello { role: Role::Plant, terms: ours, nonce: plant })?;
+                    self.peer_name = name;
+                    self.unanswered.clear();
+                    self.send(&Message::Hello { role: Role::Plant, terms: ours, nonce: plant, name: node_name(Role::Plant) })?;
+                    if let Some(plan) = self.plan {
+                        self.send(&Message::Plan(plan))?;
+                    }
                 }
                 Ok(None)
             }
@@ -501,7 +577,15 @@ fn check_terms(peer: &str, theirs: &RunTerms, ours: &RunTerms, any: bool) -> Res
 /// answers the first controller that does with its own terms and a fresh nonce of its own;
 /// from then on both use the run key of the two (`protocol::run_key`). Each checks the
 /// other's terms (`check_terms`).
-fn handshake<'t>(t: &'t mut dyn Transport, me: Role, terms: RunTerms, any: bool, timeout: Duration, stop: &Stop) -> Result<Link<'t>, RunError> {
+fn handshake<'t>(
+    t: &'t mut dyn Transport,
+    me: Role,
+    terms: RunTerms,
+    plan: Option<Plan>,
+    any: bool,
+    timeout: Duration,
+    stop: &Stop,
+) -> Result<Link<'t>, RunError> {
     let peer = if me == Role::Plant { "controller" } else { "plant" };
     let deadline = Instant::now() + timeout;
     loop {
@@ -522,21 +606,28 @@ fn handshake<'t>(t: &'t mut dyn Transport, me: Role, terms: RunTerms, any: bool,
         hello_nonce: 0,
         bound: false,
         answer: (me == Role::Plant).then_some((terms, any)),
+        plan,
         witness: Witness::default(),
         foreign: 0,
         peer_knows: false,
         peer_version: VERSION,
-        last_sent: None,
+        unanswered: vec![],
+        heard: false,
+        sent_at: Instant::now(),
         resend_after: resend_period(timeout),
+        peer_name: String::new(),
         resent: 0,
         stop: stop.clone(),
     };
     if me == Role::Controller {
         let ours = new_nonce();
         link.hello_nonce = ours;
-        link.send(&Message::Hello { role: me, terms, nonce: ours })?;
+        link.send(&Message::Hello { role: me, terms, nonce: ours, name: node_name(me) })?;
         let (theirs, plant) = match link.recv(0, 0, timeout)? {
-            Message::Hello { role: Role::Plant, terms, nonce } if nonce != 0 => (terms, nonce),
+            Message::Hello { role: Role::Plant, terms, nonce, name } if nonce != 0 => {
+                link.peer_name = name;
+                (terms, nonce)
+            }
             other => return Err(link.fail(0, 0, protocol(format!("expected Hello from the plant with its nonce, got {}", other.name())))),
         };
         link.nonce = crate::protocol::run_key(ours, plant);
@@ -562,14 +653,18 @@ fn handshake<'t>(t: &'t mut dyn Transport, me: Role, terms: RunTerms, any: bool,
             continue;
         };
         match Message::decode(&bytes) {
-            Ok(Frame { nonce, message: Message::Hello { role: Role::Controller, terms: theirs, nonce: said } }) if nonce != 0 && said == nonce => {
+            Ok(Frame { nonce, message: Message::Hello { role: Role::Controller, terms: theirs, nonce: said, name } }) if nonce != 0 && said == nonce => {
                 link.hello_nonce = nonce;
+                link.peer_name = name;
                 if let Err(e) = check_terms(peer, &theirs, &terms, any) {
                     return Err(link.fail(0, 0, e));
                 }
                 let ours = new_nonce();
                 link.nonce = crate::protocol::run_key(nonce, ours);
-                link.send(&Message::Hello { role: me, terms, nonce: ours })?;
+                link.send(&Message::Hello { role: me, terms, nonce: ours, name: node_name(me) })?;
+                if let Some(plan) = plan {
+                    link.send(&Message::Plan(plan))?;
+                }
                 return Ok(link);
             }
             Ok(Frame { nonce, message }) if nonce != 0 && !matches!(message, Message::Hello { .. }) => {
@@ -619,6 +714,12 @@ fn handshake<'t>(t: &'t mut dyn Transport, me: Role, terms: RunTerms, any: bool,
     }
 }
 
+/// What a node says it is in its Hello.
+fn node_name(me: Role) -> String {
+    let node = if me == Role::Plant { "plant-node" } else { "controller-node" };
+    format!("quadhil {node} {}", env!("CARGO_PKG_VERSION"))
+}
+
 /// How many messages of another run (one key, rising steps) a waiting plant takes as proof
 /// that the session is in use: a run's 16 ms at 1 kHz, which no flood under made-up nonces or
 /// stray copy gives.
@@ -628,11 +729,15 @@ fn hex(d: &[u8]) -> String {
     d.iter().take(6).map(|b| format!("{b:02x}")).collect()
 }
 
-/// The controller as the plant node sees it: the far end of the transport.
+/// The controller as the plant node sees it: the far end of the transport. The plant tells the
+/// run (its `plan`): it answers the controller's requests for the reference and for each trial,
+/// judges every trial and ends the run when the plan is done.
 pub struct RemoteController<'t> {
     link: Link<'t>,
     opts: NodeOptions,
     timing: Timing,
+    plan: Plan,
+    reference: ReferenceTable,
     next: u32,
     trial: u32,
     /// Stale messages of this run dropped.
@@ -648,9 +753,43 @@ pub struct RemoteController<'t> {
     /// What the observer records of the step just commanded: the step the applied command was
     /// computed for (-1: the trial's start rotor speeds), and the late steps so far.
     applied: Rc<Cell<(i64, u64)>>,
-    /// A TrialStart or Shutdown that arrived while a TrialEnd was awaited (the TrialEnd was
-    /// lost, e.g. in a router outage): it implies the TrialEnd and is the next trial's answer.
-    pending: Option<Message>,
+    /// The trials judged so far (the stop rule and the verdict so far).
+    judged: Vec<TrialMetrics>,
+    /// The plan goes on after the trial just ended.
+    another: bool,
+    /// The controller ended the run (its Shutdown instead of the next TrialRequest).
+    ended_by_controller: bool,
+}
+
+/// The plan's limits on a trial's trim: roll and pitch within 30 degrees, body rates within
+/// 3 rad/s (a start a vehicle can be held in; the paper helix's trim is 3 degrees), rotor
+/// speeds up to the plant's maximum.
+fn start_limits(max_rotor_speed: f64) -> StartLimits {
+    StartLimits { tilt: 30f64.to_radians(), rate: 3.0, rotor_speed: max_rotor_speed }
+}
+
+/// The plan of `setup` for a run that starts at trial `first`: the scenario's trials and stop
+/// rule, the start every trial shares (the reference's start position, velocity and yaw, level,
+/// at rest, the rotors at the plant's hover speed), and the trim's limits.
+pub fn plan_of(setup: &Setup, first: u32) -> Plan {
+    let r = setup.reference.at(0);
+    let params = &setup.plant.params;
+    let start = PlantOutputs {
+        position: r.position,
+        velocity: r.velocity,
+        attitude: [0.0, 0.0, r.yaw[0]],
+        body_rates: [0.0; 3],
+        rotor_speed: [params.hover_rotor_speed(); 4],
+    };
+    let learning = &setup.scenario.learning;
+    Plan {
+        trials: learning.iterations,
+        first_trial: first,
+        epsilon: learning.epsilon.unwrap_or(0.0),
+        reference_rows: setup.reference.rows().len() as u64,
+        start,
+        limits: start_limits(params.max_rotor_speed),
+    }
 }
 
 impl RemoteController<'_> {
@@ -663,8 +802,8 @@ impl RemoteController<'_> {
         trial < self.trial || (trial == self.trial && step < self.step)
     }
 
-    /// The wait for a TrialStart: the message timeout for the first, plus the learning
-    /// allowance after a trial (the controller learns between TrialEnd and the next TrialStart).
+    /// The wait for a TrialRequest: the message timeout for the first, plus the learning
+    /// allowance after a trial (the controller learns between TrialEnd and the next request).
     fn trial_wait(&self) -> Duration {
         if self.step == 0 && self.trial == self.next {
             self.opts.timeout
@@ -676,6 +815,16 @@ impl RemoteController<'_> {
     fn applied(&self, step: Option<u64>) {
         let late = self.pacer.as_ref().map_or(0, Pacer::late);
         self.applied.set((step.map_or(-1, |s| s as i64), late));
+    }
+
+    /// Answers a ReferenceRequest: the rows from `step` on, up to a chunk.
+    fn answer_reference(&mut self, step: u64) -> Result<(), RunError> {
+        let rows = self.reference.rows();
+        let Some(from) = usize::try_from(step).ok().filter(|&s| s < rows.len()) else {
+            return Err(self.fail(protocol(format!("the reference has {} rows (steps 0 to {}); asked for step {step}", rows.len(), rows.len() - 1))));
+        };
+        let chunk = rows[from..(from + REFERENCE_CHUNK).min(rows.len())].to_vec();
+        self.link.send(&Message::Reference { step, rows: chunk })
     }
 
     /// Waits (lockstep) for the command of `step`.
@@ -740,33 +889,8 @@ impl RemoteController<'_> {
         }
     }
 
-    /// Answers the controller's Shutdown with Shutdown, and each repeat of it for a while: the
-    /// controller waits for this answer (re-sending its Shutdown on a quiet link), so neither
-    /// side's last message of a run can be lost unnoticed. The answer may be lost too, so the
-    /// plant stays two re-send periods after the last Shutdown it heard (the controller's
-    /// re-send comes within one), at most the message timeout in all (a flood of Shutdowns
-    /// under the key cannot hold it). Best effort: the run is complete and recorded; a peer
-    /// gone, an Error or a stop only ends the wait.
-    fn confirm_end(&mut self) {
-        if self.link.send(&Message::Shutdown).is_err() {
-            return;
-        }
-        let (linger, until) = (self.link.resend_after * 2, Instant::now() + self.opts.timeout);
-        let mut deadline = (Instant::now() + linger).min(until);
-        while let Ok(Some(m)) = self.link.poll(deadline) {
-            match m {
-                Message::Shutdown => {
-                    if self.link.send(&Message::Shutdown).is_err() {
-                        return;
-                    }
-                    deadline = (Instant::now() + linger).min(until);
-                }
-                _ => self.dropped += 1,
-            }
-        }
-    }
-
-    /// Drops a stale message; anything else while a command is awaited breaks the protocol.
+    /// Drops a stale message (and answers a request for the reference); anything else while a
+    /// command is awaited breaks the protocol.
     fn unexpected(&mut self, m: Message, step: u64) -> Result<(), RunError> {
         let trial = self.trial;
         match m {
@@ -774,10 +898,11 @@ impl RemoteController<'_> {
             Message::Command { trial: k, step: j, .. } => {
                 return Err(self.fail(protocol(format!("command for trial {k}, step {j} while waiting for trial {trial}, step {step}"))))
             }
-            Message::TrialStart { trial: k, .. } | Message::TrialEnd { trial: k } if k < trial => self.dropped += 1,
-            // The controller repeated the TrialStart of this trial on a quiet link (this plant
-            // was slow to send State 0, e.g. descheduled on a loaded host): we are in it already.
-            Message::TrialStart { trial: k, .. } if k == trial => self.dropped += 1,
+            // The controller repeated its request for this trial (or an earlier one) while it
+            // waited for our TrialStart.
+            Message::TrialRequest { trial: k, .. } if k <= trial => self.dropped += 1,
+            Message::Hello { role: Role::Controller, .. } => self.dropped += 1,
+            Message::ReferenceRequest { step: j } => self.answer_reference(j)?,
             other => return Err(self.fail(protocol(format!("expected Command {step} of trial {trial}, got {}", other.name())))),
         }
         Ok(())
@@ -789,19 +914,26 @@ impl Controller for RemoteController<'_> {
         true
     }
 
+    /// The plan's next trial, once the controller asks for it (answering its requests for the
+    /// reference meanwhile); None when the plan is done or the controller ended the run.
     fn next_trial(&mut self) -> Result<Option<TrialStart>, RunError> {
+        if !self.another {
+            return Ok(None);
+        }
         let wait = self.trial_wait();
-        let deadline = Instant::now() + wait;
         loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            let message = match self.pending.take() {
-                Some(m) => m,
-                None => {
-                    self.link.recv(self.next, 0, left).map_err(|e| if e.exit == Exit::PeerSilent { silent("controller", self.next, 0, wait) } else { e })?
-                }
-            };
+            let message =
+                self.link.recv(self.next, 0, wait).map_err(|e| if e.exit == Exit::PeerSilent { silent("controller", self.next, 0, wait) } else { e })?;
             match message {
-                Message::TrialStart { trial, initial } if trial == self.next => {
+                Message::TrialRequest { trial, trim } if trial == self.next => {
+                    let initial = match trim {
+                        None => self.plan.start,
+                        Some(t) => match t.apply(&self.plan.start, &self.plan.limits) {
+                            Ok(s) => s,
+                            Err(why) => return Err(self.fail(RunError::new(Exit::Refused, format!("the controller's request for trial {trial}: {why}")))),
+                        },
+                    };
+                    self.link.send(&Message::TrialStart { trial, initial })?;
                     self.trial = trial;
                     self.step = 0;
                     self.next += 1;
@@ -812,11 +944,17 @@ impl Controller for RemoteController<'_> {
                     }
                     return Ok(Some(TrialStart { trial, initial }));
                 }
-                Message::Shutdown => return Ok(None),
-                Message::TrialEnd { trial } | Message::TrialStart { trial, .. } | Message::Command { trial, .. } if trial < self.next => self.dropped += 1,
-                // A controller may repeat its Hello until it hears the plant's (PROTOCOL.md).
-                Message::Hello { role: Role::Controller, .. } if self.trial == self.next => self.dropped += 1,
-                other => return Err(self.fail(protocol(format!("expected TrialStart {}, got {}", self.next, other.name())))),
+                Message::TrialRequest { trial, .. } if trial > self.next => {
+                    return Err(self.fail(protocol(format!("the controller asked for trial {trial}; the plan's next is {}", self.next))))
+                }
+                Message::ReferenceRequest { step } => self.answer_reference(step)?,
+                Message::Shutdown => {
+                    self.ended_by_controller = true;
+                    return Ok(None);
+                }
+                Message::TrialRequest { .. } | Message::Hello { role: Role::Controller, .. } => self.dropped += 1,
+                Message::Command { trial, .. } if trial < self.next => self.dropped += 1,
+                other => return Err(self.fail(protocol(format!("expected TrialRequest {}, got {}", self.next, other.name())))),
             }
         }
     }
@@ -848,29 +986,27 @@ impl Controller for RemoteController<'_> {
         Ok(Command { rotor_speed })
     }
 
-    fn end_trial(&mut self, last: &Sample, _metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
+    /// The final State, then the plant's judgement of the trial: the stop rule decides here
+    /// whether another trial follows.
+    fn end_trial(&mut self, last: &Sample, metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
         let (trial, steps) = (self.trial, self.timing.steps);
         self.measure(steps, last)?;
-        // Long enough for the controller's learning: if its TrialEnd was lost it is learning now.
-        let wait = self.opts.timeout + LEARNING_ALLOWANCE_PER_STEP * u32::try_from(steps).unwrap_or(u32::MAX);
-        loop {
-            match self.link.recv(trial, steps, wait)? {
-                Message::TrialEnd { trial: k } if k == trial => return Ok(()),
-                m @ (Message::TrialStart { .. } | Message::Shutdown) if m.position().0 == trial + 1 || matches!(m, Message::Shutdown) => {
-                    self.pending = Some(m);
-                    return Ok(());
-                }
-                Message::Command { trial: k, step: j, .. } if self.is_stale(k, j) => self.dropped += 1,
-                Message::TrialStart { trial: k, .. } | Message::TrialEnd { trial: k } if k < trial => self.dropped += 1,
-                other => return Err(self.fail(protocol(format!("expected TrialEnd {trial}, got {}", other.name())))),
-            }
-        }
+        let Some(m) = metrics else {
+            return Err(self.fail(RunError::other(format!("trial {trial} was not judged"))));
+        };
+        self.judged.push(m.clone());
+        let epsilon = (self.plan.epsilon > 0.0).then_some(self.plan.epsilon);
+        let so_far = quadhil_sim::evaluate::so_far(&self.judged, epsilon);
+        self.another = so_far != SoFar::Converged && trial + 1 < self.plan.trials;
+        let four = |v: &[f64; 6]| [v[0], v[1], v[2], v[3]];
+        let judgement = Judgement { max_abs: four(&m.max_abs), rms: four(&m.rms), so_far, another: self.another };
+        self.link.send(&Message::TrialEnd { trial, judgement })
     }
 }
 
 /// The plant side: serves the lockstep to one controller with `plant`, recording into `trace`
-/// and publishing `telemetry` if given, until the controller says Shutdown. Any failure is told
-/// to the peer before it is returned.
+/// and publishing `telemetry` if given, until the plan is done (or the controller ends the
+/// run). Any failure is told to the peer before it is returned.
 pub fn serve_plant(
     setup: &Setup,
     plant: &mut dyn Plant,
@@ -881,7 +1017,10 @@ pub fn serve_plant(
 ) -> PlantReport {
     let timing = setup.timing();
     let terms = RunTerms { digest: setup.scenario.digest(), step_ns: timing.step_ns, steps: timing.steps };
-    let link = match handshake(t, Role::Plant, terms, opts.any_controller, opts.first_contact.unwrap_or(opts.timeout), &opts.stop) {
+    // A resumed trace continues after its complete trials: the plan starts there.
+    let next = trace.digest.trials();
+    let plan = plan_of(setup, next);
+    let link = match handshake(t, Role::Plant, terms, Some(plan), opts.any_controller, opts.first_contact.unwrap_or(opts.timeout), &opts.stop) {
         Ok(link) => link,
         Err(e) => {
             if let Some(tm) = telemetry.as_deref_mut() {
@@ -891,13 +1030,13 @@ pub fn serve_plant(
         }
     };
     let rng = opts.chaos.map(|c| (c, c.rng()));
-    // A resumed trace continues after its complete trials: the controller starts there too.
-    let next = trace.digest.trials();
     let applied = Rc::new(Cell::new((0, 0)));
     let mut remote = RemoteController {
         link,
         opts: opts.clone(),
         timing,
+        plan,
+        reference: setup.reference.clone(),
         next,
         trial: next,
         dropped: 0,
@@ -907,16 +1046,26 @@ pub fn serve_plant(
         held: (None, [0.0; 4]),
         heard: Instant::now(),
         applied: applied.clone(),
-        pending: None,
+        judged: vec![],
+        another: next < plan.trials,
+        ended_by_controller: false,
     };
     let mut recorder = Recorder { trace, applied, telemetry: telemetry.as_deref_mut(), stop: opts.stop.clone() };
     let outcome = quadhil_sim::run(plant, &mut remote, timing, Some(&setup.reference), &mut recorder);
+    let mut unconfirmed = None;
     match &outcome.failure {
         Some(e) => {
             let (trial, step) = (remote.trial, remote.step);
             remote.link.tell(trial, step, e);
         }
-        None => remote.confirm_end(),
+        None if remote.ended_by_controller => remote.link.answer_end(opts.timeout, false, &mut remote.dropped),
+        None => {
+            // The controller learns from the last trial before it answers.
+            let wait = remote.trial_wait();
+            if !matches!(remote.link.end_run(wait, false, &mut remote.dropped), Ok(true)) {
+                unconfirmed = Some(format!("the controller did not confirm the end of the run within {} ms", wait.as_millis()));
+            }
+        }
     }
     if let Some(tm) = telemetry {
         tm.finish(outcome.failure.as_ref());
@@ -932,6 +1081,8 @@ pub fn serve_plant(
         metrics: outcome.metrics,
         deadlines: remote.pacer.as_ref().map(Pacer::report),
         singularity: outcome.singularity,
+        controller: remote.link.peer_name.clone(),
+        unconfirmed,
     }
 }
 
@@ -1001,7 +1152,7 @@ impl Observer for Stoppable<'_> {
     }
 }
 
-/// The plant as the controller node sees it: the far end of the transport.
+/// The plant as the controller node sees it: the far end of the transport, which tells the run.
 pub struct RemotePlant<'t> {
     link: Link<'t>,
     opts: NodeOptions,
@@ -1010,7 +1161,9 @@ pub struct RemotePlant<'t> {
     rng: Option<(Chaos, XorShift)>,
     /// Stale messages of this run dropped (States already had, repeated Hellos).
     dropped: u64,
-    /// The plant did not confirm the Shutdown within the timeout.
+    /// The plant's last TrialEnd said no trial follows: it ends the run.
+    plant_ends: bool,
+    /// The end of the run was not confirmed within the timeout.
     unconfirmed: bool,
 }
 
@@ -1034,14 +1187,66 @@ impl RemotePlant<'_> {
         }
         protocol(format!("fault injected: stopped answering at step {step}"))
     }
+
+    /// Whether `m` is a copy of something the plant already told (it re-sends what we have not
+    /// answered): its Hello and Plan, Reference chunks, earlier trials' messages.
+    fn is_stale(&self, m: &Message) -> bool {
+        match m {
+            Message::Hello { role: Role::Plant, .. } | Message::Plan(_) | Message::Reference { .. } => true,
+            Message::TrialStart { trial, .. } | Message::TrialEnd { trial, .. } => *trial < self.trial,
+            Message::State { trial, step, .. } => *trial < self.trial || (*trial == self.trial && *step < self.expected),
+            _ => false,
+        }
+    }
+
+    /// The plan, after the handshake.
+    fn plan(&mut self) -> Result<Plan, RunError> {
+        loop {
+            match self.link.recv(0, 0, self.opts.timeout)? {
+                Message::Plan(plan) => return Ok(plan),
+                Message::Hello { role: Role::Plant, .. } => self.dropped += 1,
+                other => return Err(self.fail(protocol(format!("expected the plant's Plan, got {}", other.name())))),
+            }
+        }
+    }
+
+    /// The plan's reference, `rows` rows, chunk by chunk.
+    fn reference(&mut self, step_ns: u64, rows: u64) -> Result<ReferenceTable, RunError> {
+        let mut table = Vec::with_capacity(usize::try_from(rows).unwrap_or(0));
+        while (table.len() as u64) < rows {
+            let step = table.len() as u64;
+            self.link.send(&Message::ReferenceRequest { step })?;
+            loop {
+                match self.link.recv(0, step, self.opts.timeout)? {
+                    Message::Reference { step: j, rows: chunk } if j == step => {
+                        table.extend(chunk);
+                        break;
+                    }
+                    Message::Reference { step: j, .. } if j < step => self.dropped += 1,
+                    m if self.is_stale(&m) => self.dropped += 1,
+                    other => return Err(self.fail(protocol(format!("expected the Reference from step {step}, got {}", other.name())))),
+                }
+            }
+        }
+        table.truncate(usize::try_from(rows).unwrap_or(usize::MAX));
+        ReferenceTable::from_rows(step_ns, table).ok_or_else(|| protocol("the plant's plan has no reference".into()))
+    }
 }
 
 impl Plant for RemotePlant<'_> {
+    /// Asks the plant for trial `trial` with the trim of `initial`; the plant's TrialStart says
+    /// where it really starts.
     fn start_trial(&mut self, trial: u32, initial: &PlantOutputs) -> Result<PlantOutputs, RunError> {
         self.trial = trial;
         self.expected = 0;
-        self.link.send(&Message::TrialStart { trial, initial: *initial })?;
-        Ok(*initial)
+        self.link.send(&Message::TrialRequest { trial, trim: Some(Trim::of(initial)) })?;
+        loop {
+            match self.link.recv(trial, 0, self.opts.timeout)? {
+                Message::TrialStart { trial: k, initial } if k == trial => return Ok(initial),
+                m if self.is_stale(&m) => self.dropped += 1,
+                other => return Err(self.fail(protocol(format!("expected TrialStart {trial}, got {}", other.name())))),
+            }
+        }
     }
 
     fn outputs(&mut self, step: u64) -> Result<Sample, RunError> {
@@ -1050,9 +1255,9 @@ impl Plant for RemotePlant<'_> {
         loop {
             match self.link.recv(trial, step, self.opts.timeout)? {
                 Message::State { trial: k, step: j, outputs, measured, .. } if k == trial && j == step => return Ok(Sample { truth: outputs, measured }),
-                Message::State { trial: k, step: j, .. } if k < trial || (k == trial && j < step) => self.dropped += 1,
-                // The plant re-sends its Hello while it waits on a quiet link.
-                Message::Hello { role: Role::Plant, .. } => self.dropped += 1,
+                // The plant re-sends its TrialStart with State 0 while it waits.
+                Message::TrialStart { trial: k, .. } if k == trial => self.dropped += 1,
+                m if self.is_stale(&m) => self.dropped += 1,
                 Message::State { trial: k, step: j, .. } => {
                     return Err(self.fail(protocol(format!(
                         "state for trial {k}, step {j} while waiting for trial {trial}, step {step}: States were lost (a free-running plant ran ahead of this controller: lower its --real-time) or the plant broke the protocol"
@@ -1074,7 +1279,7 @@ impl Plant for RemotePlant<'_> {
             Some(Fault::WrongStepAt(s)) if self.trial == 0 && step == s => reply_step = step + 1,
             Some(Fault::DuplicateAt(s)) if self.trial == 0 && step == s => copies = 2,
             Some(Fault::LoseAt(s)) if self.trial == 0 && step == s => {
-                self.link.last_sent = Some(Message::Command { trial: self.trial, step, rotor_speed: *command }.encode(self.link.nonce));
+                self.link.hold(Message::Command { trial: self.trial, step, rotor_speed: *command }.encode(self.link.nonce));
                 return Ok(());
             }
             _ => {}
@@ -1085,36 +1290,45 @@ impl Plant for RemotePlant<'_> {
         Ok(())
     }
 
+    /// The plant's judgement of the trial; whether another follows is the plant's to say.
     fn end_trial(&mut self, trial: u32) -> Result<bool, RunError> {
-        self.link.send(&Message::TrialEnd { trial })?;
-        Ok(true)
-    }
-
-    /// Says Shutdown and waits for the plant's Shutdown that confirms it (re-sending ours on a
-    /// quiet link, as every message): a node that left right after its last message could lose
-    /// it, and the plant would end a completed run as failed. A plant that never confirms
-    /// (its answers lost, or it is gone after recording the run) is a warning, not a failure
-    /// of the controller's run; an Error from the plant (it never heard the Shutdown, or could
-    /// not keep what it recorded) ends it as any Error does.
-    fn finish(&mut self) -> Result<(), RunError> {
-        if self.opts.fault == Some(Fault::LoseShutdown) {
-            self.link.last_sent = Some(Message::Shutdown.encode(self.link.nonce));
-        } else {
-            self.link.send(&Message::Shutdown)?;
-        }
-        let deadline = Instant::now() + self.opts.timeout;
+        let steps = self.expected;
         loop {
-            match self.link.poll(deadline)? {
-                Some(Message::Shutdown) => return Ok(()),
-                // The plant re-sends its last State (or its Hello) while it waits on a quiet link.
-                Some(Message::State { .. } | Message::Hello { role: Role::Plant, .. }) => self.dropped += 1,
-                Some(other) => return Err(self.fail(protocol(format!("expected the plant's Shutdown, got {}", other.name())))),
-                None => {
-                    self.unconfirmed = true;
-                    return Ok(());
+            match self.link.recv(trial, steps, self.opts.timeout)? {
+                Message::TrialEnd { trial: k, judgement } if k == trial => {
+                    self.plant_ends = !judgement.another;
+                    return Ok(judgement.another);
                 }
+                Message::State { trial: k, step: j, .. } if k == trial && j <= steps => self.dropped += 1,
+                Message::TrialStart { trial: k, .. } if k == trial => self.dropped += 1,
+                m if self.is_stale(&m) => self.dropped += 1,
+                other => return Err(self.fail(protocol(format!("expected TrialEnd {trial}, got {}", other.name())))),
             }
         }
+    }
+
+    /// The end of the run: the plant's Shutdown answered, when its plan is done; else ours (the
+    /// controller stops early), confirmed by the plant's. A plant that never confirms ours (its
+    /// answers lost, or it is gone after recording the run) is a warning, not a failure of the
+    /// controller's run; an Error from the plant ends it as any Error does.
+    fn finish(&mut self) -> Result<(), RunError> {
+        let mut stale = 0;
+        if self.plant_ends {
+            loop {
+                match self.link.recv(self.trial + 1, 0, self.opts.timeout)? {
+                    Message::Shutdown => break,
+                    m if self.is_stale(&m) || matches!(m, Message::TrialEnd { .. } | Message::State { .. }) => self.dropped += 1,
+                    other => return Err(self.fail(protocol(format!("expected the plant's Shutdown, got {}", other.name())))),
+                }
+            }
+            let lose = self.opts.fault == Some(Fault::LoseShutdown);
+            self.link.answer_end(self.opts.timeout, lose, &mut stale);
+        } else {
+            let lose = self.opts.fault == Some(Fault::LoseShutdown);
+            self.unconfirmed = !self.link.end_run(self.opts.timeout, lose, &mut stale)?;
+        }
+        self.dropped += stale;
+        Ok(())
     }
 }
 
@@ -1136,11 +1350,13 @@ pub struct ControllerReport {
     pub stale: u64,
     /// Why the end of a completed run is uncertain: the plant never confirmed the Shutdown.
     pub unconfirmed: Option<String>,
+    /// The plant's name and version, from its Hello.
+    pub plant: String,
 }
 
 impl ControllerReport {
     pub fn link(&self) -> LinkCounts {
-        LinkCounts { stale: self.stale, foreign: self.foreign, resent: self.resent }
+        LinkCounts { stale: self.stale, foreign: self.foreign, resent: self.resent, peer: self.plant.clone() }
     }
 }
 
@@ -1153,28 +1369,65 @@ pub fn drive_plant(setup: &Setup, t: &mut dyn Transport, opts: &NodeOptions, fil
         resent: 0,
         stale: 0,
         unconfirmed: None,
+        plant: String::new(),
     };
-    let mut controller = setup.controller();
-    let learning = &setup.scenario.learning;
-    let mut learner = Learner::new(&mut controller, learning.iterations, learning.epsilon);
-    learner.checkpoint = files.checkpoint.clone();
     if let Some(from) = &files.resume {
         if from.scenario_digest != setup.scenario.digest() {
             return failed(RunError::new(Exit::Refused, "the checkpoint belongs to another scenario"));
         }
-        if let Err(e) = learner.resume(from) {
-            return failed(e);
-        }
     }
     let timing = setup.timing();
     let terms = RunTerms { digest: setup.scenario.digest(), step_ns: timing.step_ns, steps: timing.steps };
-    let link = match handshake(t, Role::Controller, terms, false, opts.timeout, &opts.stop) {
+    let link = match handshake(t, Role::Controller, terms, None, false, opts.timeout, &opts.stop) {
         Ok(link) => link,
         Err(e) => return failed(e),
     };
-    let mut remote = RemotePlant { link, opts: opts.clone(), trial: 0, expected: 0, rng: opts.chaos.map(|c| (c, c.rng())), dropped: 0, unconfirmed: false };
+    let mut remote = RemotePlant {
+        link,
+        opts: opts.clone(),
+        trial: 0,
+        expected: 0,
+        rng: opts.chaos.map(|c| (c, c.rng())),
+        dropped: 0,
+        plant_ends: false,
+        unconfirmed: false,
+    };
     let mut observer = Stoppable { inner: observer, stop: &opts.stop };
-    let outcome = quadhil_sim::run(&mut remote, &mut learner, setup.timing(), Some(&setup.reference), &mut observer);
+    // The plant tells the run: its plan and reference are what this controller flies (one
+    // source of truth; for a scenario of the same digest they are the ones it would make).
+    let told = (|| -> Result<_, RunError> {
+        let plan = remote.plan()?;
+        let reference = remote.reference(timing.step_ns, plan.reference_rows)?;
+        let mut controller = setup.controller();
+        controller.follow(reference).map_err(|e| remote.fail(protocol(format!("the plant's reference: {e}"))))?;
+        Ok((plan, controller))
+    })();
+    let (plan, mut controller) = match told {
+        Ok(told) => told,
+        Err(e) => {
+            remote.link.tell(0, 0, &e);
+            return ControllerReport { stale: remote.dropped, foreign: remote.link.foreign, resent: remote.link.resent, ..failed(e) };
+        }
+    };
+    let mut learner = Learner::new(&mut controller, plan.trials, (plan.epsilon > 0.0).then_some(plan.epsilon));
+    learner.checkpoint = files.checkpoint.clone();
+    let resumed = match &files.resume {
+        Some(from) => learner.resume(from).map(|()| from.trials),
+        None => Ok(0),
+    };
+    let ready = resumed.and_then(|trials| {
+        if trials == plan.first_trial {
+            Ok(())
+        } else {
+            Err(RunError::new(Exit::Refused, format!("the plant's run starts at trial {}, this controller's learning at trial {trials}", plan.first_trial)))
+        }
+    });
+    if let Err(e) = ready {
+        remote.link.tell(0, 0, &e);
+        return failed(e);
+    }
+    let reference = learner.controller.reference.clone();
+    let outcome = quadhil_sim::run(&mut remote, &mut learner, timing, Some(&reference), &mut observer);
     if let Some(e) = &outcome.failure {
         let (trial, step) = (remote.trial, remote.expected);
         remote.link.tell(trial, step, e);
@@ -1185,5 +1438,12 @@ pub fn drive_plant(setup: &Setup, t: &mut dyn Transport, opts: &NodeOptions, fil
             opts.timeout.as_millis()
         )
     });
-    ControllerReport { outcome, foreign: remote.link.foreign, resent: remote.link.resent, stale: remote.dropped, unconfirmed }
+    ControllerReport {
+        outcome,
+        foreign: remote.link.foreign,
+        resent: remote.link.resent,
+        stale: remote.dropped,
+        unconfirmed,
+        plant: remote.link.peer_name.clone(),
+    }
 }

@@ -225,6 +225,9 @@ pub fn plant_main(args: &PlantNodeArgs, stop: &Stop) -> ExitCode {
     if let Some(s) = &report.singularity {
         eprintln!("plant-node: warning: {s}");
     }
+    if let Some(w) = &report.unconfirmed {
+        eprintln!("plant-node: warning: {w}");
+    }
     if let Err(e) = write_plant_files(args, &report) {
         eprintln!("plant-node: {e}");
         report.failure.get_or_insert(RunError::from(e));

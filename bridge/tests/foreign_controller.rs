@@ -8,12 +8,11 @@ mod common;
 
 use common::*;
 use quadhil_bridge::lockstep::{serve_plant, NodeOptions, PlantReport};
-use quadhil_bridge::protocol::{run_key, Message, Role, RunTerms, HEADER, VERSION};
+use quadhil_bridge::protocol::{run_key, Message, Plan, Role, RunTerms, Trim, HEADER, VERSION};
 use quadhil_bridge::transport::{channel, Transport};
 use quadhil_scenario::Setup;
 use quadhil_sim::trace::TraceWriter;
 use quadhil_sim::Exit;
-use quadrotor::outputs::PlantOutputs;
 use std::time::Duration;
 
 const NONCE: u64 = 0x5eed;
@@ -44,7 +43,15 @@ fn setup(tag: &str) -> Setup {
 }
 
 fn hello(t: &mut dyn Transport, terms: RunTerms) {
-    t.send(&Message::Hello { role: Role::Controller, terms, nonce: NONCE }.encode(NONCE)).unwrap();
+    t.send(&Message::Hello { role: Role::Controller, terms, nonce: NONCE, name: "a foreign controller 1.0".into() }.encode(NONCE)).unwrap();
+}
+
+/// The plant's Hello and Plan after ours: its terms, the run key and the plan.
+fn opened(t: &mut dyn Transport) -> (RunTerms, u64, Plan) {
+    let Message::Hello { role: Role::Plant, terms, nonce: plant, name } = recv(t) else { panic!() };
+    assert!(name.starts_with("quadhil plant-node "), "{name}");
+    let Message::Plan(plan) = recv(t) else { panic!("no Plan") };
+    (terms, run_key(NONCE, plant), plan)
 }
 
 #[test]
@@ -60,32 +67,48 @@ fn a_zero_digest_is_served_only_with_any_controller() {
     });
     assert_eq!(refused.failure.unwrap().exit, Exit::Refused);
 
-    // Served: the plant's Hello tells the timing; one trial flown at hover speed from rest.
+    // Served: the plant's Hello tells the timing, its Plan the run; one trial flown at hover
+    // speed from the plan's start with a trim of our own.
     let report = serve(&setup, true, |t| {
         hello(t, RunTerms::default());
         hello(t, RunTerms::default()); // a repeated Hello is dropped
-        let Message::Hello { role: Role::Plant, terms, nonce: plant } = recv(t) else { panic!() };
+        let (terms, key, plan) = opened(t);
         assert_eq!((terms.step_ns, terms.steps, terms.digest), (timing.step_ns, timing.steps, setup.scenario.digest()));
-        // From here on everything travels under the run key of both nonces.
-        let key = run_key(NONCE, plant);
-        let initial = PlantOutputs { rotor_speed: [100.0; 4], ..PlantOutputs::default() };
-        t.send(&Message::TrialStart { trial: 0, initial }.encode(key)).unwrap();
+        assert_eq!((plan.trials, plan.first_trial, plan.reference_rows), (1, 0, timing.steps + 1));
+        // The reference, chunk by chunk, is the scenario's trajectory at every step.
+        let mut rows = vec![];
+        while (rows.len() as u64) < plan.reference_rows {
+            t.send(&Message::ReferenceRequest { step: rows.len() as u64 }.encode(key)).unwrap();
+            let Message::Reference { step, rows: chunk } = recv(t) else { panic!("no Reference") };
+            assert_eq!(step, rows.len() as u64);
+            rows.extend(chunk);
+        }
+        assert_eq!(rows, setup.reference.rows());
+        let trim = Trim([0.0, 0.0, 0.0, 0.0, 0.0, 100.0, 100.0, 100.0, 100.0]);
+        t.send(&Message::TrialRequest { trial: 0, trim: Some(trim) }.encode(key)).unwrap();
+        let Message::TrialStart { trial: 0, initial } = recv(t) else { panic!("no TrialStart") };
+        assert_eq!((initial.position, initial.rotor_speed), (plan.start.position, [100.0; 4]));
         for k in 0..=terms.steps {
             let Message::State { trial: 0, step, .. } = recv(t) else { panic!() };
             assert_eq!(step, k);
             if k == 0 {
                 // As a controller's re-send on a quiet link would: the plant is in the trial already.
-                t.send(&Message::TrialStart { trial: 0, initial }.encode(key)).unwrap();
+                t.send(&Message::TrialRequest { trial: 0, trim: Some(trim) }.encode(key)).unwrap();
             }
             if k < terms.steps {
                 t.send(&Message::Command { trial: 0, step: k, rotor_speed: [100.0; 4] }.encode(key)).unwrap();
             }
         }
-        t.send(&Message::TrialEnd { trial: 0 }.encode(key)).unwrap();
+        // The plant judges the trial, and its plan of one trial is done: it ends the run.
+        let Message::TrialEnd { trial: 0, judgement } = recv(t) else { panic!("no TrialEnd") };
+        assert!(!judgement.another && judgement.max_abs[2] > 1e-3, "{judgement:?}");
+        assert_eq!(recv(t), Message::Shutdown);
         t.send(&Message::Shutdown.encode(key)).unwrap();
     });
     assert!(report.failure.is_none(), "{:?}", report.failure);
     assert_eq!((report.trials, report.samples, report.dropped), (1, timing.steps, 2));
+    assert_eq!(report.controller, "a foreign controller 1.0");
+    assert_eq!(report.unconfirmed, None);
     // The plant judged the trial itself: the helix starts at the origin and climbs away.
     assert_eq!(report.metrics.len(), 1);
     assert!(report.metrics[0].max_position_error() > 1e-3);
@@ -110,7 +133,7 @@ fn other_timing_is_refused() {
 fn an_old_version_hello_is_answered_at_once_in_its_version() {
     let setup = setup("foreign-version");
     let report = serve(&setup, true, |t| {
-        let mut old = Message::Hello { role: Role::Controller, terms: RunTerms::default(), nonce: NONCE }.encode(NONCE);
+        let mut old = Message::Hello { role: Role::Controller, terms: RunTerms::default(), nonce: NONCE, name: String::new() }.encode(NONCE);
         old[2] = 3;
         t.send(&old).unwrap();
         // Within a second (the plant answers as it reads it; an old client used to time out).
@@ -132,23 +155,23 @@ fn an_old_version_hello_is_answered_at_once_in_its_version() {
 }
 
 /// The run's own malformed messages end the run naming the value, not as a silent controller: a
-/// NaN rotor command as diverged (what the same command does to a direct run), a NaN start state
-/// as a protocol error.
+/// NaN rotor command as diverged (what the same command does to a direct run), a NaN trim as a
+/// protocol error.
 #[test]
-fn a_non_finite_command_or_start_state_is_refused_naming_it() {
-    for (what, slot, exit) in [("Command", 2usize, Exit::Diverged), ("TrialStart", 5, Exit::Protocol)] {
+fn a_non_finite_command_or_trim_is_refused_naming_it() {
+    for (what, slot, exit) in [("Command", 2usize, Exit::Diverged), ("TrialRequest", 5, Exit::Protocol)] {
         let setup = setup(&format!("foreign-nan-{what}"));
         let report = serve(&setup, true, |t| {
             hello(t, RunTerms::default());
-            let Message::Hello { nonce: plant, .. } = recv(t) else { panic!() };
-            let key = run_key(NONCE, plant);
-            let initial = PlantOutputs { rotor_speed: [100.0; 4], ..PlantOutputs::default() };
-            let mut start = Message::TrialStart { trial: 0, initial }.encode(key);
+            let (_, key, _) = opened(t);
+            let trim = Trim([0.0, 0.0, 0.0, 0.0, 0.0, 100.0, 100.0, 100.0, 100.0]);
+            let mut start = Message::TrialRequest { trial: 0, trim: Some(trim) }.encode(key);
             let mut command = Message::Command { trial: 0, step: 0, rotor_speed: [100.0; 4] }.encode(key);
             let bad = if what == "Command" { &mut command } else { &mut start };
             bad[HEADER + 8 * slot..HEADER + 8 * slot + 8].copy_from_slice(&f64::NAN.to_le_bytes());
             t.send(&start).unwrap();
             if what == "Command" {
+                let Message::TrialStart { trial: 0, .. } = recv(t) else { panic!() };
                 let Message::State { step: 0, .. } = recv(t) else { panic!() };
                 t.send(&command).unwrap();
             }
@@ -164,4 +187,35 @@ fn a_non_finite_command_or_start_state_is_refused_naming_it() {
         assert_eq!(failure.exit, exit, "{}", failure.message);
         assert!(failure.message.contains("malformed message of this run"), "{}", failure.message);
     }
+}
+
+/// The plant decides where a trial starts: a trim out of the plan's limits (an 88.8 degree
+/// pitch used to be accepted and scored) is refused naming the field and the bound, and a
+/// trial asked for out of the plan's order is a protocol error.
+#[test]
+fn a_start_out_of_the_plans_limits_or_order_is_refused() {
+    let setup = setup("foreign-trim");
+    let report = serve(&setup, true, |t| {
+        hello(t, RunTerms::default());
+        let (_, key, plan) = opened(t);
+        let pitch = 88.8f64.to_radians();
+        assert!(pitch > plan.limits.tilt);
+        let trim = Trim([0.0, pitch, 0.0, 0.0, 0.0, 100.0, 100.0, 100.0, 100.0]);
+        t.send(&Message::TrialRequest { trial: 0, trim: Some(trim) }.encode(key)).unwrap();
+        match recv(t) {
+            Message::Error { code, reason, .. } => assert!(code == Exit::Refused.code() && reason.contains("theta = 1.549"), "{reason}"),
+            other => panic!("{other:?}"),
+        }
+    });
+    let failure = report.failure.unwrap();
+    assert_eq!(failure.exit, Exit::Refused);
+    assert!(failure.message.contains("out of the plan's limits"), "{}", failure.message);
+    let report = serve(&setup, true, |t| {
+        hello(t, RunTerms::default());
+        let (_, key, _) = opened(t);
+        t.send(&Message::TrialRequest { trial: 3, trim: None }.encode(key)).unwrap();
+        let Message::Error { code, .. } = recv(t) else { panic!("no Error") };
+        assert_eq!(code, Exit::Protocol.code());
+    });
+    assert!(report.failure.unwrap().message.contains("asked for trial 3; the plan's next is 0"));
 }

@@ -9,13 +9,12 @@
 mod common;
 
 use common::*;
-use quadhil_bridge::lockstep::{drive_plant, serve_plant, LearningFiles, NodeOptions};
+use quadhil_bridge::lockstep::{drive_plant, plan_of, serve_plant, LearningFiles, NodeOptions};
 use quadhil_bridge::protocol::{run_key, Message, Role, RunTerms};
 use quadhil_bridge::transport::{channel, Transport, TransportError};
 use quadhil_scenario::Setup;
 use quadhil_sim::trace::TraceWriter;
 use quadhil_sim::{Exit, Observer};
-use quadrotor::outputs::PlantOutputs;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -139,11 +138,12 @@ fn two_different_commands_for_one_step_end_the_plant_as_tampered() {
         });
         let t: &mut dyn Transport = &mut controller_end;
         let ours = 0x5eed;
-        t.send(&Message::Hello { role: Role::Controller, terms: RunTerms::default(), nonce: ours }.encode(ours)).unwrap();
+        t.send(&Message::Hello { role: Role::Controller, terms: RunTerms::default(), nonce: ours, name: String::new() }.encode(ours)).unwrap();
         let Message::Hello { nonce: theirs, .. } = next(t) else { panic!("no Hello") };
+        let Message::Plan(_) = next(t) else { panic!("no Plan") };
         let key = run_key(ours, theirs);
-        let initial = PlantOutputs { rotor_speed: [100.0; 4], ..PlantOutputs::default() };
-        t.send(&Message::TrialStart { trial: 0, initial }.encode(key)).unwrap();
+        t.send(&Message::TrialRequest { trial: 0, trim: None }.encode(key)).unwrap();
+        let Message::TrialStart { trial: 0, .. } = next(t) else { panic!("no TrialStart") };
         let mut told = None;
         for k in 0..20u64 {
             match next(t) {
@@ -184,9 +184,22 @@ fn two_different_states_for_one_step_end_the_controller_as_tampered() {
         let Message::Hello { nonce: theirs, .. } = next(t) else { panic!("no Hello") };
         let ours = 0xfeed;
         let terms = RunTerms { digest: setup.scenario.digest(), step_ns: timing.step_ns, steps: timing.steps };
-        t.send(&Message::Hello { role: Role::Plant, terms, nonce: ours }.encode(theirs)).unwrap();
+        t.send(&Message::Hello { role: Role::Plant, terms, nonce: ours, name: String::new() }.encode(theirs)).unwrap();
         let key = run_key(theirs, ours);
-        let Message::TrialStart { initial, .. } = next(t) else { panic!("no TrialStart") };
+        let plan = plan_of(&setup, 0);
+        t.send(&Message::Plan(plan).encode(key)).unwrap();
+        // The controller fetches the reference, then asks for trial 0.
+        let initial = loop {
+            match next(t) {
+                Message::ReferenceRequest { step } => {
+                    let rows = setup.reference.rows()[step as usize..].iter().take(3).copied().collect();
+                    t.send(&Message::Reference { step, rows }.encode(key)).unwrap();
+                }
+                Message::TrialRequest { trial: 0, trim } => break trim.unwrap().apply(&plan.start, &plan.limits).unwrap(),
+                other => panic!("{other:?}"),
+            }
+        };
+        t.send(&Message::TrialStart { trial: 0, initial }.encode(key)).unwrap();
         let state = |step: u64, z: f64| {
             let mut o = initial;
             o.position[2] += z;

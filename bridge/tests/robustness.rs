@@ -202,9 +202,11 @@ fn a_lost_command_in_a_strangers_flood_is_resent_and_the_run_completes() {
 }
 
 /// The run's last message lost (the secure-lab CI run and one soak run of 20 ended "controller
-/// silent at trial N, step 0" after all trials: the controller left right after its Shutdown):
-/// the controller waits for the plant's Shutdown that confirms the end, re-sends its own on the
-/// quiet link, and both end the completed run with exit 0 and the digest it has alone.
+/// silent at trial N, step 0" after all trials: the controller left right after its final
+/// message): the plant ends the run and waits for the controller's answer to its Shutdown,
+/// re-sending its own; the controller answers each repeat, so the answer it "loses" (the fault)
+/// comes with the next, and both end the completed run with exit 0, no warning, and the digest
+/// the run has alone.
 #[test]
 fn a_lost_final_shutdown_is_resent_until_the_plant_confirms_it() {
     let d = dir("lost-end");
@@ -218,9 +220,8 @@ fn a_lost_final_shutdown_is_resent_until_the_plant_confirms_it() {
     let (c, p) = (wait(controller, Duration::from_secs(60)), wait(plant, Duration::from_secs(60)));
     let (ct, pt) = (text(&c), text(&p));
     assert!(c.status.success() && p.status.success(), "{ct}\n{pt}");
-    assert!(!ct.contains("dropped, 0 re-sent"), "the Shutdown was re-sent: {ct}");
-    assert!(!ct.contains("did not confirm"), "the plant confirmed the end: {ct}");
-    assert!(pt.contains("plant: 2 trials"), "{pt}");
+    assert!(pt.contains("plant: 2 trials") && !pt.contains("dropped, 0 re-sent"), "the plant re-sent its Shutdown: {pt}");
+    assert!(!pt.contains("did not confirm") && !ct.contains("did not confirm"), "the end was confirmed: {pt}\n{ct}");
     assert_eq!(std::fs::read_to_string(&digest).unwrap().trim(), reference_digest(&s));
     // In process (over channels) too.
     let (o, digest) = hil(&s, "in-process", &d.join("in-process"), &["--fault", "lose-shutdown"]);

@@ -565,11 +565,11 @@ fn attacker() {
                 let forged = [
                     vec![0x51, 0x48, 0x04, 0x04, 0xff, 0x00, 0x13, 0x37, 0x00, 0x01],
                     Message::Command { trial: 0, step: k, rotor_speed: [200.0; 4] }.encode(nonce),
-                    Message::Hello { role: Role::Controller, terms: RunTerms::default(), nonce }.encode(nonce),
+                    Message::Hello { role: Role::Controller, terms: RunTerms::default(), nonce, name: String::new() }.encode(nonce),
                     Message::Error { trial: 0, step: k, code: 1, reason: "\x1b[2Jforged".into() }.encode(nonce),
                     Message::State { trial: 0, step: k, time_ns: k * 1_000_000, outputs: PlantOutputs::default(), measured: PlantOutputs::default() }
                         .encode(nonce),
-                    Message::Hello { role: Role::Plant, terms: RunTerms::default(), nonce }.encode(nonce),
+                    Message::Hello { role: Role::Plant, terms: RunTerms::default(), nonce, name: String::new() }.encode(nonce),
                 ];
                 for (i, m) in forged.into_iter().enumerate() {
                     put(if i < 4 { &command } else { &state }, m);
@@ -639,7 +639,10 @@ fn attacker() {
                 let nonce = key.unwrap_or(0x0bad_0000 + k);
                 for target in [0, 2] {
                     put(&format!("quadhil/{session}/v{target}/command"), Message::Command { trial: 0, step: k, rotor_speed: [200.0; 4] }.encode(nonce));
-                    put(&format!("quadhil/{session}/v{target}/state"), Message::Hello { role: Role::Plant, terms: RunTerms::default(), nonce }.encode(nonce));
+                    put(
+                        &format!("quadhil/{session}/v{target}/state"),
+                        Message::Hello { role: Role::Plant, terms: RunTerms::default(), nonce, name: String::new() }.encode(nonce),
+                    );
                     cross += 2;
                 }
                 // Our own vehicle, under a made-up nonce: reaches plant-v1, which drops it.

@@ -182,6 +182,9 @@ pub struct Summary {
     /// Whose controller flew: ours (`scheme` is its law) or an external one (`scheme` is not
     /// what flew; the metrics are the plant's own judgement against the scenario's trajectory).
     pub controller: quadhil_bridge::args::ControllerKind,
+    /// An external controller's name and version, as its Hello gave them to the plant.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub client: Option<String>,
     /// A paced run's deadline statistics (`bit_identical` says whether the digest still
     /// stands for the scenario: false under free-run).
     pub deadlines: Option<quadhil_bridge::pacing::DeadlineReport>,
@@ -224,12 +227,12 @@ impl Summary {
             } else {
                 Verdict::Failed
             }
-        } else if to_eps.is_some() {
-            Verdict::Converged
-        } else if last > 2.0 * best {
-            Verdict::Diverging
         } else {
-            Verdict::NotConverged
+            match quadhil_sim::evaluate::so_far(metrics, epsilon) {
+                quadhil_sim::evaluate::SoFar::Converged => Verdict::Converged,
+                quadhil_sim::evaluate::SoFar::Diverging => Verdict::Diverging,
+                quadhil_sim::evaluate::SoFar::NotConverged => Verdict::NotConverged,
+            }
         };
         Summary {
             scenario: scenario.name.clone(),
@@ -255,6 +258,7 @@ impl Summary {
             trace_digest: digest,
             channels: CHANNELS,
             controller: quadhil_bridge::args::ControllerKind::Quadhil,
+            client: None,
             deadlines: None,
             link: None,
             warnings: vec![],
@@ -267,6 +271,8 @@ impl Summary {
         self.controller = controller;
         if controller == quadhil_bridge::args::ControllerKind::External {
             self.scheme = None;
+            // Who flew: the name and version its Hello gave the plant.
+            self.client = self.link.as_ref().and_then(|l| l.plant.as_ref()).map(|p| p.peer.clone()).filter(|p| !p.is_empty());
             for i in &mut self.iterations {
                 for e in [&mut i.max_abs, &mut i.max_at, &mut i.rms] {
                     e.forget_attitude();

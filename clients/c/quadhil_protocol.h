@@ -35,6 +35,10 @@
 #define QH_ROTORS 4
 #define QH_MAX_REASON 400
 #define QH_MAX_MESSAGE (QH_HEADER + 3 + QH_MAX_REASON)
+#define QH_MAX_NAME 64      /* a Hello's name and version */
+#define QH_REFERENCE 15     /* a reference row: position, velocity, acceleration, jerk (x y z), yaw and its 2 rates */
+#define QH_CHUNK 3          /* rows in one Reference */
+#define QH_TRIM 9           /* a TrialRequest's trim: phi theta p q r w1..w4 */
 
 typedef enum {
     QH_HELLO = 1,
@@ -43,7 +47,11 @@ typedef enum {
     QH_COMMAND = 4,
     QH_TRIAL_END = 5,
     QH_SHUTDOWN = 6,
-    QH_ERROR = 7
+    QH_ERROR = 7,
+    QH_PLAN = 8,
+    QH_REFERENCE_CHUNK = 9,
+    QH_REFERENCE_REQUEST = 10,
+    QH_TRIAL_REQUEST = 11
 } qh_kind;
 
 typedef enum { QH_ROLE_PLANT = 1, QH_ROLE_CONTROLLER = 2 } qh_role;
@@ -57,7 +65,8 @@ typedef enum {
     QH_BAD_ROLE,    /* a Hello's role is neither plant nor controller */
     QH_NOT_FINITE,  /* a float is NaN or infinite (qh_message.bad_index says which) */
     QH_BAD_REASON,  /* an Error's reason is too long or not UTF-8 */
-    QH_BAD_KIND     /* an unknown kind */
+    QH_BAD_KIND,    /* an unknown kind */
+    QH_BAD_FIELD    /* a count, flag or verdict byte out of its range, or a name not UTF-8 */
 } qh_status;
 
 /* The header fields, as read (also on most failures: what a refusal needs to answer). */
@@ -82,8 +91,10 @@ typedef struct {
             uint64_t step_ns;   /* 0: any */
             uint64_t steps;     /* 0: any */
             uint64_t nonce;     /* the sender's own, fresh for this run */
+            uint8_t name_length;
+            char name[QH_MAX_NAME + 1]; /* NUL-terminated: who says Hello, and its version */
         } hello;
-        double start[QH_OUTPUTS]; /* TrialStart */
+        double start[QH_OUTPUTS]; /* TrialStart: where the plant really starts the trial */
         struct {
             double truth[QH_OUTPUTS];
             double measured[QH_OUTPUTS]; /* all a controller may use */
@@ -94,6 +105,27 @@ typedef struct {
             uint16_t length;
             char reason[QH_MAX_REASON + 1]; /* NUL-terminated copy of the UTF-8 reason */
         } error;
+        struct {
+            double max_abs[4]; /* x y z [m], yaw [rad] */
+            double rms[4];
+            uint8_t so_far;  /* 0 converged, 1 not converged, 2 diverging */
+            uint8_t another; /* 1: another trial follows; 0: the plant's Shutdown does */
+        } trial_end;
+        struct {
+            uint32_t trials, first_trial;
+            double epsilon; /* 0: no stop rule */
+            uint64_t reference_rows;
+            double start[QH_OUTPUTS];
+            double tilt, rate, rotor_speed; /* the trim's limits */
+        } plan;
+        struct {
+            uint8_t rows; /* 1..QH_CHUNK, from header step on */
+            double row[QH_CHUNK][QH_REFERENCE];
+        } reference;
+        struct {
+            uint8_t has_trim; /* 0: the plan's start as it is */
+            double trim[QH_TRIM];
+        } trial_request;
     } u;
     int bad_index; /* QH_NOT_FINITE: which float of the payload */
 } qh_message;
@@ -142,15 +174,20 @@ static int qh_finite(double x) {
     return ((bits >> 52) & 0x7ff) != 0x7ff;
 }
 
-/* The byte length of a kind's payload; -1 for Error (its own length field) or unknown. */
-static long qh_payload_len(int kind) {
+/* The byte length of a kind's payload with the counts it says (a Hello's name, a Reference's
+   rows, whether a TrialRequest has a trim); -1 for Error (its own length field) or unknown. */
+static long qh_payload_len(int kind, size_t name, size_t rows, int trim) {
     switch (kind) {
-    case QH_HELLO: return 57;
+    case QH_HELLO: return (long)(58 + name);
     case QH_TRIAL_START: return 8 * QH_OUTPUTS;
     case QH_STATE: return 16 * QH_OUTPUTS;
     case QH_COMMAND: return 8 * QH_ROTORS;
-    case QH_TRIAL_END:
-    case QH_SHUTDOWN: return 0;
+    case QH_TRIAL_END: return 8 * 8 + 2;
+    case QH_PLAN: return 4 + 4 + 8 + 8 + 8 * QH_OUTPUTS + 3 * 8;
+    case QH_REFERENCE_CHUNK: return (long)(1 + 8 * QH_REFERENCE * rows);
+    case QH_TRIAL_REQUEST: return trim ? 8 * QH_TRIM : 0;
+    case QH_SHUTDOWN:
+    case QH_REFERENCE_REQUEST: return 0;
     default: return -1;
     }
 }
@@ -189,7 +226,12 @@ static int qh_utf8(const uint8_t *s, size_t n) {
 }
 
 size_t qh_encode(const qh_message *m, uint64_t nonce, uint8_t *out, size_t cap) {
-    long body = qh_payload_len((int)m->kind);
+    size_t name = m->kind == QH_HELLO ? strlen(m->u.hello.name) : 0;
+    if (name > QH_MAX_NAME) name = QH_MAX_NAME;
+    while (name > 0 && ((uint8_t)m->u.hello.name[name] & 0xc0) == 0x80) name--;
+    if (m->kind == QH_REFERENCE_CHUNK && (m->u.reference.rows < 1 || m->u.reference.rows > QH_CHUNK)) return 0;
+    long body = qh_payload_len((int)m->kind, name, m->kind == QH_REFERENCE_CHUNK ? m->u.reference.rows : 0,
+                               m->kind == QH_TRIAL_REQUEST && m->u.trial_request.has_trim);
     size_t reason = 0;
     if (m->kind == QH_ERROR) {
         size_t full = strlen(m->u.error.reason);
@@ -215,6 +257,35 @@ size_t qh_encode(const qh_message *m, uint64_t nonce, uint8_t *out, size_t cap) 
         qh_put_u64(p + 33, m->u.hello.step_ns);
         qh_put_u64(p + 41, m->u.hello.steps);
         qh_put_u64(p + 49, m->u.hello.nonce);
+        p[57] = (uint8_t)name;
+        memcpy(p + 58, m->u.hello.name, name);
+        break;
+    case QH_TRIAL_END:
+        for (int i = 0; i < 4; i++) {
+            qh_put_f64(p + 8 * i, m->u.trial_end.max_abs[i]);
+            qh_put_f64(p + 32 + 8 * i, m->u.trial_end.rms[i]);
+        }
+        p[64] = m->u.trial_end.so_far;
+        p[65] = m->u.trial_end.another;
+        break;
+    case QH_PLAN:
+        qh_put_u32(p, m->u.plan.trials);
+        qh_put_u32(p + 4, m->u.plan.first_trial);
+        qh_put_f64(p + 8, m->u.plan.epsilon);
+        qh_put_u64(p + 16, m->u.plan.reference_rows);
+        for (int i = 0; i < QH_OUTPUTS; i++) qh_put_f64(p + 24 + 8 * i, m->u.plan.start[i]);
+        qh_put_f64(p + 152, m->u.plan.tilt);
+        qh_put_f64(p + 160, m->u.plan.rate);
+        qh_put_f64(p + 168, m->u.plan.rotor_speed);
+        break;
+    case QH_REFERENCE_CHUNK:
+        p[0] = m->u.reference.rows;
+        for (int r = 0; r < m->u.reference.rows; r++)
+            for (int i = 0; i < QH_REFERENCE; i++) qh_put_f64(p + 1 + 8 * (QH_REFERENCE * r + i), m->u.reference.row[r][i]);
+        break;
+    case QH_TRIAL_REQUEST:
+        if (m->u.trial_request.has_trim)
+            for (int i = 0; i < QH_TRIM; i++) qh_put_f64(p + 8 * i, m->u.trial_request.trim[i]);
         break;
     case QH_TRIAL_START:
         for (int i = 0; i < QH_OUTPUTS; i++) qh_put_f64(p + 8 * i, m->u.start[i]);
@@ -234,8 +305,8 @@ size_t qh_encode(const qh_message *m, uint64_t nonce, uint8_t *out, size_t cap) 
         p[2] = (uint8_t)(reason >> 8);
         memcpy(p + 3, m->u.error.reason, reason);
         break;
-    case QH_TRIAL_END:
     case QH_SHUTDOWN:
+    case QH_REFERENCE_REQUEST:
         break;
     }
     return QH_HEADER + (size_t)body;
@@ -286,18 +357,55 @@ qh_status qh_decode(const uint8_t *bytes, size_t len, qh_message *m, qh_header *
         m->u.error.reason[n] = '\0';
         return QH_OK;
     }
-    long want = qh_payload_len(h->kind);
+    size_t name = h->kind == QH_HELLO && body > 57 ? p[57] : 0;
+    size_t rows = h->kind == QH_REFERENCE_CHUNK && body > 0 ? p[0] : 0;
+    long want = qh_payload_len(h->kind, name, rows, body > 0);
     if (want < 0) return QH_BAD_KIND;
     if (body != (size_t)want) return QH_BAD_LENGTH;
     switch (h->kind) {
     case QH_HELLO:
         if (p[0] != QH_ROLE_PLANT && p[0] != QH_ROLE_CONTROLLER) return QH_BAD_ROLE;
+        if (name > QH_MAX_NAME || !qh_utf8(p + 58, name)) return QH_BAD_FIELD;
         m->u.hello.role = (qh_role)p[0];
         memcpy(m->u.hello.digest, p + 1, 32);
         m->u.hello.step_ns = qh_get_u64(p + 33);
         m->u.hello.steps = qh_get_u64(p + 41);
         m->u.hello.nonce = qh_get_u64(p + 49);
+        m->u.hello.name_length = (uint8_t)name;
+        memcpy(m->u.hello.name, p + 58, name);
+        m->u.hello.name[name] = '\0';
         return QH_OK;
+    case QH_TRIAL_END: {
+        qh_status s = qh_floats(p, m->u.trial_end.max_abs, 4, m);
+        if (s == QH_OK) s = qh_floats(p + 32, m->u.trial_end.rms, 4, m);
+        if (s != QH_OK) return s;
+        if (p[64] > 2 || p[65] > 1) return QH_BAD_FIELD;
+        m->u.trial_end.so_far = p[64];
+        m->u.trial_end.another = p[65];
+        return QH_OK;
+    }
+    case QH_PLAN: {
+        m->u.plan.trials = qh_get_u32(p);
+        m->u.plan.first_trial = qh_get_u32(p + 4);
+        m->u.plan.reference_rows = qh_get_u64(p + 16);
+        qh_status s = qh_floats(p + 8, &m->u.plan.epsilon, 1, m);
+        if (s == QH_OK) s = qh_floats(p + 24, m->u.plan.start, QH_OUTPUTS, m);
+        if (s == QH_OK) s = qh_floats(p + 152, &m->u.plan.tilt, 1, m);
+        if (s == QH_OK) s = qh_floats(p + 160, &m->u.plan.rate, 1, m);
+        if (s == QH_OK) s = qh_floats(p + 168, &m->u.plan.rotor_speed, 1, m);
+        return s;
+    }
+    case QH_REFERENCE_CHUNK:
+        if (rows < 1 || rows > QH_CHUNK) return QH_BAD_FIELD;
+        m->u.reference.rows = (uint8_t)rows;
+        for (size_t r = 0; r < rows; r++) {
+            qh_status s = qh_floats(p + 1 + 8 * QH_REFERENCE * r, m->u.reference.row[r], QH_REFERENCE, m);
+            if (s != QH_OK) return s;
+        }
+        return QH_OK;
+    case QH_TRIAL_REQUEST:
+        m->u.trial_request.has_trim = body > 0;
+        return body > 0 ? qh_floats(p, m->u.trial_request.trim, QH_TRIM, m) : QH_OK;
     case QH_TRIAL_START: return qh_floats(p, m->u.start, QH_OUTPUTS, m);
     case QH_STATE: {
         qh_status s = qh_floats(p, m->u.state.truth, QH_OUTPUTS, m);
@@ -307,7 +415,7 @@ qh_status qh_decode(const uint8_t *bytes, size_t len, qh_message *m, qh_header *
         return s;
     }
     case QH_COMMAND: return qh_floats(p, m->u.rotor_speed, QH_ROTORS, m);
-    default: return QH_OK; /* TrialEnd, Shutdown: no payload */
+    default: return QH_OK; /* Shutdown, ReferenceRequest: no payload */
     }
 }
 
@@ -421,6 +529,7 @@ const char *qh_status_name(qh_status s) {
     case QH_NOT_FINITE: return "a float is not finite";
     case QH_BAD_REASON: return "Error reason too long or not UTF-8";
     case QH_BAD_KIND: return "unknown message kind";
+    case QH_BAD_FIELD: return "a count, flag or verdict out of range, or a name not UTF-8";
     }
     return "?";
 }
@@ -434,6 +543,10 @@ const char *qh_kind_name(int kind) {
     case QH_TRIAL_END: return "TrialEnd";
     case QH_SHUTDOWN: return "Shutdown";
     case QH_ERROR: return "Error";
+    case QH_PLAN: return "Plan";
+    case QH_REFERENCE_CHUNK: return "Reference";
+    case QH_REFERENCE_REQUEST: return "ReferenceRequest";
+    case QH_TRIAL_REQUEST: return "TrialRequest";
     }
     return "?";
 }

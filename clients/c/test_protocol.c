@@ -90,8 +90,8 @@ static int examples(const char *doc, example *out) {
 static void documented_examples(const char *doc) {
     static example ex[MAX_EXAMPLES];
     int n = examples(doc, ex);
-    CHECK(n >= 7, "only %d worked examples found", n);
-    const char *kinds[] = {"Hello", "TrialStart", "State", "Command", "TrialEnd", "Shutdown", "Error"};
+    CHECK(n >= 11, "only %d worked examples found", n);
+    const char *kinds[] = {"Hello", "TrialStart", "State", "Command", "TrialEnd", "Shutdown", "Error", "Plan", "Reference", "ReferenceRequest", "TrialRequest"};
     for (size_t k = 0; k < sizeof kinds / sizeof kinds[0]; k++) {
         int seen = 0;
         for (int i = 0; i < n; i++) seen |= strcmp(ex[i].name, kinds[k]) == 0;
@@ -182,9 +182,33 @@ static void refusals(void) {
     m.u.hello.role = QH_ROLE_CONTROLLER;
     m.u.hello.nonce = 7;
     n = qh_encode(&m, 7, b, sizeof b);
-    CHECK(n == 89, "Hello is %zu bytes", n);
+    CHECK(n == 90, "Hello is %zu bytes", n);
     b[QH_HEADER] = 3;
     CHECK(qh_decode(b, n, &d, &h) == QH_BAD_ROLE, "role");
+    strcpy(m.u.hello.name, "firmware 2.1");
+    n = qh_encode(&m, 7, b, sizeof b);
+    CHECK(n == 102 && qh_decode(b, n, &d, &h) == QH_OK && strcmp(d.u.hello.name, "firmware 2.1") == 0, "a Hello's name round trip");
+    b[QH_HEADER + 58] = 0xff;
+    CHECK(qh_decode(b, n, &d, &h) == QH_BAD_FIELD, "a name that is not UTF-8");
+
+    /* Counts and flags out of their range. */
+    memset(&m, 0, sizeof m);
+    m.kind = QH_REFERENCE_CHUNK;
+    m.u.reference.rows = 2;
+    n = qh_encode(&m, 7, b, sizeof b);
+    CHECK(n == QH_HEADER + 1 + 240, "Reference of 2 rows is %zu bytes", n);
+    m.u.reference.rows = 4;
+    CHECK(qh_encode(&m, 7, b, sizeof b) == 0, "a Reference of 4 rows is not encoded");
+    memset(&m, 0, sizeof m);
+    m.kind = QH_TRIAL_END;
+    n = qh_encode(&m, 7, b, sizeof b);
+    b[QH_HEADER + 65] = 2;
+    CHECK(qh_decode(b, n, &d, &h) == QH_BAD_FIELD, "a TrialEnd's flag of 2");
+    memset(&m, 0, sizeof m);
+    m.kind = QH_TRIAL_REQUEST;
+    CHECK(qh_encode(&m, 7, b, sizeof b) == QH_HEADER, "a TrialRequest without a trim is a header");
+    m.u.trial_request.has_trim = 1;
+    CHECK(qh_encode(&m, 7, b, sizeof b) == QH_HEADER + 72, "with one, 72 bytes more");
     CHECK(qh_run_key(1, 2) != qh_run_key(2, 1) && qh_run_key(1, 2) != 0, "run keys are of both nonces, in order");
 }
 

@@ -2,23 +2,26 @@
 """A quadrotor controller that is not ours: a PID position loop, a PD attitude loop and a hover
 mixer, flying the quadhil plant over zenoh or iceoryx2. Written against docs/PROTOCOL.md only
 and the quadhil_client package (pip install "./clients/python[iceoryx2]"); it needs nothing of
-quadhil but the plant node to talk to.
+quadhil but the plant node to talk to, and no scenario file: the plant tells the run.
 
-    quadhil run scenarios/hover.toml --transport zenoh --controller external --session lab1 &
-    python3 examples/python/controller.py --session lab1 --hover 0 0 1
+    quadhil run scenarios/circle.toml --transport zenoh --controller external --session lab1 &
+    python3 examples/python/controller.py --session lab1
     quadhil run scenarios/hover.toml --transport iceoryx2 --controller external --session lab2 &
-    python3 examples/python/controller.py --transport iceoryx2 --session lab2 --hover 0 0 1
+    python3 examples/python/controller.py --transport iceoryx2 --session lab2 --trials 1
 
-The plant tells the step and the trial length in its Hello; the reference is this controller's
-own (--hover X Y Z or --circle CX CY CZ RADIUS RATE): fly the scenario's, and the plant's
-judgement (metrics.csv, summary.json) measures it.
+The plant's Hello says the step and the trial length, its plan how many trials and its
+reference where to fly at every step; the plant judges each trial (its TrialEnd, metrics.csv,
+summary.json). --trials N ends the run after N trials if the plan is longer.
 """
 
 import argparse
 import math
 import sys
 
-from quadhil_client import ProtocolError, Session
+from quadhil_client import ProtocolError, Session, __version__
+from quadhil_client.protocol import SO_FAR
+
+NAME = f"controller.py (quadhil_client {__version__})"
 
 # The vehicle this controller assumes (Table 1 of the paper, docs/MODEL.md).
 MASS, GRAVITY, ARM = 1.0, 9.81, 0.25
@@ -28,16 +31,15 @@ MAX_ROTOR_SPEED = 200.0
 
 
 class Reference:
-    def __init__(self, hover=None, circle=None):
-        self.hover, self.circle = hover, circle
+    """The plant's reference, one row per step (quadhil_client.protocol.REFERENCE_ROW)."""
 
-    def at(self, t):
-        """Position, velocity, acceleration at time t."""
-        if self.circle:
-            cx, cy, cz, r, w = self.circle
-            s, c = math.sin(w * t), math.cos(w * t)
-            return (cx + r * c, cy + r * s, cz), (-r * w * s, r * w * c, 0.0), (-r * w * w * c, -r * w * w * s, 0.0)
-        return tuple(self.hover), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    def __init__(self, rows):
+        self.rows = rows
+
+    def at(self, step):
+        """Position, velocity, acceleration and yaw at `step`."""
+        r = self.rows[min(step, len(self.rows) - 1)]
+        return r[0:3], r[3:6], r[6:9], r[12]
 
 
 class Controller:
@@ -48,15 +50,19 @@ class Controller:
     KP_ATT, KD_ATT = 400.0, 32.0
     KP_YAW, KD_YAW = 100.0, 20.0
 
-    def __init__(self, reference, h):
-        self.reference, self.h = reference, h
+    def __init__(self, reference, h, feedforward=None):
+        """`feedforward`: an acceleration per step [m/s^2, x y z] added to the reference's (a
+        learning controller's, examples/python/learning.py)."""
+        self.reference, self.h, self.feedforward = reference, h, feedforward
         self.integral = [0.0, 0.0, 0.0]
 
-    def command(self, t, y):
+    def command(self, step, y):
         x, v = y[0:3], y[3:6]
         phi, theta, psi = y[6:9]
         p, q, r = y[9:12]
-        pr, vr, ar = self.reference.at(t)
+        pr, vr, ar, psi_r = self.reference.at(step)
+        if self.feedforward is not None:
+            ar = [ar[i] + self.feedforward[min(step, len(self.feedforward) - 1)][i] for i in range(3)]
         a = []
         for i in range(3):
             e = pr[i] - x[i]
@@ -71,46 +77,38 @@ class Controller:
         thrust = MASS * up / max(math.cos(phi) * math.cos(theta), 0.5)
         tau_x = INERTIA[0] * (self.KP_ATT * (phi_d - phi) - self.KD_ATT * p)
         tau_y = INERTIA[1] * (self.KP_ATT * (theta_d - theta) - self.KD_ATT * q)
-        tau_z = INERTIA[2] * (self.KP_YAW * (0.0 - psi) - self.KD_YAW * r)
+        tau_z = INERTIA[2] * (self.KP_YAW * (psi_r - psi) - self.KD_YAW * r)
         base = thrust / (4 * THRUST_COEFF)
         roll, pitch, yaw = tau_x / (2 * ARM * THRUST_COEFF), tau_y / (2 * ARM * THRUST_COEFF), tau_z / (4 * DRAG_COEFF)
         squares = (base - pitch + yaw, base - roll - yaw, base + pitch + yaw, base + roll - yaw)
         return [min(math.sqrt(max(s, 0.0)), MAX_ROTOR_SPEED) for s in squares]
 
 
-def start_state(reference):
-    p, v, _ = reference.at(0.0)
-    hover = math.sqrt(MASS * GRAVITY / (4 * THRUST_COEFF))
-    return list(p) + list(v) + [0.0] * 6 + [hover] * 4
-
-
-def open_session(args):
+def open_session(args, name=NAME):
     if args.transport == "iceoryx2":
-        return Session.iceoryx2(args.session, timeout=args.timeout)
-    return Session.zenoh(args.session, endpoint=args.endpoint, router=args.router, timeout=args.timeout)
+        return Session.iceoryx2(args.session, timeout=args.timeout, name=name)
+    return Session.zenoh(args.session, endpoint=args.endpoint, router=args.router, timeout=args.timeout, name=name)
 
 
 def fly(args):
-    reference = Reference(hover=args.hover, circle=args.circle)
     with open_session(args) as run:
-        # The plant's Hello says the step and the trial length.
         plant = run.hello(wait=args.wait)
-        print(f"controller.py: plant on session {args.session}: {plant.steps} steps of {plant.step_ns} ns, scenario {plant.digest[:6].hex()}", flush=True)
-        for trial in range(args.trials):
+        plan = plant.plan
+        print(f"controller.py: {plant.name} on session {args.session}: {plan.trials} trials of {plant.steps} steps of {plant.step_ns} ns, scenario {plant.digest[:6].hex()}", flush=True)
+        reference = Reference(run.reference())
+        for n, trial in enumerate(run.trials()):
+            if args.trials is not None and n == args.trials:
+                break
             controller = Controller(reference, plant.step_s)
-            run.start_trial(trial, start_state(reference))
-            worst = 0.0
+            # The plan's start, level and at rest, with the rotors at the plant's hover speed.
+            run.start_trial(trial)
             for k in range(plant.steps + 1):
-                m = run.state(trial, k)
-                t = m["time_ns"] * 1e-9
-                y = m["measured"]
-                pr = reference.at(t)[0]
-                worst = max(worst, max(abs(y[i] - pr[i]) for i in range(3)))
+                y = run.state(trial, k)["measured"]
                 if k < plant.steps:
-                    run.command(trial, k, controller.command(t, y))
-            run.end_trial(trial)
-            print(f"controller.py: trial {trial}: max measured position error {worst:.4f} m", flush=True)
-        if not run.shutdown():
+                    run.command(trial, k, controller.command(k, y))
+            j = run.end_trial(trial)
+            print(f"controller.py: trial {trial}: the plant's max position error {max(j['max_abs'][:3]):.4f} m ({SO_FAR[j['so_far']]})", flush=True)
+        if not run.finish():
             print("controller.py: warning: the plant did not confirm the end of the run", flush=True)
 
 
@@ -120,14 +118,10 @@ def main():
     ap.add_argument("--transport", choices=["zenoh", "iceoryx2"], default="zenoh", help="the plant's --transport")
     ap.add_argument("--endpoint", default="tcp/127.0.0.1:7461", help="the plant's peer endpoint (zenoh)")
     ap.add_argument("--router", help="a zenoh router to connect to instead (client mode)")
-    ap.add_argument("--hover", type=float, nargs=3, metavar=("X", "Y", "Z"))
-    ap.add_argument("--circle", type=float, nargs=5, metavar=("CX", "CY", "CZ", "RADIUS", "RATE"))
-    ap.add_argument("--trials", type=int, default=1)
+    ap.add_argument("--trials", type=int, help="end the run after this many trials (default: the plant's plan)")
     ap.add_argument("--timeout", type=float, default=5.0, help="longest silence of the plant [s]")
     ap.add_argument("--wait", type=float, default=60.0, help="how long to wait for the plant [s]")
     args = ap.parse_args()
-    if not (args.hover or args.circle):
-        args.hover = [0.0, 0.0, 1.0]
     try:
         fly(args)
     except ProtocolError as e:

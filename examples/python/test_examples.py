@@ -5,6 +5,7 @@ under way, by this client, by watch.py and by `quadhil watch`.
 Run by scripts/test after the workspace is built (target/release/quadhil)."""
 
 import json
+import math
 import os
 import socket
 import subprocess
@@ -40,12 +41,12 @@ def start_plant(quadhil, scenario, out, session, port, *extra, transport="zenoh"
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
-def fly_external(quadhil, tmp_path, scenario, tag, reference, transport="zenoh"):
-    """quadhil run --controller external, and controller.py flying `reference`; the summary."""
+def fly_external(quadhil, tmp_path, scenario, tag, extra, transport="zenoh"):
+    """quadhil run --controller external, and controller.py flying the plant's plan; the summary."""
     port, session, out = free_port(), f"{tag}-{os.getpid()}", tmp_path / tag
     plant = start_plant(quadhil, ROOT / "scenarios" / scenario, out, session, port, "--controller", "external", transport=transport)
     link = ["--endpoint", f"tcp/127.0.0.1:{port}"] if transport == "zenoh" else ["--transport", transport]
-    ctrl = subprocess.run([sys.executable, str(HERE / "controller.py"), "--session", session, *link, *reference],
+    ctrl = subprocess.run([sys.executable, str(HERE / "controller.py"), "--session", session, *link, *extra],
                           capture_output=True, text=True, timeout=LIMIT)
     plant_out, _ = plant.communicate(timeout=LIMIT)
     assert ctrl.returncode == 0, ctrl.stdout + ctrl.stderr + plant_out
@@ -66,9 +67,11 @@ def trace_errors(out, reference):
 
 
 def test_a_python_controller_flies_hover_reproducibly(quadhil, tmp_path):
-    runs = [fly_external(quadhil, tmp_path, "hover.toml", f"hover-{k}", ["--hover", "0", "0", "1"]) for k in range(2)]
+    runs = [fly_external(quadhil, tmp_path, "hover.toml", f"hover-{k}", ["--trials", "2"]) for k in range(2)]
     (summary, out), (again, _) = runs
-    assert summary["controller"] == "external" and len(summary["iterations"]) == 1
+    # The controller ended the run after 2 of the plan's 5 trials; the plant names it.
+    assert summary["controller"] == "external" and len(summary["iterations"]) == 2
+    assert summary["client"].startswith("controller.py (quadhil_client "), summary
     # Stated bound: within 0.1 m all along against the 0.2 N side wind (measured: 0.027 m),
     # within 1 cm once the integrator has taken the wind (after 5 s; measured: 1.3 mm).
     errors = trace_errors(out, lambda t: (0.0, 0.0, 1.0))
@@ -83,8 +86,8 @@ def test_a_python_controller_flies_hover_reproducibly(quadhil, tmp_path):
 def test_a_python_controller_flies_the_same_hover_over_iceoryx2(quadhil, tmp_path):
     """iceoryx2 from Python (its 0.10.0 wheel), as PROTOCOL.md says to open it: the same
     controller and scenario give the zenoh run's trace, bit for bit."""
-    shm, _ = fly_external(quadhil, tmp_path, "hover.toml", "hover-iox", ["--hover", "0", "0", "1"], transport="iceoryx2")
-    net, _ = fly_external(quadhil, tmp_path, "hover.toml", "hover-zenoh", ["--hover", "0", "0", "1"])
+    shm, _ = fly_external(quadhil, tmp_path, "hover.toml", "hover-iox", ["--trials", "1"], transport="iceoryx2")
+    net, _ = fly_external(quadhil, tmp_path, "hover.toml", "hover-zenoh", ["--trials", "1"])
     assert shm["transport"] == "iceoryx2" and shm["controller"] == "external"
     assert shm["trace_digest"] and shm["trace_digest"] == net["trace_digest"]
 
@@ -92,11 +95,42 @@ def test_a_python_controller_flies_the_same_hover_over_iceoryx2(quadhil, tmp_pat
 def test_a_python_controller_flies_a_slow_circle(quadhil, tmp_path):
     import math
 
-    summary, out = fly_external(quadhil, tmp_path, "circle.toml", "circle", ["--circle", "0", "0", "1", "1", "0.5"])
+    # The whole plan (3 trials), the reference the plant's: the plant ends the run.
+    summary, out = fly_external(quadhil, tmp_path, "circle.toml", "circle", [])
+    assert len(summary["iterations"]) == 3 and summary["verdict"] == "not-converged", summary
     # Stated bound: 2 cm on a 1 m circle at 0.5 m/s (measured 3.9 mm).
     errors = trace_errors(out, lambda t: (math.cos(0.5 * t), math.sin(0.5 * t), 1.0))
     assert max(e for _, e in errors) < 0.02
     assert summary["final_max_position_error"] < 0.02
+
+
+@pytest.mark.parametrize("scenario", sorted(p.name for p in (ROOT / "scenarios").glob("*.toml")))
+def test_the_python_controller_flies_every_shipped_scenario_from_the_plan_alone(quadhil, tmp_path, scenario):
+    """No scenario file on the client's side: the plant's plan and reference are all it flies
+    by; the plant's judgement of its first trial is a finite number and the run ends done."""
+    summary, _ = fly_external(quadhil, tmp_path, scenario, scenario.removesuffix(".toml"), ["--trials", "1"])
+    assert summary["verdict"] not in ("failed", "diverged", "interrupted"), summary
+    assert len(summary["iterations"]) == 1 and math.isfinite(summary["final_max_position_error"]), summary
+
+
+def test_a_python_learning_controller_learns_across_the_plants_trials(quadhil, tmp_path):
+    """learning.py flies circle.toml's 3 trials from the plant's plan and learns a feedforward
+    between them: the plant's own judgement shows the RMS error falling, the same over both links."""
+    runs = {}
+    for transport in ["zenoh", "iceoryx2"]:
+        port, session, out = free_port(), f"learn-{transport}-{os.getpid()}", tmp_path / f"learn-{transport}"
+        plant = start_plant(quadhil, ROOT / "scenarios" / "circle.toml", out, session, port, "--controller", "external", transport=transport)
+        link = ["--endpoint", f"tcp/127.0.0.1:{port}"] if transport == "zenoh" else ["--transport", transport]
+        ctrl = subprocess.run([sys.executable, str(HERE / "learning.py"), "--session", session, *link], capture_output=True, text=True, timeout=LIMIT)
+        plant_out, _ = plant.communicate(timeout=LIMIT)
+        assert ctrl.returncode == 0 and plant.returncode == 0, ctrl.stdout + ctrl.stderr + plant_out
+        runs[transport] = json.loads((out / "summary.json").read_text())
+    summary = runs["zenoh"]
+    rms = [max(i["rms"][axis] for axis in "xyz") for i in summary["iterations"]]
+    # Measured: 1.05, 0.70, 0.59 mm.
+    assert len(rms) == 3 and rms[2] < 0.7 * rms[0] and rms[1] < rms[0], rms
+    assert summary["client"].startswith("learning.py"), summary
+    assert summary["trace_digest"] == runs["iceoryx2"]["trace_digest"]
 
 
 def test_telemetry_and_status_while_a_run_is_under_way(quadhil, tmp_path):

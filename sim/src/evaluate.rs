@@ -28,6 +28,37 @@ fn peak(e: &[f64]) -> (usize, f64) {
     })
 }
 
+/// The run's verdict from its judged trials so far, were it to end after the last of them
+/// (summary.json's, and the plant's TrialEnd): converged once a trial's max position error is
+/// within `epsilon` (eq 21), diverging if the last one's is more than twice the best one's,
+/// else not converged.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SoFar {
+    Converged = 0,
+    NotConverged = 1,
+    Diverging = 2,
+}
+
+impl SoFar {
+    /// Its code on the wire (docs/PROTOCOL.md, TrialEnd).
+    pub fn from_code(code: u8) -> Option<SoFar> {
+        [SoFar::Converged, SoFar::NotConverged, SoFar::Diverging].into_iter().find(|s| *s as u8 == code)
+    }
+}
+
+pub fn so_far(metrics: &[TrialMetrics], epsilon: Option<f64>) -> SoFar {
+    let errs: Vec<f64> = metrics.iter().map(TrialMetrics::max_position_error).collect();
+    let best = errs.iter().copied().fold(f64::INFINITY, f64::min);
+    let last = errs.last().copied().unwrap_or(f64::NAN);
+    if epsilon.is_some_and(|eps| errs.iter().any(|e| *e <= eps)) {
+        SoFar::Converged
+    } else if last > 2.0 * best {
+        SoFar::Diverging
+    } else {
+        SoFar::NotConverged
+    }
+}
+
 impl Evaluator {
     pub fn new(reference: &ReferenceTable, timing: Timing) -> Evaluator {
         let n = timing.steps as usize + 1;

@@ -196,9 +196,9 @@ pub fn execute(planned: &Planned, show: Show, stop: &Stop, slot: u32) -> Result<
     metrics.extend(outcome.metrics);
     let digest = failure.is_none().then_some(outcome.digest);
     let mut summary = Summary::new(scenario, &metrics, began.elapsed().as_secs_f64(), digest, failure.as_ref());
-    summary.flown_by(record.controller);
     summary.deadlines = outcome.deadlines;
     summary.link = outcome.link;
+    summary.flown_by(record.controller);
     if let Some(s) = outcome.singularity {
         eprintln!("quadhil: warning: {s}");
         summary.warnings.push(s.to_string());
