@@ -112,22 +112,32 @@ def fly(args):
             print("controller.py: warning: the plant did not confirm the end of the run", flush=True)
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def link_arguments(description):
+    """The options of every example: where the plant is and how long to wait for it."""
+    ap = argparse.ArgumentParser(description=description)
     ap.add_argument("--session", required=True, help="the plant's --session")
     ap.add_argument("--transport", choices=["zenoh", "iceoryx2"], default="zenoh", help="the plant's --transport")
     ap.add_argument("--endpoint", default="tcp/127.0.0.1:7461", help="the plant's peer endpoint (zenoh)")
     ap.add_argument("--router", help="a zenoh router to connect to instead (client mode)")
-    ap.add_argument("--trials", type=int, help="end the run after this many trials (default: the plant's plan)")
     ap.add_argument("--timeout", type=float, default=5.0, help="longest silence of the plant [s]")
     ap.add_argument("--wait", type=float, default=60.0, help="how long to wait for the plant [s]")
-    args = ap.parse_args()
+    return ap
+
+
+def run_example(program, fly, args):
+    """`fly(args)`, a protocol error as exit 1 with its message."""
     try:
         fly(args)
     except ProtocolError as e:
-        print(f"controller.py: {e}", file=sys.stderr)
+        print(f"{program}: {e}", file=sys.stderr)
         return 1
     return 0
+
+
+def main():
+    ap = link_arguments(__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, help="end the run after this many trials (default: the plant's plan)")
+    return run_example("controller.py", fly, ap.parse_args())
 
 
 if __name__ == "__main__":

@@ -12,12 +12,11 @@ Learning law, per axis and step k, after trial j (e: reference minus measured po
     u_{j+1}(k) = smooth(u_j(k) + GAIN * e_j(k + LEAD))
 """
 
-import argparse
 import sys
 
-from controller import Controller, Reference, open_session
+from controller import Controller, Reference, link_arguments, open_session, run_example
 
-from quadhil_client import ProtocolError, __version__
+from quadhil_client import __version__
 from quadhil_client.protocol import SO_FAR
 
 # The error per trial at low frequency corrected about at once (the PID's position gain is 6 1/s^2),
@@ -76,20 +75,7 @@ def fly(args):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--session", required=True, help="the plant's --session")
-    ap.add_argument("--transport", choices=["zenoh", "iceoryx2"], default="zenoh", help="the plant's --transport")
-    ap.add_argument("--endpoint", default="tcp/127.0.0.1:7461", help="the plant's peer endpoint (zenoh)")
-    ap.add_argument("--router", help="a zenoh router to connect to instead (client mode)")
-    ap.add_argument("--timeout", type=float, default=5.0, help="longest silence of the plant [s]")
-    ap.add_argument("--wait", type=float, default=60.0, help="how long to wait for the plant [s]")
-    args = ap.parse_args()
-    try:
-        fly(args)
-    except ProtocolError as e:
-        print(f"learning.py: {e}", file=sys.stderr)
-        return 1
-    return 0
+    return run_example("learning.py", fly, link_arguments(__doc__.splitlines()[0]).parse_args())
 
 
 if __name__ == "__main__":
