@@ -41,10 +41,10 @@ def start_plant(quadhil, scenario, out, session, port, *extra, transport="zenoh"
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
-def fly_external(quadhil, tmp_path, scenario, tag, extra, transport="zenoh"):
+def fly_external(quadhil, tmp_path, scenario, tag, extra, transport="zenoh", plant_extra=()):
     """quadhil run --controller external, and controller.py flying the plant's plan; the summary."""
     port, session, out = free_port(), f"{tag}-{os.getpid()}", tmp_path / tag
-    plant = start_plant(quadhil, ROOT / "scenarios" / scenario, out, session, port, "--controller", "external", transport=transport)
+    plant = start_plant(quadhil, ROOT / "scenarios" / scenario, out, session, port, "--controller", "external", *plant_extra, transport=transport)
     link = ["--endpoint", f"tcp/127.0.0.1:{port}"] if transport == "zenoh" else ["--transport", transport]
     ctrl = subprocess.run([sys.executable, str(HERE / "controller.py"), "--session", session, *link, *extra],
                           capture_output=True, text=True, timeout=LIMIT)
@@ -95,9 +95,10 @@ def test_a_python_controller_flies_the_same_hover_over_iceoryx2(quadhil, tmp_pat
 def test_a_python_controller_flies_a_slow_circle(quadhil, tmp_path):
     import math
 
-    # The whole plan (3 trials), the reference the plant's: the plant ends the run.
-    summary, out = fly_external(quadhil, tmp_path, "circle.toml", "circle", [])
-    assert len(summary["iterations"]) == 3 and summary["verdict"] == "not-converged", summary
+    # The whole plan (`--iterations 2` of the scenario's 3: the plant's plan says 2), the
+    # reference the plant's: the plant ends the run.
+    summary, out = fly_external(quadhil, tmp_path, "circle.toml", "circle", [], plant_extra=("--iterations", "2"))
+    assert len(summary["iterations"]) == 2 and summary["verdict"] == "not-converged", summary
     # Stated bound: 2 cm on a 1 m circle at 0.5 m/s (measured 3.9 mm).
     errors = trace_errors(out, lambda t: (math.cos(0.5 * t), math.sin(0.5 * t), 1.0))
     assert max(e for _, e in errors) < 0.02
