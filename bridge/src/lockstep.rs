@@ -959,6 +959,11 @@ impl Controller for RemoteController<'_> {
         }
     }
 
+    /// The trial starts where this side said in its TrialStart: nothing to take in.
+    fn begin_trial(&mut self, _trial: u32, _start: &PlantOutputs) -> Result<(), RunError> {
+        Ok(())
+    }
+
     fn measure(&mut self, step: u64, sample: &Sample) -> Result<(), RunError> {
         self.step = step;
         if let Some(p) = self.pacer.as_mut() {

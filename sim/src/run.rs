@@ -107,10 +107,9 @@ pub trait Controller {
     /// The next trial, or None: the run is over. Its `initial` is what this side asks for; the
     /// plant says where the trial really starts (`begin_trial`).
     fn next_trial(&mut self) -> Result<Option<TrialStart>, RunError>;
-    /// The trial begins from `start`, the state the plant put the vehicle in.
-    fn begin_trial(&mut self, _trial: u32, _start: &PlantOutputs) -> Result<(), RunError> {
-        Ok(())
-    }
+    /// The trial begins from `start`, the state the plant put the vehicle in (required: a
+    /// wrapper that forgot to pass it on would run its trial from a state it never saw).
+    fn begin_trial(&mut self, trial: u32, start: &PlantOutputs) -> Result<(), RunError>;
     /// The roll and pitch (phi, theta) the controller tracks at the coming step, if it can say:
     /// what the bench judges the true attitude against.
     fn attitude_reference(&self) -> Option<[f64; 2]> {
@@ -439,6 +438,9 @@ mod tests {
             let started = std::mem::replace(&mut self.0, true);
             Ok((!started).then(|| TrialStart { trial: 0, initial: PlantOutputs { rotor_speed: [100.0; 4], ..PlantOutputs::default() } }))
         }
+        fn begin_trial(&mut self, _: u32, _: &PlantOutputs) -> Result<(), RunError> {
+            Ok(())
+        }
         fn measure(&mut self, _: u64, _: &Sample) -> Result<(), RunError> {
             Ok(())
         }
@@ -457,6 +459,9 @@ mod tests {
     impl Controller for OneCall<'_> {
         fn next_trial(&mut self) -> Result<Option<TrialStart>, RunError> {
             self.0.next_trial()
+        }
+        fn begin_trial(&mut self, trial: u32, start: &PlantOutputs) -> Result<(), RunError> {
+            self.0.begin_trial(trial, start)
         }
         fn attitude_reference(&self) -> Option<[f64; 2]> {
             self.0.attitude_reference()
