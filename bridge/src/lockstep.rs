@@ -1402,6 +1402,12 @@ pub fn drive_plant(setup: &Setup, t: &mut dyn Transport, opts: &NodeOptions, fil
     // source of truth; for a scenario of the same digest they are the ones it would make).
     let told = (|| -> Result<_, RunError> {
         let plan = remote.plan()?;
+        // One row per step and the final sample: a plan that says otherwise is not of this
+        // scenario's timing (and its row count is never taken as a size to allocate).
+        if plan.reference_rows != timing.steps + 1 {
+            let e = protocol(format!("the plant's plan has {} reference rows for a trial of {} steps", plan.reference_rows, timing.steps));
+            return Err(remote.fail(e));
+        }
         let reference = remote.reference(timing.step_ns, plan.reference_rows)?;
         let mut controller = setup.controller();
         controller.follow(reference).map_err(|e| remote.fail(protocol(format!("the plant's reference: {e}"))))?;

@@ -10,7 +10,7 @@ mod common;
 
 use common::*;
 use quadhil_bridge::lockstep::{drive_plant, plan_of, serve_plant, LearningFiles, NodeOptions};
-use quadhil_bridge::protocol::{run_key, Message, Role, RunTerms};
+use quadhil_bridge::protocol::{run_key, Message, Plan, Role, RunTerms};
 use quadhil_bridge::transport::{channel, Transport, TransportError};
 use quadhil_scenario::Setup;
 use quadhil_sim::trace::TraceWriter;
@@ -216,4 +216,29 @@ fn two_different_states_for_one_step_end_the_controller_as_tampered() {
     let failure = c.outcome.failure.expect("the controller flew on");
     assert_eq!(failure.exit, Exit::Tampered, "{failure:?}");
     assert!(failure.message.contains("two different States for trial 0, step 3"), "{failure:?}");
+}
+
+/// A plant (or someone with its key) whose plan claims 2^64 - 1 reference rows: the controller
+/// refuses it naming the count, instead of trying to make room for them.
+#[test]
+fn a_plan_of_another_length_is_refused_not_allocated() {
+    let d = dir("plan-rows");
+    let path = scenario(&d, "rows", 0.5, 1, 1500);
+    let setup = Setup::load(&path, &Default::default()).unwrap();
+    let timing = setup.timing();
+    let (mut plant_end, mut controller_end) = channel::pair();
+    let c = std::thread::scope(|scope| {
+        let controller = scope.spawn(|| drive_plant(&setup, &mut controller_end, &opts(), &LearningFiles::default(), &mut Quiet));
+        let t: &mut dyn Transport = &mut plant_end;
+        let Message::Hello { nonce: theirs, .. } = next(t) else { panic!("no Hello") };
+        let ours = 0xbeef;
+        let terms = RunTerms { digest: setup.scenario.digest(), step_ns: timing.step_ns, steps: timing.steps };
+        t.send(&Message::Hello { role: Role::Plant, terms, nonce: ours, name: String::new() }.encode(theirs)).unwrap();
+        let plan = Plan { reference_rows: u64::MAX, ..plan_of(&setup, 0) };
+        t.send(&Message::Plan(plan).encode(run_key(theirs, ours))).unwrap();
+        controller.join().unwrap()
+    });
+    let failure = c.outcome.failure.expect("the controller flew on");
+    assert_eq!(failure.exit, Exit::Protocol, "{failure:?}");
+    assert!(failure.message.contains(&format!("{} reference rows", u64::MAX)), "{failure:?}");
 }

@@ -176,6 +176,8 @@ class Session:
                 self.key = qp.run_key(self.nonce, m["sender_nonce"])
                 self.plant = PlantTerms(m["digest"], m["step_ns"], m["steps"], m["sender"])
         p = self._expect(qp.PLAN)
+        if p["reference_rows"] != self.plant.steps + 1:
+            raise qp.ProtocolError(f"the plant's plan has {p['reference_rows']} reference rows for a trial of {self.plant.steps} steps")
         self.plant.plan = Plan(p["trials"], p["first_trial"], p["epsilon"], p["reference_rows"], p["start"], p["limits"])
         return self.plant
 
