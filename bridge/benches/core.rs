@@ -136,7 +136,7 @@ fn learning(c: &mut Criterion) {
     let u = vec![0.0; n];
     let law = ChannelLaw::scaled([2.0, 2.0], 0.8, 0.4, 10);
     for (name, fuzzy) in [("ILC update, fixed gains (45 s trial)", None), ("ILC update, fuzzy (45 s trial)", Some((Defuzzification::Centroid, sets)))] {
-        g.bench_function(name, |b| b.iter(|| ilc::update(black_box(&u), black_box(&e), None, 1e-3, &law, fuzzy)));
+        g.bench_function(name, |b| b.iter(|| ilc::update(black_box(&u), black_box(&e), ilc::ErrorRates::default(), 1e-3, &law, fuzzy)));
     }
     g.finish();
 }

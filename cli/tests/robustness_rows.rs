@@ -96,3 +96,17 @@ fn a_sensor_delay_is_learned_only_when_the_controller_knows_it() {
     let known = find(&rows, "pid-ilc", "sensor delay 2 steps, known");
     assert!(known.to_01mm.is_some_and(|k| k <= 5), "{known:?}");
 }
+
+/// Issue 23: GPS-grade sensors (2 cm/s velocity, 1 mm position, 1 mrad attitude noise) make
+/// eq 18 diverge when it learns from the measured velocity; with the Kalman estimator between
+/// sensors and controller the PID-type schemes stay bounded and end 50x below iteration 0.
+#[test]
+fn an_estimator_keeps_learning_bounded_under_gps_grade_noise() {
+    let rows = table(&["--rows", "gps-grade", "--schemes", "pid-ilc,fuzzy-pid-ilc", "--iterations", "16"]);
+    for scheme in ["pid-ilc", "fuzzy-pid-ilc"] {
+        let with = find(&rows, scheme, "gps-grade 2 cm/s / 1 mm / 1 mrad, estimator");
+        assert!(with.bounded && with.ratio >= 50.0 && with.to_1mm.is_some(), "{with:?}");
+        let without = find(&rows, scheme, "gps-grade 2 cm/s / 1 mm / 1 mrad, no estimator");
+        assert!(!without.bounded || without.ratio < 1.0, "the row without an estimator no longer diverges: {without:?}");
+    }
+}

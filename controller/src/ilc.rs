@@ -46,14 +46,25 @@ pub fn derivatives(e: &[f64], h: f64) -> (Vec<f64>, Vec<f64>) {
     (de, dde)
 }
 
+/// The error's rate and second rate at the samples of `e`, where they are known better than by
+/// differencing `e` (a measured velocity, an estimator's smoothed acceleration).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ErrorRates<'a> {
+    pub rate: Option<&'a [f64]>,
+    /// Used only with `rate`.
+    pub second: Option<&'a [f64]>,
+}
+
 /// The learning step for one channel: `u` has one value per control step, `e` one more
-/// (the error after the last step), `rates` the error's rate at the same samples if it was
-/// measured (else it is differenced from `e`); dde is the difference of de. Returns u_{k+1}
-/// before the Q-filter.
-pub fn update(u: &[f64], e: &[f64], rates: Option<&[f64]>, h: f64, law: &ChannelLaw, fuzzy: Option<(Defuzzification, FuzzySets)>) -> Vec<f64> {
-    let (de, dde) = match rates.filter(|r| r.len() == e.len()) {
-        Some(r) => (r.to_vec(), derivatives(r, h).0),
-        None => derivatives(e, h),
+/// (the error after the last step), `rates` the error's rates at the same samples where they
+/// are known: de is differenced from `e` where not, dde from de. Returns u_{k+1} before the
+/// Q-filter.
+pub fn update(u: &[f64], e: &[f64], rates: ErrorRates, h: f64, law: &ChannelLaw, fuzzy: Option<(Defuzzification, FuzzySets)>) -> Vec<f64> {
+    let fits = |r: &&[f64]| r.len() == e.len();
+    let (de, dde) = match (rates.rate.filter(fits), rates.second.filter(fits)) {
+        (Some(r), Some(a)) => (r.to_vec(), a.to_vec()),
+        (Some(r), None) => (r.to_vec(), derivatives(r, h).0),
+        (None, _) => derivatives(e, h),
     };
     let peak = |x: &[f64]| x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     let (e_max, de_max) = (peak(e), peak(&de));
@@ -167,11 +178,11 @@ mod tests {
         let h = 0.1;
         let e = [0.0, 1.0, 4.0, 9.0];
         let u = [1.0, 1.0, 1.0];
-        let next = update(&u, &e, None, h, &law, None);
+        let next = update(&u, &e, ErrorRates::default(), h, &law, None);
         // j = 1: e = 1, de = (4 - 0) / 0.2 = 20, dde = (4 - 2 + 0) / 0.01 = 200.
         assert!((next[1] - (1.0 + 2.0 * 1.0 + 0.5 * 20.0 + 0.1 * 200.0)).abs() < 1e-9);
         // A shift of one step uses the error one step later.
-        let shifted = update(&u, &e, None, h, &ChannelLaw { shift: 1, ..law }, None);
+        let shifted = update(&u, &e, ErrorRates::default(), h, &ChannelLaw { shift: 1, ..law }, None);
         assert!((shifted[0] - next[1]).abs() < 1e-12);
     }
 
@@ -180,8 +191,8 @@ mod tests {
         let law = ChannelLaw { base: [1.0, 1.0, 0.0], fuzzy_max: [1.0, 1.0, 0.0], shift: 0 };
         let e: Vec<f64> = (0..20).map(|j| (j as f64 * 0.3).sin()).collect();
         let u = vec![0.0; 19];
-        let fixed = update(&u, &e, None, 0.1, &ChannelLaw { fuzzy_max: [0.0; 3], ..law }, None);
-        let tuned = update(&u, &e, None, 0.1, &law, Some((Defuzzification::Centroid, FuzzySets::default())));
+        let fixed = update(&u, &e, ErrorRates::default(), 0.1, &ChannelLaw { fuzzy_max: [0.0; 3], ..law }, None);
+        let tuned = update(&u, &e, ErrorRates::default(), 0.1, &law, Some((Defuzzification::Centroid, FuzzySets::default())));
         // Where e and de share a sign every term grows, so the step can only get bigger.
         let (de, _) = derivatives(&e, 0.1);
         for j in 0..19 {

@@ -1,6 +1,7 @@
 //! The learning controller across trials: the inner loop plus the learned feed-forward of each
 //! channel, the trial's error record, and the update between trials.
 
+use crate::estimator::{AxisFilter, EstimatorConfig, EstimatorKind};
 use crate::fuzzy::{Defuzzification, FuzzySets};
 use crate::ilc::{self, ChannelLaw};
 use crate::inner_loop::{self, CommandFilter, InnerLoopConfig, StepOutput};
@@ -8,6 +9,7 @@ use crate::norm_optimal::{self, ChannelModel, NormOptimal};
 use crate::trajectory::ReferenceTable;
 use crate::Measurement;
 use nalgebra::Vector3;
+use quadrotor::dynamics;
 
 /// Channel order of eq 18's vectors.
 pub const CHANNELS: [&str; 6] = ["x", "y", "z", "psi", "theta", "phi"];
@@ -55,6 +57,8 @@ pub struct LearningConfig {
     /// The delay the controller believes its measurement has [steps]: it learns from the error
     /// against the reference that many steps back (the feedback loop is left as it is).
     pub sensor_delay_steps: usize,
+    /// What stands between the sensors and the loop (docs/MODEL.md, "Estimator").
+    pub estimator: EstimatorConfig,
 }
 
 /// Where eq 18's de comes from; dde is always the difference of de.
@@ -91,6 +95,7 @@ impl Default for LearningConfig {
             later_rate: 1.0,
             norm_optimal: NormOptimal::default(),
             sensor_delay_steps: 0,
+            estimator: EstimatorConfig::default(),
         }
     }
 }
@@ -134,6 +139,32 @@ pub struct LearningController {
     /// The filters of the last `sensor_delay_steps` steps, oldest first.
     past_filters: std::collections::VecDeque<[CommandFilter; 2]>,
     trial: u32,
+    /// The estimator of the x, y, z axes, if the configuration asks for one.
+    estimator: Option<AxisFilter>,
+    track: Track,
+}
+
+/// The estimator's record of the trial per axis (x, y, z): the filtered estimate at every sample,
+/// the prediction for every sample (the start state for the first), and the model's
+/// acceleration over every step. The smoother turns it into what learning uses.
+#[derive(Default)]
+struct Track {
+    filtered: [Vec<Vector3<f64>>; 3],
+    predicted: [Vec<Vector3<f64>>; 3],
+    acceleration: [Vec<f64>; 3],
+    /// The smoothed acceleration error (reference minus estimate), eq 18's dde for x, y, z.
+    second_rates: [Vec<f64>; 3],
+}
+
+impl Track {
+    fn clear(&mut self) {
+        for v in self.filtered.iter_mut().chain(self.predicted.iter_mut()) {
+            v.clear();
+        }
+        for v in self.acceleration.iter_mut().chain(self.second_rates.iter_mut()) {
+            v.clear();
+        }
+    }
 }
 
 impl LearningController {
@@ -141,6 +172,9 @@ impl LearningController {
     pub fn new(inner: InnerLoopConfig, learning: LearningConfig, reference: ReferenceTable) -> Self {
         let (step_ns, steps) = (reference.step_ns(), reference.steps() as usize);
         let zeros = || vec![0.0; steps];
+        // The scenario checks the settings with this same call before it builds a controller
+        // ("controller.estimator"), so an error cannot reach this point.
+        let estimator = (learning.estimator.kind == EstimatorKind::Kalman).then(|| AxisFilter::new(&learning.estimator, step_ns as f64 * 1e-9).ok()).flatten();
         LearningController {
             inner,
             learning,
@@ -153,6 +187,8 @@ impl LearningController {
             filters: [CommandFilter::default(); 2],
             past_filters: std::collections::VecDeque::new(),
             trial: 0,
+            estimator,
+            track: Track::default(),
         }
     }
 
@@ -258,6 +294,82 @@ impl LearningController {
         let rates = inner_loop::euler_rate_matrix(initial.attitude[0], initial.attitude[1]) * Vector3::from(initial.body_rates);
         self.filters = [CommandFilter { value: initial.attitude[0], rate: rates.x }, CommandFilter { value: initial.attitude[1], rate: rates.y }];
         self.past_filters.clear();
+        self.track.clear();
+        if self.estimator.is_some() {
+            // The trial starts where the plant says it did, with nothing unmodelled known yet.
+            for i in 0..3 {
+                self.track.predicted[i].push(Vector3::new(initial.position[i], initial.velocity[i], 0.0));
+            }
+        }
+    }
+
+    /// What the loop flies on: the measurement, or with an estimator its filtered position and
+    /// velocity (attitude, rates and rotor speeds as measured).
+    fn estimated(&self, m: &Measurement) -> Measurement {
+        let mut e = *m;
+        if let Some(f) = &self.estimator {
+            for i in 0..3 {
+                if let Some(p) = self.track.predicted[i].last() {
+                    let x = f.correct(self.track.filtered[i].len(), p, m.position[i], m.velocity[i]);
+                    e.position[i] = x.x;
+                    e.velocity[i] = x.y;
+                }
+            }
+        }
+        e
+    }
+
+    /// Keeps the estimate at this sample and, if a command follows, predicts the next one with
+    /// the acceleration the controller's model gives for it (measured attitude, commanded rotor
+    /// speeds, or the measured ones where the model has a motor lag).
+    fn track(&mut self, m: &Measurement, command: Option<&[f64; 4]>) {
+        let Some(f) = &self.estimator else { return };
+        let estimate = self.estimated(m);
+        let acceleration = command.map(|c| {
+            let model = &self.inner.nominal;
+            let (clipped, _) = dynamics::clip_commands(model, c);
+            let state = dynamics::State {
+                position: estimate.position,
+                velocity: estimate.velocity,
+                attitude: m.attitude,
+                body_rates: m.body_rates,
+                rotor_speed: m.rotor_speed,
+            };
+            dynamics::derivative(model, &state, &clipped, &[0.0; 3]).velocity
+        });
+        for i in 0..3 {
+            let Some(p) = self.track.predicted[i].last() else { continue };
+            let x = f.correct(self.track.filtered[i].len(), p, m.position[i], m.velocity[i]);
+            self.track.filtered[i].push(x);
+            if let Some(a) = acceleration {
+                self.track.acceleration[i].push(a[i]);
+                self.track.predicted[i].push(f.predict(&x, a[i]));
+            }
+        }
+    }
+
+    /// Replaces the trial's x, y, z errors and rates with the smoothed estimate's, and keeps its
+    /// acceleration error for eq 18's dde.
+    fn smooth_trial(&mut self) {
+        let Some(f) = &self.estimator else { return };
+        let delay = self.learning.sensor_delay_steps;
+        for i in 0..3 {
+            let mut x = std::mem::take(&mut self.track.filtered[i]);
+            if x.len() != self.errors[i].len() || self.track.predicted[i].len() != x.len() {
+                continue; // an incomplete trial: learn() will not use it
+            }
+            f.smooth(&mut x, &self.track.predicted[i]);
+            let mut second = Vec::with_capacity(x.len());
+            for (k, s) in x.iter().enumerate() {
+                let r = self.reference.at(k.saturating_sub(delay));
+                // The last sample has no step after it: the last step's model acceleration.
+                let model = self.track.acceleration[i].get(k).or(self.track.acceleration[i].last()).copied().unwrap_or(0.0);
+                self.errors[i][k] = r.position[i] - s.x;
+                self.rates[i][k] = r.velocity[i] - s.y;
+                second.push(r.acceleration[i] - (model + s.z));
+            }
+            self.track.second_rates[i] = second;
+        }
     }
 
     /// The first half of [`LearningController::step`]: the command for measurement `m` at
@@ -265,7 +377,7 @@ impl LearningController {
     /// while the plant steps.
     pub fn command(&self, step: usize, m: &Measurement) -> StepOutput {
         let r = self.reference.at(step);
-        inner_loop::control(&self.inner, r, &self.feedforward(step), &self.filters, m, self.step_s)
+        inner_loop::control(&self.inner, r, &self.feedforward(step), &self.filters, &self.estimated(m), self.step_s)
     }
 
     fn record(&mut self, step: usize, m: &Measurement) {
@@ -313,13 +425,16 @@ impl LearningController {
     /// The second half: keeps the step's errors for learning and moves the command filters on
     /// to `out`'s. Call once per step, after [`LearningController::command`] of the same step.
     pub fn record_step(&mut self, step: usize, m: &Measurement, out: &StepOutput) {
-        self.record(step, m);
+        self.record(step, &self.estimated(m));
+        self.track(m, Some(&out.rotor_speed_command));
         self.filters = out.filters;
     }
 
     /// Ends the trial with the measurement after the last step and learns from its errors.
     pub fn end_trial(&mut self, last: &Measurement) {
-        self.record(self.steps, last);
+        self.record(self.steps, &self.estimated(last));
+        self.track(last, None);
+        self.smooth_trial();
         self.learn();
         self.trial += 1;
     }
@@ -369,9 +484,12 @@ impl LearningController {
         // The error record runs `sensor_delay_steps` behind the plant: look that much further.
         let shift = l.shift[c] + l.sensor_delay_steps;
         let law = ChannelLaw::scaled(self.inner.gains[c], l.base_rate[c] * scale, if fuzzy.is_some() { l.fuzzy_rate[c] * scale } else { 0.0 }, shift);
-        let rates = match l.error_rate {
-            ErrorRate::Measured => Some(self.rates[c].as_slice()),
-            ErrorRate::Differenced => None,
+        // With an estimator, x, y and z learn from its smoothed rates and acceleration.
+        let second = self.track.second_rates.get(c).filter(|a| !a.is_empty()).map(Vec::as_slice);
+        let rates = match (l.error_rate, second) {
+            (_, Some(a)) => ilc::ErrorRates { rate: Some(self.rates[c].as_slice()), second: Some(a) },
+            (ErrorRate::Measured, None) => ilc::ErrorRates { rate: Some(self.rates[c].as_slice()), second: None },
+            (ErrorRate::Differenced, None) => ilc::ErrorRates::default(),
         };
         let next = if l.scheme == Scheme::NormOptimalIlc {
             if l.base_rate[c] == 0.0 {

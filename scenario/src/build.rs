@@ -520,6 +520,10 @@ impl Scenario {
                 return fail("controller.sensor_delay_steps", format!("{d} steps; at most {MAX_DELAY_STEPS}"));
             }
         }
+        if let Some(e) = &c.estimator {
+            // The same call the controller makes: what passes here builds there.
+            quadhil_controller::estimator::AxisFilter::new(e, self.timing.step).map_err(|m| ("controller.estimator".to_string(), m))?;
+        }
         let fuzzy = [("fuzzy_rate", c.fuzzy_rate.is_some()), ("defuzzification", c.defuzzification.is_some()), ("fuzzy_sets", c.fuzzy_sets.is_some())];
         let pid_type = [("error_rate", c.error_rate.is_some())];
         let norm_optimal = [("norm_optimal_weight", c.norm_optimal_weight.is_some())];
@@ -651,6 +655,9 @@ impl Setup {
         }
         if let Some(d) = c.sensor_delay_steps {
             learning.sensor_delay_steps = d;
+        }
+        if let Some(e) = c.estimator {
+            learning.estimator = e;
         }
         let t = &scenario.timing;
         let step_ns = (t.step * 1e9).round() as u64;

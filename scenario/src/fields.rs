@@ -88,6 +88,7 @@ const CONSTANT: Option<&str> = Some("disturbance.kind = \"constant\"");
 const GUST: Option<&str> = Some("disturbance.kind = \"gust\"");
 const NORM_OPTIMAL: Option<&str> = Some("controller.scheme = \"norm-optimal-ilc\"");
 const FUZZY: Option<&str> = Some("controller.scheme = \"fuzzy-pid-ilc\"");
+const KALMAN: Option<&str> = Some("controller.estimator.kind = \"kalman\"");
 
 const RATE: f64 = 5.0;
 const W: f64 = WORKSPACE_M;
@@ -140,6 +141,12 @@ pub const FIELDS: &[Field] = &[
     num("controller.later_rate", I(0.0), I(1.0), "", None, "the rates' scale after the fast updates"),
     num("controller.norm_optimal_weight", X(0.0), I(1e6), "", NORM_OPTIMAL, "the input-change weight relative to each channel's squared steady-state gain"),
     int("controller.sensor_delay_steps", 0.0, 10_000.0, "steps", None, "the sensor delay the controller believes in"),
+    choice("controller.estimator.kind", &["none", "kalman"], "between sensors and loop: nothing, or a Kalman filter (feedback) and its smoother (learning)"),
+    num("controller.estimator.position_noise", X(0.0), X(1e6), "m", KALMAN, "the position noise the estimator assumes (default 1e-3)"),
+    num("controller.estimator.velocity_noise", X(0.0), X(1e6), "m/s", KALMAN, "the velocity noise it assumes (default 2e-2)"),
+    num("controller.estimator.acceleration_noise", X(0.0), X(1e6), "m/s^2", KALMAN, "the model acceleration's white error per step (default 1e-2)"),
+    num("controller.estimator.disturbance_drift", X(0.0), X(1e6), "m/s^2/sqrt(s)", KALMAN, "how fast the unmodelled acceleration may drift (default 1e-2)"),
+    num("controller.estimator.initial_disturbance", X(0.0), X(1e6), "m/s^2", KALMAN, "how large it may be at a trial's start (default 0.1)"),
     int("sensor.seed", 0.0, i64::MAX as f64, "", None, "the noise's seed (keyed by seed, trial, step and channel)"),
     num("sensor.position_noise", I(0.0), I(1.0), "m", None, "standard deviation of the position noise"),
     num("sensor.velocity_noise", I(0.0), I(10.0), "m/s", None, "standard deviation of the velocity noise"),

@@ -169,6 +169,9 @@ pub struct ControllerSpec {
     /// The sensor delay the controller believes in [steps] (the [sensor] section says what it
     /// is): it learns from the error against the reference that many steps back.
     pub sensor_delay_steps: Option<usize>,
+    /// `[controller.estimator]`: a Kalman filter between sensors and loop (kind = "kalman") and
+    /// the noise it assumes; left out, the loop uses the measurement as it comes.
+    pub estimator: Option<quadhil_controller::estimator::EstimatorConfig>,
     /// The controller's own model of the vehicle, by FMU parameter name (mass, inertia, ...):
     /// what it believes, which need not be what `[plant]` is. Left out: the FMU's defaults
     /// (Table 1), whatever `[plant]` says.

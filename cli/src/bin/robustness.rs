@@ -67,6 +67,30 @@ const ROWS: &[Row] = &[
     Row { name: "sensor delay 2 steps, known", plant: "", sensor: "delay_steps = 2", controller: "sensor_delay_steps = 2", actuator: "", required: false },
     Row { name: "actuator delay 2 steps", plant: "", sensor: "", controller: "", actuator: "delay_steps = 2", required: false },
     Row {
+        name: "gps-grade 2 cm/s / 1 mm / 1 mrad, estimator",
+        plant: "",
+        sensor: "seed = 1\nposition_noise = 1e-3\nvelocity_noise = 2e-2\nattitude_noise = 1e-3",
+        controller: "estimator = { kind = \"kalman\" }",
+        actuator: "",
+        required: true,
+    },
+    Row {
+        name: "velocity noise 10 cm/s, estimator",
+        plant: "",
+        sensor: "seed = 1\nvelocity_noise = 1e-1",
+        controller: "estimator = { kind = \"kalman\", velocity_noise = 1e-1 }",
+        actuator: "",
+        required: true,
+    },
+    Row {
+        name: "gps-grade 2 cm/s / 1 mm / 1 mrad, no estimator",
+        plant: "",
+        sensor: "seed = 1\nposition_noise = 1e-3\nvelocity_noise = 2e-2\nattitude_noise = 1e-3",
+        controller: "",
+        actuator: "",
+        required: false,
+    },
+    Row {
         name: "mass x1.2, noise 0.1 mm",
         plant: "mass = 1.2",
         sensor: "seed = 1\nposition_noise = 1e-4\nattitude_noise = 1e-4",
@@ -244,7 +268,19 @@ fn main() -> ExitCode {
             Some(Ok(o)) => {
                 if args.verbose {
                     for m in &o.metrics {
-                        eprintln!("{name} {} {:>3}: max {:.3e} rms {:.3e}", row.name, m.trial, m.max_position_error(), rms_position(m));
+                        eprintln!(
+                            "{name} {} {:>3}: max {:.3e} rms {:.3e} (max x, y, z {:.2e} {:.2e} {:.2e} at {:.3} {:.3} {:.3} s)",
+                            row.name,
+                            m.trial,
+                            m.max_position_error(),
+                            rms_position(m),
+                            m.max_abs[0],
+                            m.max_abs[1],
+                            m.max_abs[2],
+                            m.max_at[0],
+                            m.max_at[1],
+                            m.max_at[2]
+                        );
                     }
                 }
                 let j = judge(&o.metrics);
