@@ -110,3 +110,16 @@ fn an_estimator_keeps_learning_bounded_under_gps_grade_noise() {
         assert!(!without.bounded || without.ratio < 1.0, "the row without an estimator no longer diverges: {without:?}");
     }
 }
+
+/// Issue 23: rotor commands 1-3 steps late, and the controller not told. The rotors start at the
+/// speeds of the first command (until a command arrives the start speeds act), so the floor stays
+/// within 3x of the nominal one: it was 3e-6 to 5e-5 m with the rotors starting at hover.
+#[test]
+fn an_unknown_actuator_delay_keeps_the_nominal_floor() {
+    let rows = table(&["--rows", "nominal,actuator delay", "--schemes", "pid-ilc", "--iterations", "12"]);
+    let nominal = find(&rows, "pid-ilc", "nominal");
+    for name in ["actuator delay 1 step", "actuator delay 2 steps", "actuator delay 3 steps"] {
+        let r = find(&rows, "pid-ilc", name);
+        assert!(r.floor <= 3.0 * nominal.floor && r.to_01mm.is_some_and(|k| k <= 5), "{r:?} vs {nominal:?}");
+    }
+}

@@ -282,6 +282,11 @@ impl LearningController {
             let body = inner_loop::body_rate_matrix(attitude[0], attitude[1]) * euler;
             s.attitude = attitude;
             s.body_rates = [body.x, body.y, body.z];
+            // The rotors start at the speeds the first command will ask for: a command reaches
+            // the plant only after the actuator's delay, and until then the start speeds act.
+            let rates = inner_loop::euler_rate_matrix(attitude[0], attitude[1]) * body;
+            let filters = [CommandFilter { value: attitude[0], rate: rates.x }, CommandFilter { value: attitude[1], rate: rates.y }];
+            s.rotor_speed = inner_loop::control(&self.inner, &r, &self.feedforward(0), &filters, &s, h).rotor_speed_command;
         }
         s
     }

@@ -65,7 +65,9 @@ const ROWS: &[Row] = &[
     Row { name: "rate noise 10 mrad/s", plant: "", sensor: "seed = 1\nrate_noise = 1e-2", controller: "", actuator: "", required: false },
     Row { name: "sensor delay 2 steps", plant: "", sensor: "delay_steps = 2", controller: "", actuator: "", required: true },
     Row { name: "sensor delay 2 steps, known", plant: "", sensor: "delay_steps = 2", controller: "sensor_delay_steps = 2", actuator: "", required: false },
+    Row { name: "actuator delay 1 step", plant: "", sensor: "", controller: "", actuator: "delay_steps = 1", required: false },
     Row { name: "actuator delay 2 steps", plant: "", sensor: "", controller: "", actuator: "delay_steps = 2", required: false },
+    Row { name: "actuator delay 3 steps", plant: "", sensor: "", controller: "", actuator: "delay_steps = 3", required: false },
     Row {
         name: "gps-grade 2 cm/s / 1 mm / 1 mrad, estimator",
         plant: "",
