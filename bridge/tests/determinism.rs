@@ -74,3 +74,22 @@ fn delays_change_nothing() {
     assert!(o.status.success(), "{}", text(&o));
     assert_eq!(digest, reference);
 }
+
+/// The gps-grade scenario shortened (3 trials of 3 s): noise, a sensor delay the controller is
+/// told, the Kalman estimator and its smoother give the direct run's bits over in-process and
+/// zenoh, with the controller delayed at random.
+#[test]
+fn the_estimator_gives_the_same_bits_over_every_transport() {
+    let d = dir("estimator");
+    let toml = std::fs::read_to_string(root().join("scenarios/gps-grade.toml")).unwrap();
+    let s = d.join("gps-short.toml");
+    std::fs::write(&s, toml.replace("duration = 45.0", "duration = 3.0").replace("iterations = 30", "iterations = 3")).unwrap();
+    let reference = reference_digest(&s);
+    let (o, digest) = hil(&s, "in-process", &d.join("in-process"), &["--chaos-max-us", "100", "--chaos-seed", "3"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(digest, reference, "in-process vs direct");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let (o, digest) = hil(&s, "zenoh", &d.join("zenoh"), &["--zenoh-endpoint", &endpoint]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(digest, reference, "zenoh peer vs direct");
+}

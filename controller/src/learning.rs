@@ -152,6 +152,9 @@ struct Track {
     filtered: [Vec<Vector3<f64>>; 3],
     predicted: [Vec<Vector3<f64>>; 3],
     acceleration: [Vec<f64>; 3],
+    /// The rotor commands of the last `sensor_delay_steps` + 1 steps, oldest first: a measurement
+    /// that old saw the vehicle under the oldest (the start speeds before the first).
+    commands: std::collections::VecDeque<[f64; 4]>,
     /// The smoothed acceleration error (reference minus estimate), eq 18's dde for x, y, z.
     second_rates: [Vec<f64>; 3],
 }
@@ -164,6 +167,7 @@ impl Track {
         for v in self.acceleration.iter_mut().chain(self.second_rates.iter_mut()) {
             v.clear();
         }
+        self.commands.clear();
     }
 }
 
@@ -305,6 +309,7 @@ impl LearningController {
             for i in 0..3 {
                 self.track.predicted[i].push(Vector3::new(initial.position[i], initial.velocity[i], 0.0));
             }
+            self.track.commands.extend(std::iter::repeat_n(initial.rotor_speed, self.learning.sensor_delay_steps));
         }
     }
 
@@ -326,13 +331,19 @@ impl LearningController {
 
     /// Keeps the estimate at this sample and, if a command follows, predicts the next one with
     /// the acceleration the controller's model gives for it (measured attitude, commanded rotor
-    /// speeds, or the measured ones where the model has a motor lag).
+    /// speeds, or the measured ones where the model has a motor lag). With a sensor delay the
+    /// controller knows of, the estimate is of the vehicle as the measurement saw it, that many
+    /// steps back, and the command it flew under then is the one of that many steps back.
     fn track(&mut self, m: &Measurement, command: Option<&[f64; 4]>) {
         let Some(f) = &self.estimator else { return };
         let estimate = self.estimated(m);
-        let acceleration = command.map(|c| {
+        if let Some(c) = command {
+            self.track.commands.push_back(*c);
+        }
+        let then = self.track.commands.pop_front();
+        let acceleration = then.filter(|_| command.is_some()).map(|c| {
             let model = &self.inner.nominal;
-            let (clipped, _) = dynamics::clip_commands(model, c);
+            let (clipped, _) = dynamics::clip_commands(model, &c);
             let state = dynamics::State {
                 position: estimate.position,
                 velocity: estimate.velocity,

@@ -77,6 +77,14 @@ const ROWS: &[Row] = &[
         required: true,
     },
     Row {
+        name: "gps-grade and 5 ms late (told), estimator",
+        plant: "",
+        sensor: "seed = 1\nposition_noise = 1e-3\nvelocity_noise = 2e-2\nattitude_noise = 1e-3\ndelay_steps = 5",
+        controller: "sensor_delay_steps = 5\nestimator = { kind = \"kalman\" }",
+        actuator: "",
+        required: true,
+    },
+    Row {
         name: "velocity noise 10 cm/s, estimator",
         plant: "",
         sensor: "seed = 1\nvelocity_noise = 1e-1",
