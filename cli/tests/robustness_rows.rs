@@ -30,15 +30,15 @@ fn table(args: &[&str]) -> Vec<Row> {
         .filter(|l| l.starts_with("| ") && !l.starts_with("| scheme"))
         .map(|l| {
             let c: Vec<&str> = l.trim_matches('|').split('|').map(str::trim).collect();
-            assert!(c.len() >= 11, "short row: {l}");
+            assert!(c.len() >= 13, "short row: {l}");
             Row {
                 scheme: c[0].to_string(),
                 name: c[1].to_string(),
                 to_1mm: c[2].parse().ok(),
                 to_01mm: c[3].parse().ok(),
                 floor: metres(c[4]),
-                ratio: c[8].parse().unwrap_or(f64::NAN),
-                bounded: c[9] == "yes",
+                ratio: c[10].parse().unwrap_or(f64::NAN),
+                bounded: c[11] == "yes",
             }
         })
         .collect()

@@ -178,8 +178,12 @@ fn rms_position(m: &TrialMetrics) -> f64 {
 struct Judged {
     to_1mm: Option<u32>,
     to_01mm: Option<u32>,
-    /// Smallest max position error of any iteration.
+    /// Smallest max position error of any iteration, and that iteration.
     floor: f64,
+    floor_at: u32,
+    /// Mean late RMS of the window's last 50 iterations over that of its first 50 (fewer in a
+    /// short run): below 1 still falling, about 1 flat, above 1 growing.
+    trend: f64,
     /// Largest max position error over iterations 50.. (or the second half of a shorter run).
     late_max: f64,
     /// RMS at iteration 0 and the smallest and largest late RMS.
@@ -207,10 +211,16 @@ fn judge(ms: &[TrialMetrics]) -> Judged {
         best = (best.0.min(r), best.1.min(x));
         no_growth &= r <= 2.0 * best.0 && x <= 3.0 * best.1;
     }
+    let (floor_at, floor) = ms.iter().map(|m| (m.trial, m.max_position_error())).fold((0, f64::INFINITY), |best, m| if m.1 < best.1 { m } else { best });
+    let chunk = (rms.len() / 2).clamp(1, 50);
+    let mean = |r: &[f64]| r.iter().sum::<f64>() / r.len().max(1) as f64;
+    let trend = mean(&rms[rms.len().saturating_sub(chunk)..]) / mean(&rms[..chunk.min(rms.len())]);
     Judged {
         to_1mm: first_below(1e-3),
         to_01mm: first_below(1e-4),
-        floor: maxes.iter().copied().fold(f64::INFINITY, f64::min),
+        floor,
+        floor_at,
+        trend,
         late_max,
         rms0: ms.first().map_or(f64::NAN, rms_position),
         late_rms: (rmin, rmax),
@@ -256,9 +266,11 @@ fn main() -> ExitCode {
     let _ = writeln!(
         md,
         "The paper's helix and wind, {} iterations per row, each scheme with its default settings; the controller's model is \
-         always Table 1, the row changes the plant or the sensor. Errors are the **true** position error (reference minus \
+         always Table 1, the row changes the plant or the sensor (or names what the controller is told or uses: an estimator row has \
+         `[controller.estimator] kind = \"kalman\"` with its defaults, and 10 cm/s its velocity_noise = 0.1). Errors are the **true** position error (reference minus \
          plant, never the measurement): max over x, y, z per iteration, and the RMS over x, y, z. \"to 1 mm\": the first \
-         iteration whose max is below 1 mm. Floor: the smallest max of any iteration. Bounded: no iteration of the late \
+         iteration whose max is below 1 mm. Floor: the smallest max of any iteration, at the iteration named. Trend: the mean late RMS of \
+         the window's last 50 iterations over its first 50 (below 1: still falling). Bounded: no iteration of the late \
          window (from 50 on) is more than 2x (RMS) or 3x (max) above the best reached since the window began (for a noise floor, the issue's \"within 2x / 3x \
          of its minimum\"; a run still converging passes too). Noise rows: position and attitude noise as named, \
          velocity and rate noise 0, seed 1.\n",
@@ -267,7 +279,7 @@ fn main() -> ExitCode {
     let _ = writeln!(md, "Made by `cargo run --release -p quadhil --bin robustness -- --iterations {} --results docs/RESULTS.md`.\n", args.iterations);
     let late_from = late_start(args.iterations as usize);
     let header = format!(
-        "| scheme | row | to 1 mm | to 0.1 mm | floor (best max) | max over {late_from}-{last} | RMS at 0 | RMS over {late_from}-{last} (min..max) | RMS ratio 0 / late | bounded | s per trial |\n|---|---|---|---|---|---|---|---|---|---|---|",
+        "| scheme | row | to 1 mm | to 0.1 mm | floor (best max) | floor at | max over {late_from}-{last} | RMS at 0 | RMS over {late_from}-{last} (min..max) | RMS trend (last / first 50 of {late_from}-{last}) | RMS ratio 0 / late | bounded | s per trial |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         last = args.iterations - 1
     );
     let mut failed = false;
@@ -295,15 +307,17 @@ fn main() -> ExitCode {
                 }
                 let j = judge(&o.metrics);
                 format!(
-                    "| {name} | {} | {} | {} | {:.2e} m | {:.2e} m | {:.2e} m | {:.2e}..{:.2e} m | {:.0} | {} | {:.3} |",
+                    "| {name} | {} | {} | {} | {:.2e} m | {} | {:.2e} m | {:.2e} m | {:.2e}..{:.2e} m | {:.2} | {:.0} | {} | {:.3} |",
                     row.name,
                     it(j.to_1mm),
                     it(j.to_01mm),
                     j.floor,
+                    j.floor_at,
                     j.late_max,
                     j.rms0,
                     j.late_rms.0,
                     j.late_rms.1,
+                    j.trend,
                     j.rms0 / j.late_rms.1,
                     if j.bounded { "yes" } else { "**no**" },
                     o.seconds / o.metrics.len().max(1) as f64
@@ -326,8 +340,9 @@ fn main() -> ExitCode {
         let _ = writeln!(md, "### Velocity and rate noise, delays\n");
         let _ = writeln!(
             md,
-            "Reported, not required to stay bounded: noise on the measured velocity (rate) alone, a sensor delay the controller \
-             is told of (`[controller] sensor_delay_steps = 2`), and rotor commands that reach the plant 2 steps late.\n"
+            "Reported, not required to stay bounded: noise on the measured velocity (rate) alone, GPS-grade sensors without \
+             the estimator, a sensor delay the controller is told of (`[controller] sensor_delay_steps = 2`), and rotor commands \
+             that reach the plant 1-3 steps late, which the controller is not told of.\n"
         );
         let _ = writeln!(md, "{header}\n{}\n", lines[1].join("\n"));
     }
