@@ -120,6 +120,16 @@ fn a_replayed_plant_cannot_answer_a_new_controller() {
     drop(plant_end);
 }
 
+/// A fake plant's side of the handshake: takes the controller's Hello, answers with nonce
+/// `ours`, and returns the run's key.
+fn answer_hello(t: &mut dyn Transport, setup: &Setup, ours: u64) -> u64 {
+    let Message::Hello { nonce: theirs, .. } = next(t) else { panic!("no Hello") };
+    let timing = setup.timing();
+    let terms = RunTerms { digest: setup.scenario.digest(), step_ns: timing.step_ns, steps: timing.steps };
+    t.send(&Message::Hello { role: Role::Plant, terms, nonce: ours, name: String::new() }.encode(theirs)).unwrap();
+    run_key(theirs, ours)
+}
+
 fn next(t: &mut dyn Transport) -> Message {
     Message::decode(&t.recv(Duration::from_secs(5)).unwrap().unwrap()).unwrap().message
 }
@@ -181,11 +191,7 @@ fn two_different_states_for_one_step_end_the_controller_as_tampered() {
     let c = std::thread::scope(|scope| {
         let controller = scope.spawn(|| drive_plant(&setup, &mut controller_end, &opts(), &LearningFiles::default(), &mut Quiet));
         let t: &mut dyn Transport = &mut plant_end;
-        let Message::Hello { nonce: theirs, .. } = next(t) else { panic!("no Hello") };
-        let ours = 0xfeed;
-        let terms = RunTerms { digest: setup.scenario.digest(), step_ns: timing.step_ns, steps: timing.steps };
-        t.send(&Message::Hello { role: Role::Plant, terms, nonce: ours, name: String::new() }.encode(theirs)).unwrap();
-        let key = run_key(theirs, ours);
+        let key = answer_hello(t, &setup, 0xfeed);
         let plan = plan_of(&setup, 0);
         t.send(&Message::Plan(plan).encode(key)).unwrap();
         // The controller fetches the reference, then asks for trial 0.
@@ -225,17 +231,13 @@ fn a_plan_of_another_length_is_refused_not_allocated() {
     let d = dir("plan-rows");
     let path = scenario(&d, "rows", 0.5, 1, 1500);
     let setup = Setup::load(&path, &Default::default()).unwrap();
-    let timing = setup.timing();
     let (mut plant_end, mut controller_end) = channel::pair();
     let c = std::thread::scope(|scope| {
         let controller = scope.spawn(|| drive_plant(&setup, &mut controller_end, &opts(), &LearningFiles::default(), &mut Quiet));
         let t: &mut dyn Transport = &mut plant_end;
-        let Message::Hello { nonce: theirs, .. } = next(t) else { panic!("no Hello") };
-        let ours = 0xbeef;
-        let terms = RunTerms { digest: setup.scenario.digest(), step_ns: timing.step_ns, steps: timing.steps };
-        t.send(&Message::Hello { role: Role::Plant, terms, nonce: ours, name: String::new() }.encode(theirs)).unwrap();
+        let key = answer_hello(t, &setup, 0xbeef);
         let plan = Plan { reference_rows: u64::MAX, ..plan_of(&setup, 0) };
-        t.send(&Message::Plan(plan).encode(run_key(theirs, ours))).unwrap();
+        t.send(&Message::Plan(plan).encode(key)).unwrap();
         controller.join().unwrap()
     });
     let failure = c.outcome.failure.expect("the controller flew on");
