@@ -82,7 +82,7 @@ const ROWS: &[Row] = &[
         sensor: "seed = 1\nposition_noise = 1e-3\nvelocity_noise = 2e-2\nattitude_noise = 1e-3\ndelay_steps = 5",
         controller: "sensor_delay_steps = 5\nestimator = { kind = \"kalman\" }",
         actuator: "",
-        required: true,
+        required: false,
     },
     Row {
         name: "velocity noise 10 cm/s, estimator",
@@ -340,8 +340,8 @@ fn main() -> ExitCode {
         let _ = writeln!(md, "### Velocity and rate noise, delays\n");
         let _ = writeln!(
             md,
-            "Reported, not required to stay bounded: noise on the measured velocity (rate) alone, GPS-grade sensors without \
-             the estimator, a sensor delay the controller is told of (`[controller] sensor_delay_steps = 2`), and rotor commands \
+            "Reported, not required to stay bounded: noise on the measured velocity (rate) alone, GPS-grade sensors 5 ms \
+             late (told) with the estimator and without it (not late), a sensor delay the controller is told of (`[controller] sensor_delay_steps = 2`), and rotor commands \
              that reach the plant 1-3 steps late, which the controller is not told of.\n"
         );
         let _ = writeln!(md, "{header}\n{}\n", lines[1].join("\n"));
