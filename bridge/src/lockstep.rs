@@ -1116,6 +1116,10 @@ impl Observer for Recorder<'_> {
         Ok(())
     }
 
+    fn final_state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
+        self.trace.record_final(trial, step, time, sample).map_err(RunError::from)
+    }
+
     fn command(&mut self, _trial: u32, _step: u64, command: &[f64; 4]) -> Result<(), RunError> {
         self.trace.record_applied(self.applied.get().0);
         self.trace.record_command(command).map_err(RunError::from)
@@ -1145,6 +1149,9 @@ impl Observer for Stoppable<'_> {
     }
     fn state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
         self.inner.state(trial, step, time, sample)
+    }
+    fn final_state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
+        self.inner.final_state(trial, step, time, sample)
     }
     fn command(&mut self, trial: u32, step: u64, command: &[f64; 4]) -> Result<(), RunError> {
         self.inner.command(trial, step, command)

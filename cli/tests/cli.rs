@@ -104,7 +104,11 @@ fn run_writes_a_complete_run_directory_and_plot_regenerates_it() {
     assert_eq!(iterations.lines().count(), 4);
     for k in 0..3 {
         let t = std::fs::read_to_string(out.join(format!("traces/iteration-{k:03}.csv"))).unwrap();
-        assert_eq!(t.lines().count(), 201, "2000 steps at decimation 10, plus the header");
+        assert_eq!(t.lines().count(), 202, "2000 steps at decimation 10, the final sample and the header");
+        // The final sample (after the last step, which the metrics judge) is there, and no command follows it.
+        let last: Vec<&str> = t.lines().last().unwrap().split(',').collect();
+        assert_eq!(last[0].parse::<f64>().unwrap(), 2.0, "the trace ends at the trial's end");
+        assert_eq!(&last[last.len() - 4..], ["NaN"; 4]);
     }
     assert!(std::fs::read_to_string(out.join("scenario.toml")).unwrap().contains("name = \"short\""));
     for plot in ["path_3d", "max_error", "errors_last"] {
@@ -169,7 +173,12 @@ fn flags_override_the_file_and_the_transports_agree() {
     assert_eq!(sc["transport"], "in-process");
     assert_eq!(sa["trace_digest"], sc["trace_digest"], "bit-identical with the FMU in process");
     assert_eq!(sa["iterations"], sc["iterations"]);
-    assert_eq!(std::fs::read_to_string(c.join("traces/iteration-001.csv")).unwrap(), std::fs::read_to_string(a.join("traces/iteration-001.csv")).unwrap());
+    for other in [&b, &c] {
+        assert_eq!(
+            std::fs::read_to_string(other.join("traces/iteration-001.csv")).unwrap(),
+            std::fs::read_to_string(a.join("traces/iteration-001.csv")).unwrap()
+        );
+    }
     // Without trace files and plots: the same digest and metrics, and neither written.
     for transport in ["direct", "in-process"] {
         let n = d.join(format!("bare-{transport}"));

@@ -168,7 +168,7 @@ pub const FIELDS: &[Field] = &[
     flag("transport.zenoh.insecure", "allow a plain tcp/ link to another host (anyone on that network can read and forge the run; --insecure)"),
     choice("transport.iceoryx2.wait", &["event", "spin-then-block"], "how an iceoryx2 receiver waits"),
     text("output.dir", "where run directories go (not empty)"),
-    int("output.decimation", 1.0, 1e7, "steps", None, "the trace files keep every n-th sample"),
+    int("output.decimation", 1.0, 1e7, "steps", None, "the trace files keep every n-th sample and each trial's final one"),
 ];
 
 /// "(0, 85) deg", "[1, 100000] trials".

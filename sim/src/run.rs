@@ -143,6 +143,11 @@ pub trait Observer {
     fn state(&mut self, _trial: u32, _step: u64, _time: f64, _sample: &Sample) -> Result<(), RunError> {
         Ok(())
     }
+    /// The plant's sample after the trial's last step (`step` = the steps of a trial), which no
+    /// command follows.
+    fn final_state(&mut self, _trial: u32, _step: u64, _time: f64, _sample: &Sample) -> Result<(), RunError> {
+        Ok(())
+    }
     /// The command the plant holds over `step`.
     fn command(&mut self, _trial: u32, _step: u64, _command: &[f64; 4]) -> Result<(), RunError> {
         Ok(())
@@ -294,6 +299,7 @@ fn run_trials(
         }
         let last = checked(plant.outputs(timing.steps)?, trial, timing.steps)?;
         outcome.watch_pitch(trial, timing.steps, &last.truth);
+        observer.final_state(trial, timing.steps, timing.time(timing.steps), &last)?;
         if let Some(e) = evaluator.as_deref_mut() {
             e.record(timing.steps, &last.truth, controller.attitude_reference());
         }

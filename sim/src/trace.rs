@@ -2,7 +2,8 @@
 //! - the trace digest: SHA-256 over every sample's f64 bits (time, the 16 true outputs, the 16
 //!   measured ones, the 4 commands), so runs over different transports compare bit for bit;
 //! - trace CSV (`trial,step,time`, the output record's columns, the same with `_m` for what the
-//!   sensors measured, the command's), every n-th sample;
+//!   sensors measured, the command's), every n-th sample and each trial's final one (the state
+//!   after its last step, NaN for the command none follows);
 //! - the per-trial metrics CSV.
 //!
 //! The CSV reader here is the one every reader of these files uses.
@@ -18,7 +19,8 @@ use std::io::{BufWriter, Write};
 use std::path::Path;
 
 /// The trace digest: per trial, SHA-256 over the little-endian bits of each sample's f64
-/// values (time, the 16 outputs, the 4 commands) in order; the run's digest chains the trials,
+/// values (time, the 16 outputs, the 16 measured, the 4 commands) in order, the final sample's
+/// without a command; the run's digest chains the trials,
 /// chain_k = SHA-256(chain_{k-1} || digest of trial k), chain_{-1} = 32 zero bytes. Chained so
 /// that a resumed run continues it from the chain of its last complete trial.
 #[derive(Clone, Default)]
@@ -461,6 +463,30 @@ impl TraceWriter {
         Ok(())
     }
 
+    /// The sample after a trial's last step, which no command follows: the metrics judge it, so
+    /// the trace keeps it, whatever the decimation, with NaN where a command would be (the
+    /// digest hashes its state alone). Not counted in `samples` (the steps flown).
+    pub fn record_final(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), FileError> {
+        if self.awaiting_command {
+            return Err(FileError::Order(format!("trace: final state of trial {trial} recorded before the previous sample's command")));
+        }
+        self.digest.add_state(trial, time, sample);
+        if self.csv.is_some() {
+            let mut line = format!("{trial},{step},{time:?}");
+            for v in sample.truth.to_array().iter().chain(&sample.measured.to_array()) {
+                let _ = write!(line, ",{v:?}");
+            }
+            let missing = COMMAND_COLUMNS.len() + usize::from(self.command_steps);
+            line.push_str(&",NaN".repeat(missing));
+            self.write_header()?;
+            if let Some(w) = self.csv.as_mut() {
+                writeln!(w, "{line}").map_err(|e| FileError::io("cannot write", &self.path, e))?;
+                self.rows.add(&line);
+            }
+        }
+        Ok(())
+    }
+
     /// Completes the sample `record_state` began.
     pub fn record_command(&mut self, command: &[f64; 4]) -> Result<(), FileError> {
         if !self.awaiting_command {
@@ -719,6 +745,33 @@ mod tests {
         assert_eq!(t.rows[2][t.column("theta")?], outputs(4).truth.attitude[1]);
         assert_eq!(t.rows[2][t.column("theta_m")?], outputs(4).measured.attitude[1]);
         assert_eq!(t.rows[1][t.column("cmd1")?], 102.0);
+        let _ = std::fs::remove_dir_all(&dir);
+        Ok(())
+    }
+
+    #[test]
+    fn the_final_sample_is_kept_whatever_the_decimation_with_no_command() -> Result<(), Box<dyn std::error::Error>> {
+        let dir = std::env::temp_dir().join(format!("quadhil-trace-final-{}", std::process::id()));
+        let path = dir.join("trace.csv");
+        let mut with_final = TraceWriter::new(Some(&path), 2)?;
+        let mut without = TraceWriter::new(None, 2)?;
+        for step in 0..5u64 {
+            with_final.record(0, step, step as f64 * 1e-3, &outputs(step), &[1.0; 4])?;
+            without.record(0, step, step as f64 * 1e-3, &outputs(step), &[1.0; 4])?;
+        }
+        // Step 5 is not one of every 2nd: kept all the same, as the trial's last.
+        with_final.record_final(0, 5, 5e-3, &outputs(5))?;
+        with_final.flush()?;
+        assert_eq!(with_final.samples, 5, "the steps flown; the final sample is no step");
+        assert_ne!(with_final.digest.hex(), without.digest.hex(), "the digest covers the final state");
+        let t = Table::read(&path)?;
+        let last = t.rows.last().ok_or("no rows")?;
+        assert_eq!((last[t.column("step")?], last[t.column("time")?]), (5.0, 5e-3));
+        assert_eq!(last[t.column("x")?], outputs(5).truth.position[0]);
+        assert!(COMMAND_COLUMNS.iter().all(|c| t.column(c).is_ok_and(|i| last[i].is_nan())));
+        // A final state is a state: no second one before a command.
+        assert!(with_final.record_state(1, 0, 0.0, &outputs(0)).is_ok());
+        assert!(with_final.record_final(1, 5, 5e-3, &outputs(5)).is_err());
         let _ = std::fs::remove_dir_all(&dir);
         Ok(())
     }

@@ -231,6 +231,10 @@ impl Observer for Digest {
         self.0.record_state(trial, step, time, sample).map_err(RunError::from)
     }
 
+    fn final_state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
+        self.0.record_final(trial, step, time, sample).map_err(RunError::from)
+    }
+
     fn command(&mut self, _trial: u32, _step: u64, command: &[f64; 4]) -> Result<(), RunError> {
         self.0.record_command(command).map_err(RunError::from)
     }

@@ -60,6 +60,10 @@ impl Observer for Digest {
         self.0.add_state(trial, time, sample);
         Ok(())
     }
+    fn final_state(&mut self, trial: u32, _step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
+        self.0.add_state(trial, time, sample);
+        Ok(())
+    }
     fn command(&mut self, _trial: u32, _step: u64, command: &[f64; 4]) -> Result<(), RunError> {
         self.0.add_command(command);
         Ok(())

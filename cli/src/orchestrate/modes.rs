@@ -116,7 +116,8 @@ struct TraceRow {
     step: u64,
     time: f64,
     sample: Sample,
-    command: [f64; 4],
+    /// None for a trial's final sample (after its last step).
+    command: Option<[f64; 4]>,
 }
 
 enum TraceEvent {
@@ -146,10 +147,16 @@ impl Traces {
                     }
                     TraceEvent::Rows(rows) => {
                         for r in rows {
-                            digest.record_state(r.trial, r.step, r.time, &r.sample)?;
-                            digest.record_command(&r.command)?;
-                            if let Some(f) = file.as_mut().filter(|_| r.step.is_multiple_of(decimation)) {
-                                f.row(r.time, &r.sample, &r.command)?;
+                            match &r.command {
+                                Some(command) => {
+                                    digest.record_state(r.trial, r.step, r.time, &r.sample)?;
+                                    digest.record_command(command)?;
+                                }
+                                None => digest.record_final(r.trial, r.step, r.time, &r.sample)?,
+                            }
+                            // Every n-th sample, and the final one.
+                            if let Some(f) = file.as_mut().filter(|_| r.command.is_none() || r.step.is_multiple_of(decimation)) {
+                                f.row(r.time, &r.sample, &r.command.unwrap_or([f64::NAN; 4]))?;
                             }
                         }
                     }
@@ -219,11 +226,16 @@ impl Observer for Traces {
 
     fn command(&mut self, _trial: u32, _step: u64, command: &[f64; 4]) -> Result<(), RunError> {
         if let Some((trial, step, time, sample)) = self.pending.take() {
-            self.batch.push(TraceRow { trial, step, time, sample, command: *command });
+            self.batch.push(TraceRow { trial, step, time, sample, command: Some(*command) });
             if self.batch.len() >= TRACE_BATCH {
                 self.flush()?;
             }
         }
+        Ok(())
+    }
+
+    fn final_state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
+        self.batch.push(TraceRow { trial, step, time, sample: *sample, command: None });
         Ok(())
     }
 
@@ -248,6 +260,10 @@ impl Observer for Both<'_, '_> {
     fn state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
         self.0.state(trial, step, time, sample)?;
         self.1.state(trial, step, time, sample)
+    }
+    fn final_state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
+        self.0.final_state(trial, step, time, sample)?;
+        self.1.final_state(trial, step, time, sample)
     }
     fn command(&mut self, trial: u32, step: u64, command: &[f64; 4]) -> Result<(), RunError> {
         self.0.command(trial, step, command)?;
