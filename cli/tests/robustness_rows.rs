@@ -14,6 +14,8 @@ struct Row {
     to_1mm: Option<u32>,
     to_01mm: Option<u32>,
     floor: f64,
+    /// The late window's smallest and largest RMS.
+    late_rms: (f64, f64),
     ratio: f64,
     bounded: bool,
 }
@@ -37,6 +39,7 @@ fn table(args: &[&str]) -> Vec<Row> {
                 to_1mm: c[2].parse().ok(),
                 to_01mm: c[3].parse().ok(),
                 floor: metres(c[4]),
+                late_rms: c[8].trim_end_matches(" m").split_once("..").map_or((f64::NAN, f64::NAN), |(a, b)| (metres(a), metres(b))),
                 ratio: c[10].parse().unwrap_or(f64::NAN),
                 bounded: c[11] == "yes",
             }
@@ -121,5 +124,40 @@ fn an_unknown_actuator_delay_keeps_the_nominal_floor() {
     for name in ["actuator delay 1 step", "actuator delay 2 steps", "actuator delay 3 steps"] {
         let r = find(&rows, "pid-ilc", name);
         assert!(r.floor <= 3.0 * nominal.floor && r.to_01mm.is_some_and(|k| k <= 5), "{r:?} vs {nominal:?}");
+    }
+}
+
+/// Issue 23: our fuzzy law (one rate per channel and trial, falling as the error nears the noise
+/// floor) learns as fast as the fastest fixed gain where the error is large, and under 1 mm of
+/// noise ends with a lower late RMS than the paper's Table 2 (which learns at up to 1.2 on every
+/// sample whatever the noise). Measured at 300 iterations: 4.0e-5..6.3e-5 m against
+/// 5.6e-5..8.0e-5 m (docs/RESULTS.md, "Fuzzy laws against the best fixed gain").
+#[test]
+fn our_fuzzy_law_is_fast_and_slows_near_the_noise_floor() {
+    let ours = table(&["--rows", "nominal,noise 1 mm", "--schemes", "fuzzy-pid-ilc", "--controller", "fuzzy_law = \"noise-floor\"", "--iterations", "30"]);
+    let paper = table(&["--rows", "noise 1 mm", "--schemes", "fuzzy-pid-ilc", "--iterations", "30"]);
+    let nominal = find(&ours, "fuzzy-pid-ilc", "nominal");
+    assert!(nominal.to_1mm.is_some_and(|k| k <= 1) && nominal.to_01mm.is_some_and(|k| k <= 2), "{nominal:?}");
+    let (ours, paper) = (find(&ours, "fuzzy-pid-ilc", "noise 1 mm / 1 mrad"), find(&paper, "fuzzy-pid-ilc", "noise 1 mm / 1 mrad"));
+    assert!(ours.bounded && ours.to_1mm <= paper.to_1mm, "{ours:?} vs {paper:?}");
+    assert!(ours.late_rms.0 < paper.late_rms.0 && ours.late_rms.1 < paper.late_rms.1, "{ours:?} vs {paper:?}");
+}
+
+/// The comparison table itself: every row of issue 23, each fuzzy law beside the best fixed gain
+/// of rates 0.5-1.0.
+#[test]
+fn the_fuzzy_laws_are_tabled_beside_the_best_fixed_gain() {
+    let out =
+        Command::new(env!("CARGO_BIN_EXE_robustness")).args(["--versus-fixed", "--iterations", "6"]).output().unwrap_or_else(|e| panic!("robustness: {e}"));
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
+    let rows: Vec<Vec<&str>> =
+        text.lines().filter(|l| l.starts_with("| ") && !l.starts_with("| row")).map(|l| l.trim_matches('|').split('|').map(str::trim).collect()).collect();
+    assert_eq!(rows.len(), 10, "5 rows x 2 laws:\n{text}");
+    for r in &rows {
+        let best: f64 = r[1].parse().unwrap_or(f64::NAN);
+        assert!((0.5..=1.0).contains(&best), "{r:?}");
+        assert!(r[5].starts_with("fuzzy, "), "{r:?}");
+        assert!(r[9] == "yes" || r[9] == "**no**", "{r:?}");
     }
 }

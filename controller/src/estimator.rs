@@ -92,6 +92,9 @@ pub struct AxisFilter {
     gains: Vec<Matrix3x2<f64>>,
     /// Smoother gain P_filtered(k) F^T P_predicted(k + 1)^-1 at each sample; the last holds on.
     smoothers: Vec<Matrix3<f64>>,
+    /// The smoothed position's standard deviation in the steady state: the noise left in what
+    /// learning sees (the floor the noise-floor fuzzy law slows towards).
+    smoothed_position_std: f64,
 }
 
 /// Most samples with their own gains: the recursion converges geometrically, and what it has not
@@ -115,6 +118,7 @@ impl AxisFilter {
         // said it did), the unmodelled acceleration within its initial spread.
         let mut predicted = Matrix3::from_diagonal(&Vector3::new(0.0, 0.0, config.initial_disturbance.powi(2)));
         let (mut gains, mut smoothers) = (Vec::new(), Vec::new());
+        let (mut steady_filtered, mut steady_predicted) = (Matrix3::zeros(), Matrix3::zeros());
         for _ in 0..MAX_TRANSIENT {
             // H = [I2 0]: H P H^T is the top-left block.
             let innovation = predicted.fixed_view::<2, 2>(0, 0).into_owned() + measurement_noise;
@@ -132,12 +136,34 @@ impl AxisFilter {
             let settled = gains.last().is_some_and(|last: &Matrix3x2<f64>| (gain - last).abs().max() <= 1e-13 * gain.abs().max());
             gains.push(gain);
             smoothers.push(smoother);
+            (steady_filtered, steady_predicted) = (filtered, next);
             if settled {
                 break;
             }
             predicted = next;
         }
-        Ok(AxisFilter { transition, input, gains, smoothers })
+        // The smoother's covariance recursion P_s(k) = P_f + C (P_s(k + 1) - P_p) C^T run to its
+        // fixed point with the steady gains (a contraction: C's spectral radius is below 1).
+        let c = smoothers.last().copied().unwrap_or_else(Matrix3::zeros);
+        let mut smoothed = steady_filtered;
+        for _ in 0..MAX_TRANSIENT {
+            let next = steady_filtered + c * (smoothed - steady_predicted) * c.transpose();
+            let settled = (next - smoothed).abs().max() <= 1e-15 * smoothed.abs().max();
+            smoothed = next;
+            if settled {
+                break;
+            }
+        }
+        let smoothed_position_std = smoothed[(0, 0)].max(0.0).sqrt();
+        if !smoothed_position_std.is_finite() {
+            return Err(singular());
+        }
+        Ok(AxisFilter { transition, input, gains, smoothers, smoothed_position_std })
+    }
+
+    /// The steady-state standard deviation of the smoothed position [m].
+    pub fn smoothed_position_std(&self) -> f64 {
+        self.smoothed_position_std
     }
 
     /// How many samples have gains of their own (the rest use the steady state).
@@ -212,13 +238,14 @@ mod tests {
         let (mut p, mut v) = (0.0f64, 0.0f64);
         let mut noise = Noise(0x9e37_79b9_7f4a_7c15);
         let mut x = Vector3::new(0.0, 0.0, 0.0);
-        let (mut filtered, mut predicted, mut truth) = (Vec::new(), vec![x], Vec::new());
+        let (mut filtered, mut predicted, mut truth, mut positions) = (Vec::new(), vec![x], Vec::new(), Vec::new());
         for k in 0..n {
             let t = k as f64 * h;
             let model = 2.0 * (1.5 * t).sin();
             x = f.correct(k, &x, p + 1e-3 * noise.normal(), v + 2e-2 * noise.normal());
             filtered.push(x);
             truth.push(v);
+            positions.push(p);
             x = f.predict(&x, model);
             predicted.push(x);
             let a = model + 0.3;
@@ -234,6 +261,11 @@ mod tests {
         assert!(two_sided < causal, "smoothed {two_sided} vs filtered {causal}");
         let d = smoothed[n / 2].z;
         assert!((d - 0.3).abs() < 0.05, "disturbance estimate {d}");
+        // The smoothed position's error is what the filter says it is (the truth here has no
+        // acceleration noise, so no more), and far below the measurement's 1 mm.
+        let std = f.smoothed_position_std();
+        let position_rms = (smoothed.iter().zip(&positions).skip(2000).map(|(e, p)| (e.x - p).powi(2)).sum::<f64>() / (n - 2000) as f64).sqrt();
+        assert!(std > 0.0 && std < 0.5e-3 && position_rms < 1.5 * std, "smoothed position error {position_rms} m, reported {std} m");
         Ok(())
     }
 }

@@ -33,6 +33,57 @@ pub enum Defuzzification {
     WeightedAverage,
 }
 
+/// Which fuzzy law tunes the learning gains.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum FuzzyLaw {
+    /// The paper's Table 2: per sample, from the normalised error and its rate.
+    #[default]
+    #[serde(rename = "table-2")]
+    #[value(name = "table-2")]
+    Table2,
+    /// Ours: per trial and channel, the rate falls as the error nears the noise floor
+    /// ([`noise_floor`], [`noise_floor_scale`]).
+    NoiseFloor,
+}
+
+/// The noise in a trial's error samples `e`, from their second differences: white noise of
+/// deviation s gives second differences of variance 6 s^2, while a smooth error's are of order
+/// its acceleration times h^2 (nanometres at 1 ms). What learning cannot remove, seen by the law.
+pub fn noise_floor(e: &[f64]) -> f64 {
+    if e.len() < 3 {
+        return 0.0;
+    }
+    let sum: f64 = e.windows(3).map(|w| (w[2] - 2.0 * w[1] + w[0]).powi(2)).sum();
+    (sum / (6.0 * (e.len() - 2) as f64)).sqrt()
+}
+
+/// The noise-floor law's scale of the rate, in [0, 1] (the output sets' range). One input, the
+/// trial's RMS error over its noise floor on a log scale: x = 2 log10(rms / floor) / input_scale
+/// minus 1 (x = -1: the error is all noise; x = 1: ten times the noise). Rules NB -> PS,
+/// ZO -> PM, PB -> PB. Near the floor another update mostly feeds the sensors' noise back into
+/// the input; far from it the full rate removes the error fastest. A floor of 0 (exact sensors)
+/// or a non-finite error is PB.
+pub fn noise_floor_scale(sets: &FuzzySets, rms: f64, floor: f64, method: Defuzzification) -> f64 {
+    if floor.is_nan() || floor <= 0.0 || !rms.is_finite() {
+        return sets.output_peaks[2];
+    }
+    let x = (2.0 * (rms / floor).max(1e-300).log10() / sets.input_scale - 1.0).clamp(-1.0, 1.0);
+    let strength = [input_membership(Input::Nb, x), input_membership(Input::Zo, x), input_membership(Input::Pb, x)];
+    match method {
+        Defuzzification::WeightedAverage => {
+            let total: f64 = strength.iter().sum();
+            let weighted: f64 = strength.iter().zip(sets.output_peaks).map(|(s, p)| s * p).sum();
+            if total > 0.0 {
+                weighted / total
+            } else {
+                0.0
+            }
+        }
+        Defuzzification::Centroid => exact_centroid(sets, &strength),
+    }
+}
+
 /// The tunable shape of the sets.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -291,5 +342,41 @@ mod tests {
         assert!((w[0] - 0.25).abs() < 1e-12 && (w[1] - 0.65).abs() < 1e-12, "{w:?}");
         assert!(sets.check().is_ok());
         assert!(FuzzySets { output_peaks: [0.5, 0.4, 0.9], ..sets }.check().is_err());
+    }
+
+    #[test]
+    fn the_noise_floor_is_the_white_noise_and_not_the_smooth_error() {
+        // A smooth error of 1 cm (a 45 s helix's sort) and white noise of 1 mm from a fixed LCG.
+        let mut state = 12345u64;
+        let mut uniform = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        let n = 45_001;
+        let smooth: Vec<f64> = (0..n).map(|k| 1e-2 * (k as f64 * 1e-3 * 0.5).sin()).collect();
+        // Uniform on [-a, a] has deviation a / sqrt(3): a = sqrt(3) mm.
+        let noisy: Vec<f64> = smooth.iter().map(|v| v + 3f64.sqrt() * 1e-3 * (2.0 * uniform() - 1.0)).collect();
+        let floor = noise_floor(&noisy);
+        assert!((floor - 1e-3).abs() < 0.03e-3, "{floor}");
+        assert!(noise_floor(&smooth) < 1e-9, "{}", noise_floor(&smooth));
+        assert_eq!(noise_floor(&[1.0, 2.0]), 0.0);
+    }
+
+    #[test]
+    fn the_noise_floor_law_slows_towards_the_floor() {
+        let sets = FuzzySets::default();
+        for method in [Defuzzification::Centroid, Defuzzification::WeightedAverage] {
+            let at = |ratio: f64| noise_floor_scale(&sets, ratio * 1e-3, 1e-3, method);
+            // Exact sensors, or ten times the floor and more: the full rate.
+            assert_eq!(noise_floor_scale(&sets, 1e-2, 0.0, method), 1.0);
+            assert!((at(10.0) - if method == Defuzzification::Centroid { 5.0 / 6.0 } else { 1.0 }).abs() < 1e-12);
+            assert_eq!(at(100.0), at(10.0));
+            // At the floor: PS alone (its centroid on [0, 1] is 1/6).
+            assert!((at(1.0) - if method == Defuzzification::Centroid { 1.0 / 6.0 } else { 0.0 }).abs() < 1e-12, "{}", at(1.0));
+            // In between it rises with the ratio.
+            let ladder: Vec<f64> = [1.0, 1.5, 2.0, 3.0, 5.0, 8.0, 10.0].iter().map(|&r| at(r)).collect();
+            assert!(ladder.windows(2).all(|w| w[0] < w[1]), "{method:?}: {ladder:?}");
+            assert!(at(f64::NAN).is_finite());
+        }
     }
 }

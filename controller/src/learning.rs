@@ -2,7 +2,7 @@
 //! channel, the trial's error record, and the update between trials.
 
 use crate::estimator::{AxisFilter, EstimatorConfig, EstimatorKind};
-use crate::fuzzy::{Defuzzification, FuzzySets};
+use crate::fuzzy::{self, Defuzzification, FuzzyLaw, FuzzySets};
 use crate::ilc::{self, ChannelLaw};
 use crate::inner_loop::{self, CommandFilter, InnerLoopConfig, StepOutput};
 use crate::norm_optimal::{self, ChannelModel, NormOptimal};
@@ -43,6 +43,8 @@ pub struct LearningConfig {
     pub q_filter_hz: Option<f64>,
     pub defuzzification: Defuzzification,
     pub fuzzy_sets: FuzzySets,
+    /// Which fuzzy law the fuzzy scheme uses: the paper's Table 2 or ours.
+    pub fuzzy_law: FuzzyLaw,
     /// Start each trial in the attitude and body rates that the learned input demands at t = 0
     /// (position and velocity always start on the reference).
     pub learned_initial_trim: bool,
@@ -89,6 +91,7 @@ impl Default for LearningConfig {
             q_filter_hz: Some(20.0),
             defuzzification: Defuzzification::Centroid,
             fuzzy_sets: FuzzySets::default(),
+            fuzzy_law: FuzzyLaw::Table2,
             learned_initial_trim: true,
             error_rate: ErrorRate::Measured,
             fast_updates: 0,
@@ -471,8 +474,23 @@ impl LearningController {
             return; // an incomplete trial teaches nothing
         }
         let scale = if self.trial < self.learning.fast_updates { 1.0 } else { self.learning.later_rate };
+        // Our fuzzy law sets one rate per channel and trial, base + fuzzy at most, from how far
+        // the trial's error is above its noise floor; the update is then eq 18 with fixed gains.
+        let (fuzzy, rate_scale) = match fuzzy {
+            Some((method, sets)) if self.learning.fuzzy_law == FuzzyLaw::NoiseFloor => {
+                let rms = |e: &[f64]| (e.iter().map(|v| v * v).sum::<f64>() / e.len().max(1) as f64).sqrt();
+                // x, y, z learn from the estimator's smoothed error where there is one: its noise
+                // is smooth, invisible to second differences, and the estimator knows its size.
+                let floor = |c: usize| match (&self.estimator, c < 3) {
+                    (Some(f), true) => f.smoothed_position_std(),
+                    _ => fuzzy::noise_floor(&self.errors[c]),
+                };
+                (None, std::array::from_fn(|c| Some(fuzzy::noise_floor_scale(&sets, rms(&self.errors[c]), floor(c), method))))
+            }
+            _ => (fuzzy, [None; 6]),
+        };
         let this = &*self;
-        let update = |c: usize| this.channel_update(c, scale, fuzzy);
+        let update = |c: usize| this.channel_update(c, scale, fuzzy, rate_scale[c]);
         // The fuzzy update (one inference per sample and channel, about 5 ms per channel of a
         // 45 s trial) is the only costly one: its channels are independent, so the odd ones go
         // to a second thread where there is a second core. Same results bit for bit.
@@ -495,11 +513,15 @@ impl LearningController {
     }
 
     /// Channel `c`'s learned input for the next trial, or None where it stays as it is.
-    fn channel_update(&self, c: usize, scale: f64, fuzzy: Option<(Defuzzification, FuzzySets)>) -> Option<Vec<f64>> {
+    /// `noise_floor`: our fuzzy law's scale of the channel's largest rate (base + fuzzy).
+    fn channel_update(&self, c: usize, scale: f64, fuzzy: Option<(Defuzzification, FuzzySets)>, noise_floor: Option<f64>) -> Option<Vec<f64>> {
         let l = &self.learning;
         // The error record runs `sensor_delay_steps` behind the plant: look that much further.
         let shift = l.shift[c] + l.sensor_delay_steps;
-        let law = ChannelLaw::scaled(self.inner.gains[c], l.base_rate[c] * scale, if fuzzy.is_some() { l.fuzzy_rate[c] * scale } else { 0.0 }, shift);
+        let law = match noise_floor {
+            Some(m) => ChannelLaw::scaled(self.inner.gains[c], (l.base_rate[c] + l.fuzzy_rate[c]) * m * scale, 0.0, shift),
+            None => ChannelLaw::scaled(self.inner.gains[c], l.base_rate[c] * scale, if fuzzy.is_some() { l.fuzzy_rate[c] * scale } else { 0.0 }, shift),
+        };
         // With an estimator, x, y and z learn from its smoothed rates and acceleration.
         let second = self.track.second_rates.get(c).filter(|a| !a.is_empty()).map(Vec::as_slice);
         let rates = match (l.error_rate, second) {

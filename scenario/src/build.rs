@@ -524,7 +524,12 @@ impl Scenario {
             // The same call the controller makes: what passes here builds there.
             quadhil_controller::estimator::AxisFilter::new(e, self.timing.step).map_err(|m| ("controller.estimator".to_string(), m))?;
         }
-        let fuzzy = [("fuzzy_rate", c.fuzzy_rate.is_some()), ("defuzzification", c.defuzzification.is_some()), ("fuzzy_sets", c.fuzzy_sets.is_some())];
+        let fuzzy = [
+            ("fuzzy_rate", c.fuzzy_rate.is_some()),
+            ("defuzzification", c.defuzzification.is_some()),
+            ("fuzzy_sets", c.fuzzy_sets.is_some()),
+            ("fuzzy_law", c.fuzzy_law.is_some()),
+        ];
         let pid_type = [("error_rate", c.error_rate.is_some())];
         let norm_optimal = [("norm_optimal_weight", c.norm_optimal_weight.is_some())];
         let set = |keys: &[(&'static str, bool)]| -> Vec<&'static str> { keys.iter().filter(|(_, set)| *set).map(|(k, _)| *k).collect() };
@@ -634,6 +639,9 @@ impl Setup {
         }
         if let Some(sets) = c.fuzzy_sets {
             learning.fuzzy_sets = sets;
+        }
+        if let Some(law) = c.fuzzy_law {
+            learning.fuzzy_law = law;
         }
         if let Some(t) = c.learned_initial_trim {
             learning.learned_initial_trim = t;

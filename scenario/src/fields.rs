@@ -132,6 +132,11 @@ pub const FIELDS: &[Field] = &[
     num("controller.fuzzy_rate", I(0.0), X(2.0), "", FUZZY, "the largest fuzzy increment per channel"),
     num("controller.q_filter_hz", I(0.0), I(1e5), "Hz", None, "the zero-phase Q-filter's cut-off (0: off): below Nyquist, 1 / (2 step)"),
     choice("controller.defuzzification", &["centroid", "weighted-average"], "how the fuzzy output is made crisp"),
+    choice(
+        "controller.fuzzy_law",
+        &["table-2", "noise-floor"],
+        "the paper's Table 2, or ours: one rate per channel and trial, up to base + fuzzy, falling as the error nears its noise floor",
+    ),
     num("controller.fuzzy_sets.input_scale", X(0.0), I(1e6), "", FUZZY, "the fuzzy inputs' scale"),
     num("controller.fuzzy_sets.output_peaks", I(0.0), I(1.0), "", FUZZY, "the output sets' peaks, rising strictly"),
     flag("controller.learned_initial_trim", "learn the hover trim of the first trial"),

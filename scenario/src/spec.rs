@@ -155,6 +155,8 @@ pub struct ControllerSpec {
     pub defuzzification: Option<quadhil_controller::fuzzy::Defuzzification>,
     /// The fuzzy sets' shape: { input_scale = 1.0, output_peaks = [0.0, 0.5, 1.0] }.
     pub fuzzy_sets: Option<quadhil_controller::fuzzy::FuzzySets>,
+    /// "table-2" (the paper's) or "noise-floor" (ours: the rate falls as the error nears its noise floor).
+    pub fuzzy_law: Option<quadhil_controller::fuzzy::FuzzyLaw>,
     pub learned_initial_trim: Option<bool>,
     /// Anticipation per channel [steps].
     pub shift: Option<[usize; 6]>,

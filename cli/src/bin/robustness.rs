@@ -5,6 +5,8 @@
 //!            [--results FILE] [--jobs N]
 //!
 //! With --results the table goes into FILE's `robustness` section; the rest of FILE is kept.
+//! With --versus-fixed: the fuzzy laws against the best fixed gain (rates 0.5-1.0) on issue
+//! 23's rows instead, into the `fuzzy-laws` section.
 
 use clap::Parser;
 use quadhil_controller::learning::{Scheme, TrialMetrics};
@@ -101,6 +103,14 @@ const ROWS: &[Row] = &[
         required: false,
     },
     Row {
+        name: "mass x1.2, noise 1 mm / 1 mrad",
+        plant: "mass = 1.2",
+        sensor: "seed = 1\nposition_noise = 1e-3\nattitude_noise = 1e-3",
+        controller: "",
+        actuator: "",
+        required: false,
+    },
+    Row {
         name: "mass x1.2, noise 0.1 mm",
         plant: "mass = 1.2",
         sensor: "seed = 1\nposition_noise = 1e-4\nattitude_noise = 1e-4",
@@ -132,7 +142,16 @@ struct Args {
     /// Rows run side by side
     #[arg(long, default_value_t = 2)]
     jobs: usize,
+    /// The fuzzy laws (Table 2 and ours) against the best fixed gain of rates 0.5-1.0, per row
+    #[arg(long)]
+    versus_fixed: bool,
 }
+
+/// The rows on which a fuzzy law must beat the best fixed gain (issue 23).
+const VERSUS_ROWS: &[&str] = &["nominal", "mass x1.2", "noise 1 mm / 1 mrad", "mass x1.2, noise 1 mm / 1 mrad", "gps-grade 2 cm/s / 1 mm / 1 mrad, estimator"];
+
+/// The fixed gains a fuzzy law is held against: eq 18's rate on x, y, z and yaw.
+const FIXED_RATES: [f64; 6] = [0.5, 0.6, 0.7, 0.8, 0.9, 1.0];
 
 /// What a row's run showed.
 struct Outcome {
@@ -189,6 +208,7 @@ struct Judged {
     /// RMS at iteration 0 and the smallest and largest late RMS.
     rms0: f64,
     late_rms: (f64, f64),
+    late_rms_mean: f64,
     bounded: bool,
 }
 
@@ -224,6 +244,7 @@ fn judge(ms: &[TrialMetrics]) -> Judged {
         late_max,
         rms0: ms.first().map_or(f64::NAN, rms_position),
         late_rms: (rmin, rmax),
+        late_rms_mean: mean(&rms),
         bounded: finite && no_growth,
     }
 }
@@ -241,26 +262,131 @@ fn it(v: Option<u32>) -> String {
     v.map_or("-".into(), |k| k.to_string())
 }
 
-fn main() -> ExitCode {
-    let args = Args::parse();
-    let schemes = if args.schemes.is_empty() { vec![Scheme::PidIlc, Scheme::FuzzyPidIlc, Scheme::NormOptimalIlc] } else { args.schemes.clone() };
-    let rows: Vec<&Row> = ROWS.iter().filter(|r| args.rows.is_empty() || args.rows.iter().any(|p| r.name.starts_with(p.as_str()))).collect();
-    let jobs: Vec<(Scheme, &Row)> = schemes.iter().flat_map(|s| rows.iter().map(move |r| (*s, *r))).collect();
+/// Runs every scenario text, `jobs` at a time; the outcomes in the texts' order.
+fn run_all(texts: &[String], jobs: usize) -> Vec<Option<Result<Outcome, RunError>>> {
     let next = std::sync::atomic::AtomicUsize::new(0);
-    let results: std::sync::Mutex<Vec<Option<Result<Outcome, RunError>>>> = std::sync::Mutex::new((0..jobs.len()).map(|_| None).collect());
+    let results: std::sync::Mutex<Vec<Option<Result<Outcome, RunError>>>> = std::sync::Mutex::new((0..texts.len()).map(|_| None).collect());
     std::thread::scope(|scope| {
-        for _ in 0..args.jobs.max(1) {
+        for _ in 0..jobs.max(1) {
             scope.spawn(|| loop {
                 let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-                let Some((scheme, row)) = jobs.get(i) else { break };
-                let r = run(&scenario(*scheme, row, args.iterations, &args.controller));
+                let Some(text) = texts.get(i) else { break };
+                let r = run(text);
                 if let Ok(mut all) = results.lock() {
                     all[i] = Some(r);
                 }
             });
         }
     });
-    let results = results.into_inner().unwrap_or_default();
+    results.into_inner().unwrap_or_default()
+}
+
+/// The fuzzy laws against the best fixed gain per row: the `fuzzy-laws` section.
+fn versus_fixed(args: &Args) -> ExitCode {
+    let rows: Vec<&Row> = VERSUS_ROWS.iter().filter_map(|n| ROWS.iter().find(|r| r.name == *n)).collect();
+    let with = |extra: String| -> Vec<String> { args.controller.iter().cloned().chain([extra]).collect() };
+    // Per row: the fixed rates, then Table 2, then ours.
+    let laws = [("fuzzy, Table 2 (the paper's)", "fuzzy_law = \"table-2\""), ("fuzzy, noise floor (ours)", "fuzzy_law = \"noise-floor\"")];
+    let mut texts = Vec::new();
+    for row in &rows {
+        for r in FIXED_RATES {
+            texts.push(scenario(Scheme::PidIlc, row, args.iterations, &with(format!("base_rate = [{r:?}, {r:?}, {r:?}, {r:?}, 0.0, 0.0]"))));
+        }
+        for (_, law) in laws {
+            texts.push(scenario(Scheme::FuzzyPidIlc, row, args.iterations, &with(law.to_string())));
+        }
+    }
+    let results = run_all(&texts, args.jobs);
+    let per_row = FIXED_RATES.len() + laws.len();
+    let late_from = late_start(args.iterations as usize);
+    let mut md = String::new();
+    let _ = writeln!(
+        md,
+        "## Fuzzy laws against the best fixed gain
+"
+    );
+    let _ = writeln!(
+        md,
+        "Issue 23's rows, {} iterations each, true error. The best fixed gain is the PID-ILC rate of 0.5, 0.6, .., 1.0 (on x, y, z and \
+         yaw) with the lowest mean RMS over iterations {late_from}-{last}; each fuzzy law (default settings: base 0.8, fuzzy 0.4) is judged \
+         against it: no slower to 0.1 mm (\"-\" never reaches it: a law that never does is no slower than a gain that never does) \
+         and a mean late RMS at least 10 % lower. Ours (`fuzzy_law = \"noise-floor\"`): one rate per channel and trial, \
+         up to base + fuzzy, falling as the trial's RMS error nears its noise floor (from the error's second differences, or the \
+         estimator's smoothed position deviation where it learns from the estimator; docs/MODEL.md, \"Fuzzy laws\").\n",
+        args.iterations,
+        last = args.iterations - 1
+    );
+    let _ = writeln!(
+        md,
+        "Made by `cargo run --release -p quadhil --bin robustness -- --versus-fixed --iterations {} --results docs/RESULTS.md`.\n",
+        args.iterations
+    );
+    let _ = writeln!(
+        md,
+        "| row | best fixed gain | its to 0.1 mm | its mean late RMS | fastest fixed gain to 0.1 mm | law | to 0.1 mm | mean late RMS | RMS / best fixed | no slower, 10 % lower |\n|---|---|---|---|---|---|---|---|---|---|"
+    );
+    let mut failed = false;
+    for (row, chunk) in rows.iter().zip(results.chunks(per_row)) {
+        let judged: Vec<Option<Judged>> = chunk.iter().map(|r| r.as_ref().and_then(|r| r.as_ref().ok()).map(|o| judge(&o.metrics))).collect();
+        if judged.iter().any(Option::is_none) {
+            failed = true;
+            let _ = writeln!(md, "| {} | a run failed | | | | | | | | |", row.name);
+            continue;
+        }
+        let judged: Vec<Judged> = judged.into_iter().flatten().collect();
+        let (fixed, fuzzy) = judged.split_at(FIXED_RATES.len());
+        let Some((best, b)) = fixed.iter().enumerate().min_by(|a, b| a.1.late_rms_mean.total_cmp(&b.1.late_rms_mean)) else { continue };
+        let fastest = fixed.iter().filter_map(|j| j.to_01mm).min();
+        for ((law, _), j) in laws.iter().zip(fuzzy) {
+            let no_slower = match (j.to_01mm, b.to_01mm) {
+                (Some(f), Some(g)) => f <= g,
+                (None, Some(_)) => false,
+                (_, None) => true,
+            };
+            let ratio = j.late_rms_mean / b.late_rms_mean;
+            let _ = writeln!(
+                md,
+                "| {} | {:.1} | {} | {:.3e} m | {} | {law} | {} | {:.3e} m | {:.3} | {} |",
+                row.name,
+                FIXED_RATES[best],
+                it(b.to_01mm),
+                b.late_rms_mean,
+                it(fastest),
+                it(j.to_01mm),
+                j.late_rms_mean,
+                ratio,
+                if no_slower && ratio <= 0.9 { "yes" } else { "**no**" }
+            );
+        }
+    }
+    print!("{md}");
+    if let Some(path) = &args.results {
+        if failed {
+            eprintln!("robustness: a row failed; {path} left as it was");
+            return ExitCode::FAILURE;
+        }
+        if let Err(e) = quadhil_sim::report::write_section(std::path::Path::new(path), "fuzzy-laws", &md) {
+            eprintln!("robustness: {e}");
+            return ExitCode::FAILURE;
+        }
+    }
+    if failed {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    }
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    if args.versus_fixed {
+        return versus_fixed(&args);
+    }
+    let schemes = if args.schemes.is_empty() { vec![Scheme::PidIlc, Scheme::FuzzyPidIlc, Scheme::NormOptimalIlc] } else { args.schemes.clone() };
+    let rows: Vec<&Row> = ROWS.iter().filter(|r| args.rows.is_empty() || args.rows.iter().any(|p| r.name.starts_with(p.as_str()))).collect();
+    let jobs: Vec<(Scheme, &Row)> = schemes.iter().flat_map(|s| rows.iter().map(move |r| (*s, *r))).collect();
+    let texts: Vec<String> = jobs.iter().map(|(scheme, row)| scenario(*scheme, row, args.iterations, &args.controller)).collect();
+    let results = run_all(&texts, args.jobs);
     let mut md = String::new();
     let _ = writeln!(md, "## Robustness: a wrong model, a noisy sensor\n");
     let _ = writeln!(
