@@ -48,7 +48,7 @@ pub fn plan(setup: &Setup, dir: PathBuf, n: u32, stride: u64, record: &RunRecord
             dir: dir.join("vehicles").join(format!("v{k}")),
             session: format!("{session}/v{k}"),
             labels: vec![("vehicle".to_string(), k.to_string())],
-            work: Work::Fresh { setup: Box::new(vsetup), record: record.clone() },
+            work: Work::fresh(vsetup, record.clone()),
         });
     }
     let fleet = RunRecord { kind: RecordKind::Fleet, vehicles: Some(n), ..record.clone() };

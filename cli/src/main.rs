@@ -7,6 +7,7 @@ mod orchestrate;
 mod plots;
 mod run;
 mod rundir;
+mod statistics;
 mod sweep;
 mod watch;
 

@@ -361,6 +361,47 @@ pub fn sweep_plot(dir: &Path, x_desc: &str, errors: &[(f64, f64)], to_1mm: &[(f6
     both(dir, "sweep", (900, 720), &png, &svg)
 }
 
+/// One scheme's runs in a campaign: finished runs' final errors and iterations to 1 mm.
+pub struct CampaignSeries<'a> {
+    pub scheme: &'a str,
+    pub final_errors: Vec<f64>,
+    pub iterations_to_1mm: Vec<f64>,
+    /// Finished runs: each curve climbs to the share of them that has a value.
+    pub finished: usize,
+}
+
+/// plots/campaign.png and .svg: per scheme, the share of finished runs whose final error is at
+/// most x (log10), and whose iterations to 1 mm are at most k (a curve that stops short of 1:
+/// the rest never got within 1 mm, or diverged).
+pub fn campaign_plot(dir: &Path, schemes: &[CampaignSeries]) -> Result<Vec<PathBuf>, PlotError> {
+    font()?;
+    let cdf = |values: &[f64], n: usize, log: bool| -> Vec<(f64, f64)> {
+        let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite() && (!log || *x > 0.0)).map(|x| if log { x.log10() } else { x }).collect();
+        v.sort_by(f64::total_cmp);
+        v.iter().enumerate().map(|(i, &x)| (x, (i + 1) as f64 / n.max(1) as f64)).collect()
+    };
+    let series = |pick: &dyn Fn(&CampaignSeries) -> Vec<(f64, f64)>| -> Vec<Series> {
+        schemes
+            .iter()
+            .enumerate()
+            .map(|(i, s)| Series { label: s.scheme.to_string(), colour: COLOURS[i % COLOURS.len()], dashed: false, points: pick(s) })
+            .collect()
+    };
+    let errors = series(&|s| cdf(&s.final_errors, s.finished, true));
+    let iterations = series(&|s| cdf(&s.iterations_to_1mm, s.finished, false));
+    let png = |root: &PngArea| -> Drawn {
+        let (upper, lower) = root.split_vertically(360);
+        line_chart(&upper, "Final max position error (share of finished runs at most x)", "log10 of the error [m]", "share", false, &errors)?;
+        line_chart(&lower, "Iterations to 1 mm (share of finished runs)", "iteration", "share", false, &iterations)
+    };
+    let svg = |root: &SvgArea| -> Drawn {
+        let (upper, lower) = root.split_vertically(360);
+        line_chart(&upper, "Final max position error (share of finished runs at most x)", "log10 of the error [m]", "share", false, &errors)?;
+        line_chart(&lower, "Iterations to 1 mm (share of finished runs)", "iteration", "share", false, &iterations)
+    };
+    both(dir, "campaign", (900, 720), &png, &svg)
+}
+
 #[cfg(test)]
 mod tests {
     use super::{axis_range, thinned};

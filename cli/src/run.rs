@@ -110,7 +110,7 @@ fn plan(args: &RunArgs) -> Result<Plan, CliError> {
     if let Some(n) = args.vehicles {
         return crate::fleet::plan(&setup, dir, n, args.seed_stride, &record, &session).map(Plan::Many);
     }
-    Ok(Plan::One(Planned { dir, session, labels: vec![], work: Work::Fresh { setup: Box::new(setup), record } }))
+    Ok(Plan::One(Planned { dir, session, labels: vec![], work: Work::fresh(setup, record) }))
 }
 
 /// `quadhil run A.toml B.toml ...`: every file checked first, each in --out/<index>-<name>
@@ -131,11 +131,11 @@ fn plan_files(args: &RunArgs) -> Result<Batch, CliError> {
                 session: orchestrate::batch_session(&prefix, &rdir),
                 dir: rdir,
                 labels: vec![("file".to_string(), file.display().to_string())],
-                work: Work::Fresh { setup: Box::new(setup), record: RunRecord::default() },
+                work: Work::fresh(setup, RunRecord::default()),
             }
         })
         .collect();
-    let all_direct = runs.iter().all(|r| matches!(&r.work, Work::Fresh { setup, .. } if setup.scenario.transport.kind == TransportKind::Direct));
+    let all_direct = runs.iter().all(|r| matches!(&r.work, Work::Fresh { scenario, .. } if scenario.transport.kind == TransportKind::Direct));
     let jobs = args.jobs.map_or_else(|| batch::default_jobs(all_direct), |j| j as usize);
     batch::check_ports(&runs, jobs)?;
     Ok(Batch { dir, kind: Kind::Files, runs, jobs, record: RunRecord { kind: RecordKind::Batch, ..RunRecord::default() } })

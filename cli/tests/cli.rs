@@ -523,3 +523,65 @@ fn an_external_runs_summary_leaves_out_what_the_plant_cannot_know() {
         assert!(e.get("theta").is_none() && e.get("phi").is_none(), "{which}: {e}");
     }
 }
+
+/// Issue 24: Monte Carlo as a sweep. Seeded samples times a grid of schemes: the same draws for
+/// each scheme, the same campaign on another run with the same seed, statistics per scheme in
+/// sweep.json and a plot; bad campaigns are refused before anything runs.
+#[test]
+fn a_monte_carlo_sweep_is_reproducible_and_gives_statistics_per_scheme() {
+    let d = dir("monte-carlo");
+    let f = short(&d, "mc", 2, "pid-ilc");
+    let campaign = |out: &Path, seed: &str| {
+        let o = quadhil()
+            .arg("sweep")
+            .arg(&f)
+            .args([
+                "--set",
+                "controller.scheme=pid-ilc,fuzzy-pid-ilc",
+                "--sample",
+                "plant.mass=uniform(0.9,1.1)",
+                "--sample",
+                "sensor.position_noise=loguniform(1e-6,1e-4)",
+            ])
+            .args(["--set", "sensor.seed=1..2", "--samples", "3", "--seed", seed, "--no-traces", "--no-plots", "--out"])
+            .arg(out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+        json
+    };
+    let (a, b, other) = (campaign(&d.join("a"), "5"), campaign(&d.join("b"), "5"), campaign(&d.join("c"), "6"));
+    let points = |j: &serde_json::Value| j["points"].as_array().unwrap().clone();
+    assert_eq!(points(&a).len(), 12, "2 schemes x 2 seeds x 3 samples");
+    let digests = |j: &serde_json::Value| points(j).iter().map(|p| p["trace_digest"].as_str().unwrap_or("").to_string()).collect::<Vec<_>>();
+    assert_eq!(digests(&a), digests(&b), "one seed, one campaign");
+    assert_ne!(digests(&a), digests(&other));
+    // Every scheme flies the same draws.
+    let values = |p: &serde_json::Value| p["values"].as_array().unwrap()[1..].to_vec();
+    let (pa, pb) = (points(&a), points(&a));
+    assert_eq!(values(&pa[0]), values(&pb[6]));
+    let stats = a["statistics"].as_array().unwrap();
+    assert_eq!(stats.len(), 2);
+    for s in stats {
+        assert_eq!((s["runs"].as_u64(), s["unfinished"].as_u64(), s["diverged"].as_u64()), (Some(6), Some(0), Some(0)), "{s}");
+        let [lo, hi] = [0, 1].map(|i| s["divergence_rate_95"][i].as_f64().unwrap());
+        assert!(lo == 0.0 && hi > 0.3 && hi < 0.5, "Wilson's 0 of 6: [0, 0.39]: {s}");
+        let q: Vec<f64> = s["final_max_position_error"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        assert!(q.len() == 5 && q.windows(2).all(|w| w[0] <= w[1]) && q[0] > 0.0, "{s}");
+    }
+    assert!(png(&d.join("a/plots/campaign.png")));
+    for (args, expected) in [
+        (vec!["--sample", "plant.mass=uniform(0.5,50)", "--samples", "3"], "plant.mass"),
+        (vec!["--sample", "plant.nonsense=uniform(0,1)", "--samples", "3"], "nonsense"),
+        (vec!["--sample", "plant.mass=uniform(0.9,1.1)", "--samples", "10000000"], "10000000"),
+        (vec!["--set", "sensor.seed=1..10000000"], "longer than"),
+        (vec!["--set", "sensor.seed=1..600", "--sample", "plant.mass=uniform(0.9,1.1)", "--samples", "2"], "more than 1000 runs"),
+    ] {
+        let bad = d.join("bad");
+        let o = quadhil().arg("sweep").arg(&f).args(&args).arg("--out").arg(&bad).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains(expected), "{args:?}: {}", stderr(&o));
+        assert!(!bad.exists(), "{args:?}: nothing written");
+    }
+}

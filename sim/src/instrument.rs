@@ -45,11 +45,21 @@ pub struct SensorModel {
 /// A standard normal number for (seed, trial, step, channel): Box-Muller on two uniforms from a
 /// counter-based hash (splitmix64), so no generator state has to be carried or restored.
 pub fn gaussian(seed: u64, trial: u32, step: u64, channel: usize) -> f64 {
-    let key = |k: u64| splitmix(seed ^ splitmix(u64::from(trial) ^ splitmix(step ^ splitmix(channel as u64 * 2 + k))));
+    let key = |k: u64| counter_hash(seed, u64::from(trial), step, channel as u64 * 2 + k);
     // (0, 1]: ln never sees 0.
     let u1 = ((key(0) >> 11) as f64 + 1.0) / (1u64 << 53) as f64;
     let u2 = (key(1) >> 11) as f64 / (1u64 << 53) as f64;
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// A uniform number in (0, 1) for (seed, a, b, c), from the same counter-based hash: what a
+/// Monte Carlo sweep draws for sample a, field b, so a campaign is the same on every machine.
+pub fn uniform(seed: u64, a: u64, b: u64, c: u64) -> f64 {
+    ((counter_hash(seed, a, b, c) >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+}
+
+fn counter_hash(seed: u64, a: u64, b: u64, c: u64) -> u64 {
+    splitmix(seed ^ splitmix(a ^ splitmix(b ^ splitmix(c))))
 }
 
 fn splitmix(x: u64) -> u64 {

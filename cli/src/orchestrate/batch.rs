@@ -6,7 +6,7 @@
 
 use super::{execute, Finished, Planned, Show};
 use crate::error::CliError;
-use crate::rundir::RunRecord;
+use crate::rundir::{RunRecord, Verdict};
 use quadhil_bridge::lock::RunLock;
 use quadhil_scenario::{Scenario, TransportKind};
 use quadhil_sim::{Exit, FileError, Stop};
@@ -53,8 +53,8 @@ pub fn default_jobs(all_direct: bool) -> usize {
 /// every such port must exist.
 pub fn check_ports(runs: &[Planned], jobs: usize) -> Result<(), CliError> {
     for r in runs {
-        if let super::Work::Fresh { setup, .. } = &r.work {
-            let t = &setup.scenario.transport;
+        if let super::Work::Fresh { scenario, .. } = &r.work {
+            let t = &scenario.transport;
             if t.kind == TransportKind::Zenoh && t.zenoh.mode == quadhil_scenario::ZenohMode::Peer {
                 super::offset_port(&t.zenoh.endpoint, jobs.saturating_sub(1) as u32).map_err(|e| CliError::Flag(format!("--jobs {jobs}: {e}")))?;
             }
@@ -70,6 +70,8 @@ pub struct PointSummary {
     pub values: Vec<(String, String)>,
     pub dir: PathBuf,
     pub session: String,
+    /// The learning scheme the point flew (the statistics are per scheme).
+    pub scheme: String,
     pub verdict: String,
     pub iterations: usize,
     pub final_max_position_error: f64,
@@ -78,17 +80,29 @@ pub struct PointSummary {
     pub wall_time_s: f64,
     pub trace_digest: Option<String>,
     pub error: Option<String>,
+    /// The run's verdict, where it finished (the statistics read it, not the text).
+    #[serde(skip)]
+    outcome: Option<Verdict>,
     #[serde(skip)]
     exit: Exit,
     #[serde(skip)]
     steps: u64,
 }
 
+fn scheme_name(scheme: quadhil_controller::learning::Scheme) -> String {
+    clap::ValueEnum::to_possible_value(&scheme).map(|v| v.get_name().to_string()).unwrap_or_default()
+}
+
 fn summarize(p: &Planned, result: Option<Result<Finished, CliError>>, steps: u64) -> PointSummary {
+    let planned_scheme = match &p.work {
+        super::Work::Fresh { scenario, .. } => scheme_name(scenario.controller.scheme),
+        super::Work::Resume => String::new(),
+    };
     let base = |verdict: &str, error: Option<String>, exit: Exit| PointSummary {
         values: p.labels.clone(),
         dir: p.dir.clone(),
         session: p.session.clone(),
+        scheme: planned_scheme.clone(),
         verdict: verdict.into(),
         iterations: 0,
         final_max_position_error: f64::NAN,
@@ -96,6 +110,7 @@ fn summarize(p: &Planned, result: Option<Result<Finished, CliError>>, steps: u64
         wall_time_s: 0.0,
         trace_digest: None,
         error,
+        outcome: None,
         exit,
         steps: 0,
     };
@@ -104,12 +119,14 @@ fn summarize(p: &Planned, result: Option<Result<Finished, CliError>>, steps: u64
             values: p.labels.clone(),
             dir: p.dir.clone(),
             session: p.session.clone(),
+            scheme: s.scheme.map_or_else(|| planned_scheme.clone(), scheme_name),
             verdict: s.verdict.to_string(),
             iterations: s.iterations.len(),
             final_max_position_error: s.final_max_position_error,
             iterations_to_1mm: s.iterations.iter().find(|i| i.max_position_error <= ONE_MM).map(|i| i.trial),
             wall_time_s: s.wall_time_s,
             trace_digest: s.trace_digest.clone(),
+            outcome: Some(s.verdict),
             exit: failure.as_ref().map_or(Exit::Done, |e| e.exit),
             error: failure.map(|e| e.message),
             steps: s.iterations.len() as u64 * steps,
@@ -174,7 +191,7 @@ pub fn run_batch(batch: Batch, show: Show, stop: &Stop) -> ExitCode {
         .zip(&batch.runs)
         .map(|(slot, p)| {
             let steps = match &p.work {
-                super::Work::Fresh { setup, .. } => setup.timing().steps,
+                super::Work::Fresh { steps, .. } => *steps,
                 super::Work::Resume => 0,
             };
             summarize(p, slot.into_inner().unwrap_or_else(|p| p.into_inner()), steps)
@@ -223,6 +240,8 @@ struct SweepSummary<'a> {
     wall_time_s: f64,
     /// Sum of the runs' own wall times: what one after the other would have taken.
     serial_time_s: f64,
+    /// Per scheme: quantiles of the final error and the iterations to 1 mm, the divergence rate.
+    statistics: &'a [crate::statistics::SchemeStatistics],
     points: &'a [PointSummary],
 }
 
@@ -246,7 +265,30 @@ fn write_table(dir: &Path, scenario: &str, jobs: usize, wall: f64, points: &[Poi
     let write = |name: &str, text: String| std::fs::write(dir.join(name), text).map_err(|e| FileError::io("cannot write", dir.join(name), e));
     write("sweep.csv", csv)?;
     let serial: f64 = points.iter().map(|p| p.wall_time_s).sum();
-    let summary = SweepSummary { scenario, jobs, wall_time_s: wall, serial_time_s: serial, points };
+    let outcomes: Vec<crate::statistics::Outcome> = points
+        .iter()
+        .map(|p| crate::statistics::Outcome {
+            scheme: &p.scheme,
+            finished: matches!(p.outcome, Some(Verdict::Converged | Verdict::NotConverged | Verdict::Diverging | Verdict::Diverged)),
+            diverged: matches!(p.outcome, Some(Verdict::Diverging | Verdict::Diverged)),
+            final_max_position_error: p.final_max_position_error,
+            iterations_to_1mm: p.iterations_to_1mm,
+        })
+        .collect();
+    let statistics = crate::statistics::per_scheme(&outcomes);
+    let campaign: Vec<crate::plots::CampaignSeries> = statistics
+        .iter()
+        .map(|s| {
+            let finished: Vec<&crate::statistics::Outcome> = outcomes.iter().filter(|o| o.finished && o.scheme == s.scheme).collect();
+            crate::plots::CampaignSeries {
+                scheme: &s.scheme,
+                final_errors: finished.iter().map(|o| o.final_max_position_error).collect(),
+                iterations_to_1mm: finished.iter().filter_map(|o| o.iterations_to_1mm.map(f64::from)).collect(),
+                finished: finished.len(),
+            }
+        })
+        .collect();
+    let summary = SweepSummary { scenario, jobs, wall_time_s: wall, serial_time_s: serial, statistics: &statistics, points };
     write("sweep.json", serde_json::to_string_pretty(&summary).map_err(|e| FileError::content("sweep.json", None, e.to_string()))? + "\n")?;
     println!("{} runs in {wall:.2} s with {jobs} at once ({serial:.2} s one after the other); table {}", points.len(), dir.join("sweep.csv").display());
     // One swept number: plotted against it; otherwise against the point's number.
@@ -262,6 +304,7 @@ fn write_table(dir: &Path, scenario: &str, jobs: usize, wall: f64, points: &[Poi
     errors.sort_by(|a, b| a.0.total_cmp(&b.0));
     to_1mm.sort_by(|a, b| a.0.total_cmp(&b.0));
     crate::plots::sweep_plot(&dir.join("plots"), &x_desc, &errors, &to_1mm)?;
+    crate::plots::campaign_plot(&dir.join("plots"), &campaign)?;
     Ok(())
 }
 

@@ -24,7 +24,7 @@ use crate::plots;
 use crate::rundir::{RecordKind, RunRecord, Summary, Verdict};
 use quadhil_bridge::lock::RunLock;
 use quadhil_controller::learning::TrialMetrics;
-use quadhil_scenario::{Setup, TransportKind, ZenohMode};
+use quadhil_scenario::{Scenario, Setup, TransportKind, ZenohMode};
 use quadhil_sim::checkpoint::Checkpoint;
 use quadhil_sim::trace::ChainEntry;
 use quadhil_sim::{Exit, RunError, Stop};
@@ -85,10 +85,21 @@ pub struct Planned {
 }
 
 pub enum Work {
-    /// A new run of this checked scenario, launched this way.
-    Fresh { setup: Box<Setup>, record: RunRecord },
+    /// A new run of this checked scenario (its steps per trial), launched this way. The scenario
+    /// alone, not its built setup: a planned point is a few kB, where a setup with its reference
+    /// table is megabytes (1000 points of the 45 s helix held 5.3 GB); the setup is built again
+    /// when the point runs, from the same checked scenario (what a resume does too).
+    Fresh { scenario: Box<Scenario>, steps: u64, record: RunRecord },
     /// Go on with the run in the directory: its scenario.toml, run.json and files, verified.
     Resume,
+}
+
+impl Work {
+    /// A new run of `setup`.
+    pub fn fresh(setup: Setup, record: RunRecord) -> Work {
+        let steps = setup.timing().steps;
+        Work::Fresh { scenario: Box::new(setup.scenario), steps, record }
+    }
 }
 
 /// How a run ended: its summary (written to summary.json), and why it stopped early.
@@ -144,8 +155,8 @@ pub fn execute(planned: &Planned, show: Show, stop: &Stop, slot: u32) -> Result<
     let what = if matches!(planned.work, Work::Resume) { "quadhil resume" } else { "quadhil run" };
     let _lock = RunLock::acquire(dir, what)?;
     let (setup, record, start) = match &planned.work {
-        Work::Fresh { setup, record } => {
-            let mut setup = (**setup).clone();
+        Work::Fresh { scenario, record, .. } => {
+            let mut setup = Setup::from_scenario((**scenario).clone()).map_err(|(field, why)| CliError::Flag(format!("{}: {field}: {why}", dir.display())))?;
             in_slot(&mut setup, slot)?;
             // A run directory given again starts clean: no trace of an older run survives.
             resume::clean(dir)?;
