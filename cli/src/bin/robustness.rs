@@ -360,12 +360,17 @@ fn versus_fixed(args: &Args) -> ExitCode {
         }
     }
     print!("{md}");
+    finish(args, &md, "fuzzy-laws", failed)
+}
+
+/// Writes `md` into the results file's `section` unless a row failed; the exit code.
+fn finish(args: &Args, md: &str, section: &str, failed: bool) -> ExitCode {
     if let Some(path) = &args.results {
         if failed {
             eprintln!("robustness: a row failed; {path} left as it was");
             return ExitCode::FAILURE;
         }
-        if let Err(e) = quadhil_sim::report::write_section(std::path::Path::new(path), "fuzzy-laws", &md) {
+        if let Err(e) = quadhil_sim::report::write_section(std::path::Path::new(path), section, md) {
             eprintln!("robustness: {e}");
             return ExitCode::FAILURE;
         }
@@ -472,19 +477,5 @@ fn main() -> ExitCode {
         );
         let _ = writeln!(md, "{header}\n{}\n", lines[1].join("\n"));
     }
-    if let Some(path) = &args.results {
-        if failed {
-            eprintln!("robustness: a row failed; {path} left as it was");
-            return ExitCode::FAILURE;
-        }
-        if let Err(e) = quadhil_sim::report::write_section(std::path::Path::new(path), "robustness", &md) {
-            eprintln!("robustness: {e}");
-            return ExitCode::FAILURE;
-        }
-    }
-    if failed {
-        ExitCode::FAILURE
-    } else {
-        ExitCode::SUCCESS
-    }
+    finish(&args, &md, "robustness", failed)
 }
