@@ -76,6 +76,9 @@ fn paced_runs_keep_time_and_count_late_steps() {
     assert!(wall >= Duration::from_millis(1990) && wall < Duration::from_secs(12), "{wall:?}");
     let table = Table::read(&d.join("free-run").join("trace.csv")).unwrap();
     let (step, applied) = (table.column("step").unwrap(), table.column(COMMAND_STEP_COLUMN).unwrap());
-    let held = table.rows.iter().filter(|r| r[applied] < r[step]).count();
-    assert!(held > 0 && table.rows.iter().all(|r| r[applied] <= r[step]), "{held} held rows");
+    // The trial's final sample (after its last step) has no command: NaN, and only there.
+    let (last, flown) = table.rows.split_last().unwrap();
+    assert!(last[applied].is_nan() && flown.iter().all(|r| !r[applied].is_nan()), "the final sample alone has no command");
+    let held = flown.iter().filter(|r| r[applied] < r[step]).count();
+    assert!(held > 0 && flown.iter().all(|r| r[applied] <= r[step]), "{held} held rows");
 }
