@@ -6,7 +6,7 @@
 //! its scenario.toml run alone (`quadhil run vehicles/vK/scenario.toml`).
 
 use crate::error::CliError;
-use crate::orchestrate::batch::{Batch, Kind};
+use crate::orchestrate::batch::{Batch, Engine, Kind};
 use crate::orchestrate::{offset_port, Planned, Work};
 use crate::rundir::{RecordKind, RunRecord};
 use quadhil_scenario::{Disturbance, Scenario, Setup, TransportKind, ZenohMode};
@@ -52,5 +52,5 @@ pub fn plan(setup: &Setup, dir: PathBuf, n: u32, stride: u64, record: &RunRecord
         });
     }
     let fleet = RunRecord { kind: RecordKind::Fleet, vehicles: Some(n), ..record.clone() };
-    Ok(Batch { dir, kind: Kind::Fleet { scenario: Box::new(setup.scenario.clone()) }, runs, jobs: n as usize, record: fleet })
+    Ok(Batch { dir, kind: Kind::Fleet { scenario: Box::new(setup.scenario.clone()) }, runs, jobs: n as usize, engine: Engine::Here, record: fleet })
 }

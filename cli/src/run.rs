@@ -2,7 +2,7 @@
 //! orchestration (`crate::orchestrate`), which does the rest.
 
 use crate::error::CliError;
-use crate::orchestrate::batch::{self, Batch, Kind};
+use crate::orchestrate::batch::{self, Batch, Engine, EngineArgs, Kind};
 use crate::orchestrate::{self, own_session, Planned, Show, Work};
 use crate::rundir::{RecordKind, RunRecord};
 use quadhil_bridge::args::{ControllerKind, TransportArgs};
@@ -26,6 +26,8 @@ pub struct RunArgs {
     pub jobs: Option<u32>,
     #[command(flatten)]
     pub show: Show,
+    #[command(flatten)]
+    pub engine: EngineArgs,
     /// Whose controller flies the plant (external: only the plant node is started; needs
     /// --transport zenoh or iceoryx2)
     #[arg(long, value_enum, default_value_t)]
@@ -80,6 +82,9 @@ fn plan(args: &RunArgs) -> Result<Plan, CliError> {
             return flag("several scenario files run as plain runs: --vehicles, --controller external, --telemetry-listen and --real-time take one file");
         }
         return plan_files(args).map(Plan::Many);
+    }
+    if args.engine.engine != batch::EngineKind::Local {
+        return flag("--engine ray flies several scenario files or a sweep; one file flies here");
     }
     let Some(file) = args.files.first() else { return flag("no scenario file") };
     let setup = args.transport.load(file)?;
@@ -137,8 +142,12 @@ fn plan_files(args: &RunArgs) -> Result<Batch, CliError> {
         .collect();
     let all_direct = runs.iter().all(|r| matches!(&r.work, Work::Fresh { scenario, .. } if scenario.transport.kind == TransportKind::Direct));
     let jobs = args.jobs.map_or_else(|| batch::default_jobs(all_direct), |j| j as usize);
-    batch::check_ports(&runs, jobs)?;
-    Ok(Batch { dir, kind: Kind::Files, runs, jobs, record: RunRecord { kind: RecordKind::Batch, ..RunRecord::default() } })
+    let engine = args.engine.engine(args.jobs)?;
+    match engine {
+        Engine::Here => batch::check_ports(&runs, jobs)?,
+        Engine::Ray(_) => crate::orchestrate::ray::check(&runs)?,
+    }
+    Ok(Batch { dir, kind: Kind::Files, runs, jobs, engine, record: RunRecord { kind: RecordKind::Batch, ..RunRecord::default() } })
 }
 
 /// `quadhil resume RUN`: goes on with an interrupted or failed run after its last complete
@@ -173,7 +182,11 @@ pub fn resume(args: &ResumeArgs, stop: &Stop) -> ExitCode {
                 Err(e) => return crate::error::report(&e.into()),
             };
             let jobs = runs.len();
-            batch::run_batch(Batch { dir: dir.clone(), kind: Kind::Fleet { scenario: Box::new(scenario) }, runs, jobs, record }, args.show, stop)
+            batch::run_batch(
+                Batch { dir: dir.clone(), kind: Kind::Fleet { scenario: Box::new(scenario) }, runs, jobs, engine: Engine::Here, record },
+                args.show,
+                stop,
+            )
         }
         RecordKind::Batch => {
             crate::error::report(&CliError::resume(dir, "a sweep or batch of several runs: resume each of its run directories (quadhil resume DIR/NNN-...)"))

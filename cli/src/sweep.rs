@@ -9,7 +9,7 @@
 //! `--set` fields (every grid point gets the same samples: schemes compared on equal draws).
 
 use crate::error::CliError;
-use crate::orchestrate::batch::{self, Batch, Kind};
+use crate::orchestrate::batch::{self, Batch, Engine, EngineArgs, Kind};
 use crate::orchestrate::{self, own_session, Planned, Show, Work};
 use crate::rundir::{RecordKind, RunRecord};
 use quadhil_scenario::{Setup, TransportKind};
@@ -44,6 +44,8 @@ pub struct SweepArgs {
     /// Directory of the sweep (default: <output.dir>/<name>-sweep-<UTC timestamp>)
     #[arg(long)]
     pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub engine: EngineArgs,
     /// Runs at once (default: one per core; 1 for transports other than direct)
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=64))]
     pub jobs: Option<u32>,
@@ -268,12 +270,17 @@ fn plan(args: &SweepArgs) -> Result<Batch, CliError> {
     }
     let all_direct = runs.iter().all(|r| matches!(&r.work, Work::Fresh { scenario, .. } if scenario.transport.kind == TransportKind::Direct));
     let jobs = args.jobs.map_or_else(|| batch::default_jobs(all_direct), |j| j as usize);
-    batch::check_ports(&runs, jobs)?;
+    let engine = args.engine.engine(args.jobs)?;
+    match engine {
+        Engine::Here => batch::check_ports(&runs, jobs)?,
+        Engine::Ray(_) => crate::orchestrate::ray::check(&runs)?,
+    }
     Ok(Batch {
         dir,
         kind: Kind::Sweep { scenario: base.scenario.name.clone() },
         runs,
         jobs,
+        engine,
         record: RunRecord { kind: RecordKind::Batch, ..RunRecord::default() },
     })
 }

@@ -4,6 +4,7 @@
 //! A stop ends the runs under way at a step boundary, starts no more, and writes the table of
 //! what there is.
 
+use super::ray::RayEngine;
 use super::{execute, Finished, Planned, Show};
 use crate::error::CliError;
 use crate::rundir::{RunRecord, Verdict};
@@ -34,8 +35,88 @@ pub struct Batch {
     pub kind: Kind,
     pub runs: Vec<Planned>,
     pub jobs: usize,
+    /// Where the runs fly: here (`jobs` at once), or as tasks of a Ray cluster.
+    pub engine: Engine,
     /// The batch directory's run.json (what `quadhil resume` of it does).
     pub record: RunRecord,
+}
+
+/// Where a batch's runs fly.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub enum Engine {
+    /// On this machine, `jobs` at once.
+    #[default]
+    Here,
+    /// Each a task of a Ray cluster ([`super::ray`]).
+    Ray(RayEngine),
+}
+
+/// `--engine` as the command line names it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum EngineKind {
+    /// On this machine, --jobs at once
+    #[default]
+    Local,
+    /// Each point a task of an existing Ray cluster (`ray start --head`; pip install "./clients/python[ray]")
+    Ray,
+}
+
+/// The flags that say where a batch flies.
+#[derive(Clone, Debug, Default, clap::Args)]
+pub struct EngineArgs {
+    /// Where the runs fly: local (--jobs at once) or ray (each a task of a Ray cluster, its run
+    /// directory brought back here and verified)
+    #[arg(long, value_enum, default_value_t)]
+    pub engine: EngineKind,
+    /// With --engine ray: the cluster's head, HOST:PORT (default: RAY_ADDRESS, else the
+    /// cluster this machine is part of)
+    #[arg(long, value_name = "HOST:PORT")]
+    pub address: Option<String>,
+}
+
+impl EngineArgs {
+    /// The engine, with `jobs` (the --jobs given) checked against it.
+    pub fn engine(&self, jobs: Option<u32>) -> Result<Engine, CliError> {
+        match self.engine {
+            EngineKind::Local if self.address.is_some() => Err(CliError::Flag("--address is a Ray cluster's: add --engine ray".into())),
+            EngineKind::Local => Ok(Engine::Here),
+            EngineKind::Ray if jobs.is_some() => Err(CliError::Flag("--jobs with --engine ray: the cluster's CPUs say how many points fly at once".into())),
+            EngineKind::Ray => Ok(Engine::Ray(RayEngine { address: self.address.clone() })),
+        }
+    }
+}
+
+/// The campaign's progress: a bar (points done, failed, ETA) on a terminal's stderr, and one
+/// line per point on stdout.
+pub struct Campaign {
+    bar: indicatif::ProgressBar,
+    failed: AtomicUsize,
+}
+
+impl Campaign {
+    fn new(points: usize) -> Campaign {
+        let bar = indicatif::ProgressBar::new(points as u64);
+        let style = indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} points, {msg}, {elapsed} so far, ETA {eta}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
+        bar.set_style(style);
+        bar.set_message("0 failed");
+        Campaign { bar, failed: AtomicUsize::new(0) }
+    }
+
+    /// A line on stdout, the bar kept below it.
+    pub fn say(&self, line: &str) {
+        self.bar.suspend(|| println!("{line}"));
+    }
+
+    /// Point `p` is done: `line` says how.
+    pub fn point_done(&self, p: &Planned, line: &str, failed: bool) {
+        if failed {
+            let n = self.failed.fetch_add(1, Ordering::SeqCst) + 1;
+            self.bar.set_message(format!("{n} failed"));
+        }
+        self.say(&format!("{}: {line}", p.labels.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(" ")));
+        self.bar.inc(1);
+    }
 }
 
 /// The default number of runs at once: one per core when every run is direct (each is one
@@ -136,27 +217,9 @@ fn summarize(p: &Planned, result: Option<Result<Finished, CliError>>, steps: u64
     }
 }
 
-/// Runs the batch and writes its table; the exit code is the stop's, else the worst run's.
-pub fn run_batch(batch: Batch, show: Show, stop: &Stop) -> ExitCode {
-    let dir = &batch.dir;
-    if let Err(e) = std::fs::create_dir_all(dir) {
-        return crate::error::report(&CliError::file(dir, format!("cannot create: {e}")));
-    }
-    let lock = match RunLock::acquire(dir, "quadhil batch") {
-        Ok(l) => l,
-        Err(e) => return crate::error::report(&e.into()),
-    };
-    if let Err(e) = batch.record.write(dir) {
-        return crate::error::report(&e.into());
-    }
-    if let Kind::Fleet { scenario } = &batch.kind {
-        let file = dir.join("scenario.toml");
-        if let Err(e) = std::fs::write(&file, scenario.to_toml()) {
-            return crate::error::report(&CliError::file(file, e));
-        }
-    }
+/// The batch's runs on this machine, `jobs` at once.
+fn fly_here(batch: &Batch, show: Show, stop: &Stop, campaign: &Campaign) -> Vec<Option<Result<Finished, CliError>>> {
     let slots = !matches!(batch.kind, Kind::Fleet { .. });
-    let began = Instant::now();
     let next = AtomicUsize::new(0);
     let results: Vec<std::sync::Mutex<Option<Result<Finished, CliError>>>> = batch.runs.iter().map(|_| std::sync::Mutex::new(None)).collect();
     std::thread::scope(|scope| {
@@ -178,13 +241,48 @@ pub fn run_batch(batch: Batch, show: Show, stop: &Stop) -> ExitCode {
                     ),
                     Err(e) => format!("failed: {e}"),
                 };
-                println!("{}: {line}", p.labels.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(" "));
+                campaign.point_done(p, &line, !matches!(&result, Ok(f) if f.failure.is_none()));
                 if let Some(slot) = results.get(i) {
                     *slot.lock().unwrap_or_else(|p| p.into_inner()) = Some(result);
                 }
             });
         }
     });
+    results.into_iter().map(|slot| slot.into_inner().unwrap_or_else(|p| p.into_inner())).collect()
+}
+
+/// Runs the batch and writes its table; the exit code is the stop's, else the worst run's.
+pub fn run_batch(batch: Batch, show: Show, stop: &Stop) -> ExitCode {
+    let dir = &batch.dir;
+    if let Err(e) = std::fs::create_dir_all(dir) {
+        return crate::error::report(&CliError::file(dir, format!("cannot create: {e}")));
+    }
+    let lock = match RunLock::acquire(dir, "quadhil batch") {
+        Ok(l) => l,
+        Err(e) => return crate::error::report(&e.into()),
+    };
+    if let Err(e) = batch.record.write(dir) {
+        return crate::error::report(&e.into());
+    }
+    if let Kind::Fleet { scenario } = &batch.kind {
+        let file = dir.join("scenario.toml");
+        if let Err(e) = std::fs::write(&file, scenario.to_toml()) {
+            return crate::error::report(&CliError::file(file, e));
+        }
+    }
+    let began = Instant::now();
+    let campaign = Campaign::new(batch.runs.len());
+    let results = match &batch.engine {
+        Engine::Here => fly_here(&batch, show, stop, &campaign),
+        Engine::Ray(engine) => match super::ray::fly(&batch, engine, show, stop, &campaign) {
+            Ok(r) => r,
+            Err(e) => {
+                campaign.bar.finish_and_clear();
+                return crate::error::report(&e);
+            }
+        },
+    };
+    campaign.bar.finish_and_clear();
     let wall = began.elapsed().as_secs_f64();
     let points: Vec<PointSummary> = results
         .into_iter()
@@ -194,12 +292,12 @@ pub fn run_batch(batch: Batch, show: Show, stop: &Stop) -> ExitCode {
                 super::Work::Fresh { steps, .. } => *steps,
                 super::Work::Resume => 0,
             };
-            summarize(p, slot.into_inner().unwrap_or_else(|p| p.into_inner()), steps)
+            summarize(p, slot, steps)
         })
         .collect();
     let written = match &batch.kind {
-        Kind::Sweep { scenario } => write_table(dir, scenario, batch.jobs, wall, &points),
-        Kind::Files => write_table(dir, "batch", batch.jobs, wall, &points),
+        Kind::Sweep { scenario } => write_table(dir, scenario, &batch, wall, &points),
+        Kind::Files => write_table(dir, "batch", &batch, wall, &points),
         Kind::Fleet { scenario } => write_fleet(dir, scenario, wall, &points),
     };
     drop(lock);
@@ -236,7 +334,10 @@ fn csv_cell(s: &str) -> String {
 #[derive(Serialize)]
 struct SweepSummary<'a> {
     scenario: &'a str,
-    jobs: usize,
+    /// Where the runs flew: local, or ray (each a task of the cluster).
+    engine: &'a str,
+    /// Runs at once (local; a Ray cluster's CPUs decide its own).
+    jobs: Option<usize>,
     wall_time_s: f64,
     /// Sum of the runs' own wall times: what one after the other would have taken.
     serial_time_s: f64,
@@ -246,7 +347,11 @@ struct SweepSummary<'a> {
 }
 
 /// sweep.csv, sweep.json and sweep.png/.svg in `dir`.
-fn write_table(dir: &Path, scenario: &str, jobs: usize, wall: f64, points: &[PointSummary]) -> Result<(), CliError> {
+fn write_table(dir: &Path, scenario: &str, batch: &Batch, wall: f64, points: &[PointSummary]) -> Result<(), CliError> {
+    let (jobs, engine) = match batch.engine {
+        Engine::Here => (Some(batch.jobs), "local"),
+        Engine::Ray(_) => (None, "ray"),
+    };
     let keys: Vec<&str> = points.first().map(|p| p.values.iter().map(|(k, _)| k.as_str()).collect()).unwrap_or_default();
     let mut csv = keys.iter().map(|k| csv_cell(k)).collect::<Vec<_>>().join(",");
     csv.push_str(",verdict,iterations,final_max_position_error,iterations_to_1mm,wall_time_s,trace_digest,dir\n");
@@ -288,9 +393,10 @@ fn write_table(dir: &Path, scenario: &str, jobs: usize, wall: f64, points: &[Poi
             }
         })
         .collect();
-    let summary = SweepSummary { scenario, jobs, wall_time_s: wall, serial_time_s: serial, statistics: &statistics, points };
+    let summary = SweepSummary { scenario, engine, jobs, wall_time_s: wall, serial_time_s: serial, statistics: &statistics, points };
     write("sweep.json", serde_json::to_string_pretty(&summary).map_err(|e| FileError::content("sweep.json", None, e.to_string()))? + "\n")?;
-    println!("{} runs in {wall:.2} s with {jobs} at once ({serial:.2} s one after the other); table {}", points.len(), dir.join("sweep.csv").display());
+    let how = jobs.map_or_else(|| "as Ray tasks".to_string(), |j| format!("with {j} at once"));
+    println!("{} runs in {wall:.2} s {how} ({serial:.2} s one after the other); table {}", points.len(), dir.join("sweep.csv").display());
     // One swept number: plotted against it; otherwise against the point's number.
     let numeric: Option<Vec<f64>> =
         (keys.len() == 1).then(|| points.iter().map(|p| p.values.first().and_then(|(_, v)| v.parse::<f64>().ok())).collect()).flatten();

@@ -17,6 +17,7 @@
 
 pub mod batch;
 mod modes;
+pub mod ray;
 mod resume;
 
 use crate::error::CliError;
@@ -171,7 +172,7 @@ pub fn execute(planned: &Planned, show: Show, stop: &Stop, slot: u32) -> Result<
             if record.kind != RecordKind::Run {
                 return Err(CliError::resume(dir, format!("a {} directory, not one run", if record.kind == RecordKind::Fleet { "fleet" } else { "sweep" })));
             }
-            let point = resume::verify(&setup, dir, record.controller)?;
+            let point = resume::verify(&setup, dir, record.controller, resume::Traces::All)?;
             resume::cut(&setup, dir, &point)?;
             (setup, record, point.start)
         }

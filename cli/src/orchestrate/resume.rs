@@ -23,8 +23,17 @@ pub struct Point {
     chain_len: u64,
 }
 
+/// Which trace files a verification asks for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Traces {
+    /// Every complete trial's (a resume goes on from them).
+    All,
+    /// Those there are, each checked (a finished run written with `--no-traces` has none).
+    IfPresent,
+}
+
 /// Verifies `dir` (a run of `setup`, flown by `controller`) and finds its last complete trial.
-pub fn verify(setup: &Setup, dir: &Path, controller: ControllerKind) -> Result<Point, CliError> {
+pub fn verify(setup: &Setup, dir: &Path, controller: ControllerKind, wanted: Traces) -> Result<Point, CliError> {
     let chain_path = dir.join(CHAIN);
     let (entries, damage) = ChainLog::verify(&chain_path).map_err(|e| CliError::resume(&chain_path, e))?;
     let learning = dir.join(LEARNING);
@@ -68,7 +77,7 @@ pub fn verify(setup: &Setup, dir: &Path, controller: ControllerKind) -> Result<P
         }
     };
     let kept = &entries[..trials as usize];
-    let trace_csv_len = verify_traces(setup, dir, kept)?;
+    let trace_csv_len = verify_traces(setup, dir, kept, wanted)?;
     let chain_len = chain_bytes(&chain_path, trials)?;
     Ok(Point { start: Start { trials, metrics, checkpoint, entry: kept.last().cloned() }, trace_csv_len, chain_len })
 }
@@ -95,10 +104,13 @@ fn chain_bytes(path: &Path, trials: u32) -> Result<u64, CliError> {
 /// Each complete trial's trace rows against its chain entry: traces/iteration-NNN.csv (direct)
 /// or trace.csv (the plant's, in the other modes). Returns trace.csv's length up to the first
 /// trial not kept.
-fn verify_traces(setup: &Setup, dir: &Path, kept: &[ChainEntry]) -> Result<Option<u64>, CliError> {
+fn verify_traces(setup: &Setup, dir: &Path, kept: &[ChainEntry], wanted: Traces) -> Result<Option<u64>, CliError> {
     if setup.scenario.transport.kind == TransportKind::Direct {
         for (k, e) in kept.iter().enumerate() {
             let path = trace_path(dir, k as u32);
+            if wanted == Traces::IfPresent && !path.is_file() {
+                continue;
+            }
             let rows = if path.is_file() { rows_digest(&path)? } else { [0; 32] };
             if rows != e.rows {
                 let what = if path.is_file() { "its rows are not those the digest chain names (edited or damaged)" } else { "missing" };
@@ -109,7 +121,7 @@ fn verify_traces(setup: &Setup, dir: &Path, kept: &[ChainEntry]) -> Result<Optio
     }
     let path = dir.join("trace.csv");
     if !path.is_file() {
-        if let Some(k) = kept.iter().position(|e| e.rows != [0; 32]) {
+        if let Some(k) = kept.iter().position(|e| e.rows != [0; 32]).filter(|_| wanted == Traces::All) {
             return Err(CliError::resume(&path, format!("missing, but the digest chain has trial {k}'s rows")));
         }
         return Ok(None);
