@@ -199,6 +199,21 @@ fn sweeps_and_monte_carlo_on_a_ray_cluster_match_the_local_engine_and_survive_a_
         point["values"].as_array().unwrap().iter().map(|kv| format!("{}={}", kv[0].as_str().unwrap(), kv[1].as_str().unwrap())).collect::<Vec<_>>().join(" ");
     let line = stdout.lines().find(|l| l.starts_with(&format!("{label}:"))).unwrap_or_else(|| panic!("no line for {label}: {stdout}"));
     assert!(line.contains("flown") && !line.contains(&format!("worker {worker})")), "{line}");
+
+    // 4. The robustness table as a campaign: the local table, row for row (but the seconds).
+    let table = |engine: &[&str]| {
+        let mut c = assert_cmd::Command::cargo_bin("robustness").unwrap();
+        c.current_dir(root()).timeout(Duration::from_secs(600));
+        let o = with_driver(c.args(["--rows", "nominal,mass x1.2", "--schemes", "pid-ilc,fuzzy-pid-ilc", "--iterations", "4"]).args(engine)).output().unwrap();
+        assert!(o.status.success(), "{engine:?}: {}", String::from_utf8_lossy(&o.stderr));
+        // The last column is the seconds per trial: a measurement, not a result.
+        String::from_utf8_lossy(&o.stdout).lines().map(|l| l.trim_end_matches('|').rsplit_once('|').map_or(l, |(a, _)| a).to_string()).collect::<Vec<_>>()
+    };
+    let campaign = d.join("robustness").display().to_string();
+    let (here, there) = (table(&[]), table(&["--engine", "ray", "--address", &cluster.address, "--campaign", &campaign]));
+    assert_eq!(here.len(), 8, "{here:?}");
+    assert!(here.iter().all(|l| l.contains(" m |")), "{here:?}");
+    assert_eq!(there, here);
     drop(cluster);
 }
 

@@ -13,6 +13,7 @@ use quadhil_controller::learning::{Scheme, TrialMetrics};
 use quadhil_scenario::{Overrides, Setup};
 use quadhil_sim::{Learner, RunError};
 use std::fmt::Write as _;
+use std::os::fd::AsFd;
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -145,6 +146,25 @@ struct Args {
     /// The fuzzy laws (Table 2 and ours) against the best fixed gain of rates 0.5-1.0, per row
     #[arg(long)]
     versus_fixed: bool,
+    /// Where the rows fly: here (--jobs at once), or as a campaign on a Ray cluster
+    /// (`quadhil run ROW.toml ... --engine ray`: each row a task, its iterations read back)
+    #[arg(long, value_enum, default_value_t)]
+    engine: Engine,
+    /// With --engine ray: the cluster's head, HOST:PORT (default: RAY_ADDRESS, else this machine's)
+    #[arg(long, value_name = "HOST:PORT")]
+    address: Option<String>,
+    /// With --engine ray: the campaign's directory (the rows' scenarios and run directories;
+    /// default target/robustness-campaign-<pid>)
+    #[arg(long)]
+    campaign: Option<std::path::PathBuf>,
+}
+
+/// Where the rows fly.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+enum Engine {
+    #[default]
+    Local,
+    Ray,
 }
 
 /// The rows on which a fuzzy law must beat the best fixed gain (issue 23).
@@ -262,8 +282,66 @@ fn it(v: Option<u32>) -> String {
     v.map_or("-".into(), |k| k.to_string())
 }
 
-/// Runs every scenario text, `jobs` at a time; the outcomes in the texts' order.
-fn run_all(texts: &[String], jobs: usize) -> Vec<Option<Result<Outcome, RunError>>> {
+/// Runs every scenario text where `args` says; the outcomes in the texts' order.
+fn run_all(texts: &[String], args: &Args) -> Vec<Option<Result<Outcome, RunError>>> {
+    match args.engine {
+        Engine::Local => run_here(texts, args.jobs),
+        Engine::Ray => run_on_ray(texts, args).unwrap_or_else(|e| {
+            eprintln!("robustness: --engine ray: {e}");
+            texts.iter().map(|_| None).collect()
+        }),
+    }
+}
+
+/// The rows as one campaign of `quadhil run ROW.toml ... --engine ray`: each row a Ray task,
+/// its run directory brought back and verified by quadhil, its iterations read from there.
+fn run_on_ray(texts: &[String], args: &Args) -> Result<Vec<Option<Result<Outcome, RunError>>>, String> {
+    let dir = args.campaign.clone().unwrap_or_else(|| std::path::PathBuf::from(format!("target/robustness-campaign-{}", std::process::id())));
+    let scenarios = dir.join("scenarios");
+    std::fs::create_dir_all(&scenarios).map_err(|e| format!("{}: {e}", scenarios.display()))?;
+    let mut files = Vec::new();
+    for (i, text) in texts.iter().enumerate() {
+        let f = scenarios.join(format!("{i:03}.toml"));
+        std::fs::write(&f, text).map_err(|e| format!("{}: {e}", f.display()))?;
+        files.push(f);
+    }
+    let quadhil = quadhil_bridge::supervise::sibling("quadhil").map_err(|e| e.to_string())?;
+    let runs = dir.join("runs");
+    let mut c = std::process::Command::new(&quadhil);
+    c.arg("run").args(&files).args(["--engine", "ray", "--no-traces", "--no-plots", "--out"]).arg(&runs);
+    if let Some(a) = &args.address {
+        c.args(["--address", a]);
+    }
+    // Its lines go to stderr: stdout is the table's.
+    let stderr = std::io::stderr().as_fd().try_clone_to_owned().map_err(|e| e.to_string())?;
+    let status = c.stdout(std::process::Stdio::from(stderr)).status().map_err(|e| format!("{}: {e}", quadhil.display()))?;
+    let table = runs.join("sweep.json");
+    let text = std::fs::read_to_string(&table).map_err(|e| format!("{} ({status}): {e}", table.display()))?;
+    let sweep: serde_json::Value = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", table.display()))?;
+    let points = sweep["points"].as_array().ok_or_else(|| format!("{}: no points", table.display()))?;
+    if points.len() != texts.len() {
+        return Err(format!("{}: {} points for {} rows", table.display(), points.len(), texts.len()));
+    }
+    Ok(points
+        .iter()
+        .map(|p| {
+            let verdict = p["verdict"].as_str().unwrap_or("");
+            if !matches!(verdict, "converged" | "not converged" | "diverging") {
+                return (verdict != "not-run").then(|| Err(RunError::other(format!("{verdict}: {}", p["error"].as_str().unwrap_or("")))));
+            }
+            let run = std::path::Path::new(p["dir"].as_str().unwrap_or(""));
+            let metrics = match quadhil_sim::trace::read_metrics(&run.join("iterations.csv")) {
+                Ok(m) if Some(m.len() as u64) == p["iterations"].as_u64() => m,
+                Ok(m) => return Some(Err(RunError::other(format!("{}: {} iterations, its summary says {}", run.display(), m.len(), p["iterations"])))),
+                Err(e) => return Some(Err(RunError::other(e.to_string()))),
+            };
+            Some(Ok(Outcome { metrics, seconds: p["wall_time_s"].as_f64().unwrap_or(f64::NAN) }))
+        })
+        .collect())
+}
+
+/// Runs every scenario text here, `jobs` at a time; the outcomes in the texts' order.
+fn run_here(texts: &[String], jobs: usize) -> Vec<Option<Result<Outcome, RunError>>> {
     let next = std::sync::atomic::AtomicUsize::new(0);
     let results: std::sync::Mutex<Vec<Option<Result<Outcome, RunError>>>> = std::sync::Mutex::new((0..texts.len()).map(|_| None).collect());
     std::thread::scope(|scope| {
@@ -296,7 +374,7 @@ fn versus_fixed(args: &Args) -> ExitCode {
             texts.push(scenario(Scheme::FuzzyPidIlc, row, args.iterations, &with(law.to_string())));
         }
     }
-    let results = run_all(&texts, args.jobs);
+    let results = run_all(&texts, args);
     let per_row = FIXED_RATES.len() + laws.len();
     let late_from = late_start(args.iterations as usize);
     let mut md = String::new();
@@ -384,6 +462,10 @@ fn finish(args: &Args, md: &str, section: &str, failed: bool) -> ExitCode {
 
 fn main() -> ExitCode {
     let args = Args::parse();
+    if args.engine == Engine::Local && (args.address.is_some() || args.campaign.is_some()) {
+        eprintln!("robustness: --address and --campaign are a Ray campaign's: add --engine ray");
+        return ExitCode::from(2);
+    }
     if args.versus_fixed {
         return versus_fixed(&args);
     }
@@ -391,7 +473,7 @@ fn main() -> ExitCode {
     let rows: Vec<&Row> = ROWS.iter().filter(|r| args.rows.is_empty() || args.rows.iter().any(|p| r.name.starts_with(p.as_str()))).collect();
     let jobs: Vec<(Scheme, &Row)> = schemes.iter().flat_map(|s| rows.iter().map(move |r| (*s, *r))).collect();
     let texts: Vec<String> = jobs.iter().map(|(scheme, row)| scenario(*scheme, row, args.iterations, &args.controller)).collect();
-    let results = run_all(&texts, args.jobs);
+    let results = run_all(&texts, &args);
     let mut md = String::new();
     let _ = writeln!(md, "## Robustness: a wrong model, a noisy sensor\n");
     let _ = writeln!(

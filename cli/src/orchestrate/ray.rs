@@ -80,11 +80,13 @@ pub fn check(runs: &[Planned]) -> Result<(), CliError> {
     for r in runs {
         match &r.work {
             Work::Fresh { scenario, .. } if matches!(scenario.transport.kind, TransportKind::Direct | TransportKind::Iceoryx2) => {}
-            Work::Fresh { scenario, .. } => return Err(CliError::Flag(format!(
+            Work::Fresh { scenario, .. } => {
+                return Err(CliError::Flag(format!(
                 "--engine ray: {} uses transport {}; a Ray task flies direct or iceoryx2 runs (zenoh endpoints and the FMU's library are the worker's to have)",
                 r.dir.display(),
                 scenario.transport.kind
-            ))),
+            )))
+            }
             Work::Resume => return Err(CliError::Flag(format!("--engine ray: {} is a resume; resumes run here", r.dir.display()))),
         }
     }
