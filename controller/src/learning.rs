@@ -9,6 +9,17 @@ use crate::norm_optimal::{self, ChannelModel, NormOptimal};
 use crate::trajectory::ReferenceTable;
 use crate::Measurement;
 use nalgebra::Vector3;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Whether this process's runs share the cores with each other (a sweep flying several at
+/// once): then the fuzzy update keeps to its run's own thread, as the other runs fill the rest.
+static SHARED_CORES: AtomicBool = AtomicBool::new(false);
+
+/// Says that the process flies several runs at once (or no longer does). The learning is the
+/// same bit for bit either way: only which thread computes which channel changes.
+pub fn share_cores(shared: bool) {
+    SHARED_CORES.store(shared, Ordering::Relaxed);
+}
 use quadrotor::dynamics;
 
 /// Channel order of eq 18's vectors.
@@ -493,8 +504,9 @@ impl LearningController {
         let update = |c: usize| this.channel_update(c, scale, fuzzy, rate_scale[c]);
         // The fuzzy update (one inference per sample and channel, about 5 ms per channel of a
         // 45 s trial) is the only costly one: its channels are independent, so the odd ones go
-        // to a second thread where there is a second core. Same results bit for bit.
-        let parallel = fuzzy.is_some() && std::thread::available_parallelism().is_ok_and(|n| n.get() > 1);
+        // to a second thread where there is a second core the other runs of this process do
+        // not need ([`share_cores`]). Same results bit for bit.
+        let parallel = fuzzy.is_some() && !SHARED_CORES.load(Ordering::Relaxed) && std::thread::available_parallelism().is_ok_and(|n| n.get() > 1);
         let updates: [Option<Vec<f64>>; 6] = if parallel {
             std::thread::scope(|scope| {
                 let odd = scope.spawn(|| [1, 3, 5].map(update));

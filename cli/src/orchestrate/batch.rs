@@ -220,10 +220,13 @@ fn summarize(p: &Planned, result: Option<Result<Finished, CliError>>, steps: u64
 /// The batch's runs on this machine, `jobs` at once.
 fn fly_here(batch: &Batch, show: Show, stop: &Stop, campaign: &Campaign) -> Vec<Option<Result<Finished, CliError>>> {
     let slots = !matches!(batch.kind, Kind::Fleet { .. });
+    let at_once = batch.jobs.clamp(1, batch.runs.len().max(1));
+    // Runs side by side fill the cores themselves: none takes a second thread of its own.
+    quadhil_controller::learning::share_cores(at_once > 1);
     let next = AtomicUsize::new(0);
     let results: Vec<std::sync::Mutex<Option<Result<Finished, CliError>>>> = batch.runs.iter().map(|_| std::sync::Mutex::new(None)).collect();
     std::thread::scope(|scope| {
-        for slot in 0..batch.jobs.clamp(1, batch.runs.len().max(1)) {
+        for slot in 0..at_once {
             let (next, results, runs) = (&next, &results, &batch.runs);
             scope.spawn(move || loop {
                 if stop.requested().is_some() {

@@ -155,8 +155,12 @@ def _unpack(archive, dest):
     part = dest + ".partial"
     shutil.rmtree(part, ignore_errors=True)
     os.makedirs(part)
-    with tarfile.open(fileobj=io.BytesIO(archive), mode="r:gz") as tar:
-        tar.extractall(part, filter="data")
+    try:
+        with tarfile.open(fileobj=io.BytesIO(archive), mode="r:gz") as tar:
+            tar.extractall(part, filter="data")
+    except BaseException:
+        shutil.rmtree(part, ignore_errors=True)
+        raise
     if os.path.exists(dest):
         shutil.rmtree(dest)
     os.replace(part, dest)
