@@ -72,6 +72,9 @@ pub struct LearningConfig {
     pub sensor_delay_steps: usize,
     /// What stands between the sensors and the loop (docs/MODEL.md, "Estimator").
     pub estimator: EstimatorConfig,
+    /// Add the actuator delay estimated from the last trial (the reported rotor speeds against
+    /// the commands, [`crate::delay`]) to the learning shift. The estimate is made either way.
+    pub estimate_actuator_delay: bool,
 }
 
 /// Where eq 18's de comes from; dde is always the difference of de.
@@ -109,6 +112,7 @@ impl Default for LearningConfig {
             later_rate: 1.0,
             norm_optimal: NormOptimal::default(),
             sensor_delay_steps: 0,
+            estimate_actuator_delay: false,
             estimator: EstimatorConfig::default(),
         }
     }
@@ -156,6 +160,11 @@ pub struct LearningController {
     /// The estimator of the x, y, z axes, if the configuration asks for one.
     estimator: Option<AxisFilter>,
     track: Track,
+    /// This trial's clipped rotor commands and the rotor speeds each measurement reported.
+    rotor_commands: Vec<[f64; 4]>,
+    rotor_reported: Vec<[f64; 4]>,
+    /// The actuator delay each complete trial showed [steps] (None: it could not tell).
+    actuator_delays: Vec<Option<usize>>,
 }
 
 /// The estimator's record of the trial per axis (x, y, z): the filtered estimate at every sample,
@@ -207,7 +216,17 @@ impl LearningController {
             trial: 0,
             estimator,
             track: Track::default(),
+            rotor_commands: Vec::with_capacity(steps),
+            rotor_reported: Vec::with_capacity(steps + 1),
+            actuator_delays: Vec::new(),
         }
+    }
+
+    /// The actuator delay each complete trial of this controller showed [steps]: the lag of the
+    /// reported rotor speeds behind the commands, less the step a command takes and the sensor
+    /// delay the controller is told of (None: the trial could not tell).
+    pub fn actuator_delays(&self) -> &[Option<usize>] {
+        &self.actuator_delays
     }
 
     pub fn trial(&self) -> u32 {
@@ -318,6 +337,8 @@ impl LearningController {
         self.filters = [CommandFilter { value: initial.attitude[0], rate: rates.x }, CommandFilter { value: initial.attitude[1], rate: rates.y }];
         self.past_filters.clear();
         self.track.clear();
+        self.rotor_commands.clear();
+        self.rotor_reported.clear();
         if self.estimator.is_some() {
             // The trial starts where the plant says it did, with nothing unmodelled known yet.
             for i in 0..3 {
@@ -458,12 +479,21 @@ impl LearningController {
         self.record(step, &self.estimated(m));
         self.track(m, Some(&out.rotor_speed_command));
         self.filters = out.filters;
+        self.rotor_reported.push(m.rotor_speed);
+        self.rotor_commands.push(dynamics::clip_commands(&self.inner.nominal, &out.rotor_speed_command).0);
     }
 
     /// Ends the trial with the measurement after the last step and learns from its errors.
     pub fn end_trial(&mut self, last: &Measurement) {
         self.record(self.steps, &self.estimated(last));
         self.track(last, None);
+        self.rotor_reported.push(last.rotor_speed);
+        if self.rotor_commands.len() == self.steps {
+            // A measurement reports the speeds of the step before it (one step), seen through
+            // the sensor delay the controller is told of; the rest is the actuator's.
+            let told = 1 + self.learning.sensor_delay_steps;
+            self.actuator_delays.push(crate::delay::loop_lag(&self.rotor_commands, &self.rotor_reported).map(|lag| lag.saturating_sub(told)));
+        }
         self.smooth_trial();
         self.learn();
         self.trial += 1;
@@ -529,7 +559,14 @@ impl LearningController {
     fn channel_update(&self, c: usize, scale: f64, fuzzy: Option<(Defuzzification, FuzzySets)>, noise_floor: Option<f64>) -> Option<Vec<f64>> {
         let l = &self.learning;
         // The error record runs `sensor_delay_steps` behind the plant: look that much further.
-        let shift = l.shift[c] + l.sensor_delay_steps;
+        // The estimated actuator delay goes into a channel's anticipation where that is no longer
+        // than the delay (z, yaw, the attitudes); x and y anticipate 10 steps, which already span
+        // the attitude loop's lag the delay is part of (adding it there raised the floor 1.5-2.4x).
+        let actuator = match self.actuator_delays.last().copied().flatten() {
+            Some(d) if l.estimate_actuator_delay && l.shift[c] <= d => d,
+            _ => 0,
+        };
+        let shift = l.shift[c] + l.sensor_delay_steps + actuator;
         let law = match noise_floor {
             Some(m) => ChannelLaw::scaled(self.inner.gains[c], (l.base_rate[c] + l.fuzzy_rate[c]) * m * scale, 0.0, shift),
             None => ChannelLaw::scaled(self.inner.gains[c], l.base_rate[c] * scale, if fuzzy.is_some() { l.fuzzy_rate[c] * scale } else { 0.0 }, shift),

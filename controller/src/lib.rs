@@ -3,6 +3,7 @@
 //! its own nominal model of the vehicle, never the plant's state or parameters; no loop and no
 //! transport (the `quadhil-sim` runner drives it, in this process or another).
 
+pub mod delay;
 pub mod estimator;
 pub mod fuzzy;
 pub mod ilc;

@@ -511,6 +511,7 @@ impl Scenario {
             ("fast_updates", c.fast_updates.is_some()),
             ("later_rate", c.later_rate.is_some()),
             ("sensor_delay_steps", c.sensor_delay_steps.is_some()),
+            ("estimate_actuator_delay", c.estimate_actuator_delay.is_some()),
         ];
         if let Some(w) = c.norm_optimal_weight {
             positive("controller.norm_optimal_weight", w)?;
@@ -663,6 +664,9 @@ impl Setup {
         }
         if let Some(d) = c.sensor_delay_steps {
             learning.sensor_delay_steps = d;
+        }
+        if let Some(e) = c.estimate_actuator_delay {
+            learning.estimate_actuator_delay = e;
         }
         if let Some(e) = c.estimator {
             learning.estimator = e;

@@ -146,6 +146,7 @@ pub const FIELDS: &[Field] = &[
     num("controller.later_rate", I(0.0), I(1.0), "", None, "the rates' scale after the fast updates"),
     num("controller.norm_optimal_weight", X(0.0), I(1e6), "", NORM_OPTIMAL, "the input-change weight relative to each channel's squared steady-state gain"),
     int("controller.sensor_delay_steps", 0.0, 10_000.0, "steps", None, "the sensor delay the controller believes in"),
+    flag("controller.estimate_actuator_delay", "add the actuator delay each trial shows (reported rotor speeds against the commands) to the learning shift"),
     choice("controller.estimator.kind", &["none", "kalman"], "between sensors and loop: nothing, or a Kalman filter (feedback) and its smoother (learning)"),
     num("controller.estimator.position_noise", X(0.0), X(1e6), "m", KALMAN, "the position noise the estimator assumes (default 1e-3)"),
     num("controller.estimator.velocity_noise", X(0.0), X(1e6), "m/s", KALMAN, "the velocity noise it assumes (default 2e-2)"),

@@ -171,6 +171,9 @@ pub struct ControllerSpec {
     /// The sensor delay the controller believes in [steps] (the [sensor] section says what it
     /// is): it learns from the error against the reference that many steps back.
     pub sensor_delay_steps: Option<usize>,
+    /// Add the actuator delay each trial shows (reported rotor speeds against the commands) to
+    /// the learning shift (the estimate is made and reported either way).
+    pub estimate_actuator_delay: Option<bool>,
     /// `[controller.estimator]`: a Kalman filter between sensors and loop (kind = "kalman") and
     /// the noise it assumes; left out, the loop uses the measurement as it comes.
     pub estimator: Option<quadhil_controller::estimator::EstimatorConfig>,

@@ -146,6 +146,10 @@ struct Args {
     /// The fuzzy laws (Table 2 and ours) against the best fixed gain of rates 0.5-1.0, per row
     #[arg(long)]
     versus_fixed: bool,
+    /// Delays the controller is not told of: the actuator delay each trial shows, and the floor
+    /// with and without it in the learning shift (the `delays` section; always here)
+    #[arg(long)]
+    delays: bool,
     /// Where the rows fly: here (--jobs at once), or as a campaign on a Ray cluster
     /// (`quadhil run ROW.toml ... --engine ray`: each row a task, its iterations read back)
     #[arg(long, value_enum, default_value_t)]
@@ -177,6 +181,8 @@ const FIXED_RATES: [f64; 6] = [0.5, 0.6, 0.7, 0.8, 0.9, 1.0];
 struct Outcome {
     metrics: Vec<TrialMetrics>,
     seconds: f64,
+    /// The actuator delay the controller estimated after each trial (here only, not on Ray).
+    actuator_delays: Vec<Option<usize>>,
 }
 
 fn scenario(scheme: Scheme, row: &Row, iterations: u32, extra: &[String]) -> String {
@@ -206,7 +212,8 @@ fn run(text: &str) -> Result<Outcome, RunError> {
     let mut learner = Learner::new(&mut controller, setup.scenario.learning.iterations, None);
     let start = Instant::now();
     let outcome = quadhil_sim::run(&mut setup.direct_plant(), &mut learner, setup.timing(), Some(&setup.reference), &mut ());
-    Ok(Outcome { metrics: outcome.into_result()?.metrics, seconds: start.elapsed().as_secs_f64() })
+    drop(learner);
+    Ok(Outcome { metrics: outcome.into_result()?.metrics, seconds: start.elapsed().as_secs_f64(), actuator_delays: controller.actuator_delays().to_vec() })
 }
 
 fn rms_position(m: &TrialMetrics) -> f64 {
@@ -335,7 +342,7 @@ fn run_on_ray(texts: &[String], args: &Args) -> Result<Vec<Option<Result<Outcome
                 Ok(m) => return Some(Err(RunError::other(format!("{}: {} iterations, its summary says {}", run.display(), m.len(), p["iterations"])))),
                 Err(e) => return Some(Err(RunError::other(e.to_string()))),
             };
-            Some(Ok(Outcome { metrics, seconds: p["wall_time_s"].as_f64().unwrap_or(f64::NAN) }))
+            Some(Ok(Outcome { metrics, seconds: p["wall_time_s"].as_f64().unwrap_or(f64::NAN), actuator_delays: Vec::new() }))
         })
         .collect())
 }
@@ -441,6 +448,94 @@ fn versus_fixed(args: &Args) -> ExitCode {
     finish(args, &md, "fuzzy-laws", failed)
 }
 
+/// The delays the controller is not told of: the `delays` section.
+fn delays(args: &Args) -> ExitCode {
+    // (actuator delay, sensor delay the controller is told of)
+    let cases = [(0usize, 0usize), (1, 0), (2, 0), (3, 0), (0, 2), (2, 2)];
+    let schemes = [Scheme::PidIlc, Scheme::FuzzyPidIlc];
+    let mut texts = Vec::new();
+    for scheme in schemes {
+        for (actuator, sensor) in cases {
+            for used in [false, true] {
+                let row = Row {
+                    name: "",
+                    plant: "",
+                    sensor: if sensor > 0 { "delay_steps = 2" } else { "" },
+                    controller: if sensor > 0 { "sensor_delay_steps = 2" } else { "" },
+                    actuator: "",
+                    required: false,
+                };
+                let mut extra = args.controller.clone();
+                extra.push(format!("estimate_actuator_delay = {used}"));
+                let mut text = scenario(scheme, &row, args.iterations, &extra);
+                if actuator > 0 {
+                    text = text.replace("[transport]", &format!("[actuator]\ndelay_steps = {actuator}\n\n[transport]"));
+                }
+                texts.push(text);
+            }
+        }
+    }
+    let results = run_here(&texts, args.jobs);
+    let mut md = String::new();
+    let _ = writeln!(md, "## Delays the controller is not told of\n");
+    let _ = writeln!(
+        md,
+        "The paper's helix and wind, {} iterations, rotor commands reaching the plant late by as many steps as named, which the \
+         controller is not told of (and in the last rows a sensor delay of 2 steps it is told of). After every trial the controller \
+         estimates the actuator delay from the trial's own data: the lag of the rotor speeds the plant reports behind the commands it \
+         sent (least squares over lags 0-20, `controller/src/delay.rs`), less the step a command takes and the sensor delay it is told of. \
+         With `estimate_actuator_delay = true` the estimate goes into the learning shift of the channels whose anticipation is no \
+         longer than it (z, yaw, the attitudes; x and y anticipate 10 steps, which span the attitude loop's lag the delay is part of). \
+         Floor: the smallest max position error of any iteration (true error). Target (issue 23): the floor within 3x of the floor \
+         without the actuator delay (the same sensor delay, told).\n",
+        args.iterations
+    );
+    let _ = writeln!(md, "Made by `cargo run --release -p quadhil --bin robustness -- --delays --iterations {} --results docs/RESULTS.md`.\n", args.iterations);
+    let _ = writeln!(
+        md,
+        "| scheme | actuator delay (not told) | sensor delay (told) | estimated, every trial | floor, estimate unused | floor, estimate in the shift | floor, no actuator delay | in the shift / no actuator delay | within 3x |\n|---|---|---|---|---|---|---|---|---|"
+    );
+    let mut failed = false;
+    let per_scheme = cases.len() * 2;
+    for (scheme, chunk) in schemes.iter().zip(results.chunks(per_scheme)) {
+        let outcomes: Vec<Option<&Outcome>> = chunk.iter().map(|r| r.as_ref().and_then(|r| r.as_ref().ok())).collect();
+        let name = clap::ValueEnum::to_possible_value(scheme).map(|v| v.get_name().to_string()).unwrap_or_default();
+        // Each row against the same controller and sensor delay without the actuator's.
+        let clean_floor =
+            |sensor: usize| cases.iter().position(|c| *c == (0, sensor)).and_then(|k| outcomes.get(2 * k).copied().flatten()).map(|o| judge(&o.metrics).floor);
+        for ((actuator, sensor), pair) in cases.iter().zip(outcomes.chunks(2)) {
+            let Some(clean_floor) = clean_floor(*sensor) else {
+                failed = true;
+                let _ = writeln!(md, "| {name} | {actuator} | {sensor} | a run failed | | | | | |");
+                continue;
+            };
+            let [Some(unused), Some(used)] = pair else {
+                failed = true;
+                let _ = writeln!(md, "| {name} | {actuator} | {sensor} | a run failed | | | | | |");
+                continue;
+            };
+            let estimates: Vec<Option<usize>> = used.actuator_delays.clone();
+            let right = estimates.iter().filter(|e| **e == Some(*actuator)).count();
+            let said = if right == estimates.len() {
+                format!("{actuator} in all {}", estimates.len())
+            } else {
+                let other: std::collections::BTreeSet<String> =
+                    estimates.iter().filter(|e| **e != Some(*actuator)).map(|e| e.map_or("none".into(), |d| d.to_string())).collect();
+                format!("{actuator} in {right} of {} (else {})", estimates.len(), other.into_iter().collect::<Vec<_>>().join(", "))
+            };
+            let (f_unused, f_used) = (judge(&unused.metrics).floor, judge(&used.metrics).floor);
+            let ratio = f_used / clean_floor;
+            let _ = writeln!(
+                md,
+                "| {name} | {actuator} | {sensor} | {said} | {f_unused:.3e} m | {f_used:.3e} m | {clean_floor:.3e} m | {ratio:.2} | {} |",
+                if ratio <= 3.0 { "yes" } else { "**no**" }
+            );
+        }
+    }
+    print!("{md}");
+    finish(args, &md, "delays", failed)
+}
+
 /// Writes `md` into the results file's `section` unless a row failed; the exit code.
 fn finish(args: &Args, md: &str, section: &str, failed: bool) -> ExitCode {
     if let Some(path) = &args.results {
@@ -468,6 +563,9 @@ fn main() -> ExitCode {
     }
     if args.versus_fixed {
         return versus_fixed(&args);
+    }
+    if args.delays {
+        return delays(&args);
     }
     let schemes = if args.schemes.is_empty() { vec![Scheme::PidIlc, Scheme::FuzzyPidIlc, Scheme::NormOptimalIlc] } else { args.schemes.clone() };
     let rows: Vec<&Row> = ROWS.iter().filter(|r| args.rows.is_empty() || args.rows.iter().any(|p| r.name.starts_with(p.as_str()))).collect();
