@@ -40,6 +40,13 @@ pub enum Scheme {
     NormOptimalIlc,
 }
 
+impl Scheme {
+    /// The name files and the command line use (`fuzzy-pid-ilc`): clap's, which serde's matches.
+    pub fn name(self) -> String {
+        clap::ValueEnum::to_possible_value(&self).map_or_else(|| format!("{self:?}"), |v| v.get_name().to_string())
+    }
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct LearningConfig {
     pub scheme: Scheme,

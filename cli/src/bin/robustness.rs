@@ -186,7 +186,7 @@ struct Outcome {
 }
 
 fn scenario(scheme: Scheme, row: &Row, iterations: u32, extra: &[String]) -> String {
-    let scheme_name = clap::ValueEnum::to_possible_value(&scheme).map(|v| v.get_name().to_string()).unwrap_or_default();
+    let scheme_name = scheme.name();
     let mut controller = format!("[controller]\nscheme = \"{scheme_name}\"\n");
     for e in extra.iter().map(String::as_str).chain((!row.controller.is_empty()).then_some(row.controller)) {
         controller.push_str(e);
@@ -499,7 +499,7 @@ fn delays(args: &Args) -> ExitCode {
     let per_scheme = cases.len() * 2;
     for (scheme, chunk) in schemes.iter().zip(results.chunks(per_scheme)) {
         let outcomes: Vec<Option<&Outcome>> = chunk.iter().map(|r| r.as_ref().and_then(|r| r.as_ref().ok())).collect();
-        let name = clap::ValueEnum::to_possible_value(scheme).map(|v| v.get_name().to_string()).unwrap_or_default();
+        let name = scheme.name();
         // Each row against the same controller and sensor delay without the actuator's.
         let clean_floor =
             |sensor: usize| cases.iter().position(|c| *c == (0, sensor)).and_then(|k| outcomes.get(2 * k).copied().flatten()).map(|o| judge(&o.metrics).floor);
@@ -596,7 +596,7 @@ fn main() -> ExitCode {
     let mut failed = false;
     let mut lines: [Vec<String>; 2] = [Vec::new(), Vec::new()];
     for ((scheme, row), result) in jobs.iter().zip(results) {
-        let name = clap::ValueEnum::to_possible_value(scheme).map(|v| v.get_name().to_string()).unwrap_or_default();
+        let name = scheme.name();
         let line = match result {
             Some(Ok(o)) => {
                 if args.verbose {

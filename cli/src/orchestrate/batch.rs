@@ -170,13 +170,9 @@ pub struct PointSummary {
     steps: u64,
 }
 
-fn scheme_name(scheme: quadhil_controller::learning::Scheme) -> String {
-    clap::ValueEnum::to_possible_value(&scheme).map(|v| v.get_name().to_string()).unwrap_or_default()
-}
-
 fn summarize(p: &Planned, result: Option<Result<Finished, CliError>>, steps: u64) -> PointSummary {
     let planned_scheme = match &p.work {
-        super::Work::Fresh { scenario, .. } => scheme_name(scenario.controller.scheme),
+        super::Work::Fresh { scenario, .. } => scenario.controller.scheme.name(),
         super::Work::Resume => String::new(),
     };
     let base = |verdict: &str, error: Option<String>, exit: Exit| PointSummary {
@@ -200,7 +196,7 @@ fn summarize(p: &Planned, result: Option<Result<Finished, CliError>>, steps: u64
             values: p.labels.clone(),
             dir: p.dir.clone(),
             session: p.session.clone(),
-            scheme: s.scheme.map_or_else(|| planned_scheme.clone(), scheme_name),
+            scheme: s.scheme.map_or_else(|| planned_scheme.clone(), quadhil_controller::learning::Scheme::name),
             verdict: s.verdict.to_string(),
             iterations: s.iterations.len(),
             final_max_position_error: s.final_max_position_error,

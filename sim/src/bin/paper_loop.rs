@@ -26,10 +26,6 @@ struct Args {
     results: Option<String>,
 }
 
-fn name(s: Scheme) -> String {
-    clap::ValueEnum::to_possible_value(&s).map_or_else(|| format!("{s:?}"), |v| v.get_name().to_string())
-}
-
 fn print_row(m: &TrialMetrics) {
     let cols: Vec<String> = (0..6).map(|c| format!("{:>11.3e} {:>11.3e}", m.max_abs[c], m.rms[c])).collect();
     println!("{:>4} {}", m.trial, cols.join(" "));
@@ -73,7 +69,7 @@ fn markdown(runs: &[(Scheme, Vec<TrialMetrics>, f64)], iterations: u32) -> Strin
         let _ = writeln!(
             md,
             "| {} | {} | {:.3e} m | {} | {} | {} | {:.3e} m | {:.3e} m | {:.2} s |",
-            name(*s),
+            s.name(),
             ms.len(),
             ms.first().map_or(f64::NAN, TrialMetrics::max_position_error),
             first_below(ms, 1e-3),
@@ -85,7 +81,7 @@ fn markdown(runs: &[(Scheme, Vec<TrialMetrics>, f64)], iterations: u32) -> Strin
         );
     }
     for (s, ms, _) in runs {
-        let _ = writeln!(md, "\n### {}\n", name(*s));
+        let _ = writeln!(md, "\n### {}\n", s.name());
         let header: Vec<String> = CHANNELS.iter().map(|c| format!("max abs e_{c} | rms e_{c}")).collect();
         let _ = writeln!(md, "| iter | {} |", header.join(" | "));
         let _ = writeln!(md, "|---|{}", "---|".repeat(12));
@@ -102,7 +98,7 @@ fn main() -> ExitCode {
     let header: Vec<String> = CHANNELS.iter().map(|c| format!("{:>11} {:>11}", format!("max|e_{c}|"), format!("rms e_{c}"))).collect();
     let result = (|| -> Result<String, RunError> {
         let Some(path) = args.results else {
-            println!("{} over {} iterations", name(args.scheme), args.iterations);
+            println!("{} over {} iterations", args.scheme.name(), args.iterations);
             println!("{:>4} {}", "iter", header.join(" "));
             run(args.scheme, args.iterations, true)?;
             return Ok(String::new());
@@ -111,7 +107,7 @@ fn main() -> ExitCode {
         for (scheme, n) in
             [(Scheme::Backstepping, 1), (Scheme::PidIlc, args.iterations), (Scheme::FuzzyPidIlc, args.iterations), (Scheme::NormOptimalIlc, args.iterations)]
         {
-            eprintln!("running {} for {n} iterations", name(scheme));
+            eprintln!("running {} for {n} iterations", scheme.name());
             let (ms, secs) = run(scheme, n, false)?;
             runs.push((scheme, ms, secs));
         }
