@@ -131,14 +131,16 @@ pub fn fly(batch: &Batch, engine: &RayEngine, show: Show, stop: &Stop, campaign:
     let (tx, rx) = mpsc::channel();
     if let Some(out) = child.stdout.take() {
         std::thread::spawn(move || {
+            // Bytes, not text: a line that is not UTF-8 (or too long, cut at MAX_EVENT) is an
+            // event not understood, and the pipe is read to its end so the driver never blocks.
             let mut out = std::io::BufReader::new(out);
-            let mut line = String::new();
+            let mut line = Vec::new();
             loop {
                 line.clear();
-                match (&mut out).take(MAX_EVENT as u64).read_line(&mut line) {
+                match (&mut out).take(MAX_EVENT as u64).read_until(b'\n', &mut line) {
                     Ok(0) | Err(_) => break,
                     Ok(_) => {
-                        if tx.send(line.trim().to_string()).is_err() {
+                        if tx.send(String::from_utf8_lossy(&line).trim().to_string()).is_err() {
                             break;
                         }
                     }
@@ -166,7 +168,7 @@ pub fn fly(batch: &Batch, engine: &RayEngine, show: Show, stop: &Stop, campaign:
         match rx.recv_timeout(Duration::from_millis(100)) {
             Ok(line) => match serde_json::from_str::<Event>(&line) {
                 Ok(Event::Started { cluster_cpus, nodes, binary_sha256 }) => {
-                    campaign.say(&format!("ray: {nodes} nodes, {cluster_cpus} CPUs; quadhil {}", &binary_sha256[..binary_sha256.len().min(12)]));
+                    campaign.say(&format!("ray: {nodes} nodes, {cluster_cpus} CPUs; quadhil {}", binary_sha256.chars().take(12).collect::<String>()));
                 }
                 Ok(Event::Point { index, exit, node, worker, error }) => {
                     let Some(p) = batch.runs.get(index) else { continue };
