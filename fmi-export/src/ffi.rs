@@ -2,15 +2,17 @@
 //! one `extern "C"` symbol per method. Each one checks its pointers, catches any panic, and hands
 //! the work to [`Instance`]; every failure returns fmi3Error with a message through logMessage.
 //!
-//! Safety contract of every method: the pointers are what the FMI 3.0 standard says they are
-//! (an instance this layer returned and has not freed, arrays of the stated lengths, FMU states
-//! this layer made for that instance). NULL pointers and wrong lengths are detected and refused;
-//! dangling pointers cannot be.
+//! Safety contract of every method: the arrays and strings are what the FMI 3.0 standard says
+//! they are (valid for the stated lengths). Instances and FMU states are not trusted: each is
+//! looked up in [`crate::registry`] before it is read, so NULL, foreign, freed and corrupted ones
+//! are refused with a message. NULL arrays and wrong lengths are refused too; a dangling array
+//! pointer cannot be detected.
 #![allow(clippy::missing_safety_doc, clippy::too_many_arguments)]
 
 use crate::description;
 use crate::instance::{FmiValue, Instance, Interface, LogCallback, Mode, Snapshot};
 use crate::model::{Model, Refusal};
+use crate::registry;
 use crate::types::*;
 use crate::variable::ValueType;
 use std::ffi::{c_char, CStr};
@@ -32,9 +34,13 @@ pub(crate) fn guard<M: Model>(instance: Fmi3Instance, function: &str, f: impl Fn
         eprintln!("{}: {function}: instance is NULL", M::INFO.identifier);
         return Fmi3Status::Error;
     }
-    // SAFETY: a non-NULL instance is one this layer returned from fmi3Instantiate* for this model
-    // and the host has not freed (FMI contract); the host calls one function of an instance at a
-    // time, so the exclusive borrow is sound.
+    if let Err(message) = registry::check_instance::<M>(instance as usize) {
+        eprintln!("{}: {function}: {message}", M::INFO.identifier);
+        return Fmi3Status::Error;
+    }
+    // SAFETY: the registry says this is a live instance this layer made for this model (boxed
+    // in `instantiate`, not yet freed); the host calls one function of an instance at a time
+    // (FMI contract), so the exclusive borrow is sound.
     let inst = unsafe { &mut *(instance as *mut Instance<M>) };
     match catch_unwind(AssertUnwindSafe(|| f(inst))) {
         Ok(Ok(())) if inst.take_warning() => Fmi3Status::Warning,
@@ -120,26 +126,83 @@ pub(crate) unsafe fn string(ptr: Fmi3String) -> Option<String> {
     (!ptr.is_null()).then(|| unsafe { CStr::from_ptr(ptr) }.to_string_lossy().into_owned())
 }
 
-/// An FMU state this layer made, borrowed.
-///
-/// # Safety
-/// A non-NULL `state` is a `Snapshot<M>` boxed by this layer and not yet freed.
-pub(crate) unsafe fn snapshot<'a, M: Model>(state: Fmi3FmuState) -> Result<&'a Snapshot<M>, String> {
-    // SAFETY: per the contract; NULL is checked by as_ref.
-    unsafe { (state as *const Snapshot<M>).as_ref() }.ok_or_else(|| "FMUState is NULL".to_string())
+/// An FMU state of `inst`, borrowed: refused unless the registry knows it as a live state of
+/// this very instance and its contents still have the checksum they were stored with.
+pub(crate) fn snapshot<'a, M: Model>(inst: &Instance<M>, state: Fmi3FmuState) -> Result<&'a Snapshot<M>, String> {
+    if state.is_null() {
+        return Err("FMUState is NULL".into());
+    }
+    let stamped = registry::check_state::<M>(state as usize, owner(inst))?;
+    // SAFETY: the registry says `state` is a live Snapshot<M> boxed by `store` for this
+    // instance and not yet freed; nothing else borrows it during the call.
+    let snapshot = unsafe { &*(state as *const Snapshot<M>) };
+    if registry::checksum(&inst.serialize(snapshot)) != stamped {
+        return Err(format!("FMU state {:#x} was changed since this FMU stored it (checksum differs)", state as usize));
+    }
+    Ok(snapshot)
 }
 
-/// Stores `snapshot` in the host's FMU-state slot: a new box for NULL, else overwrites ours.
+/// The address an instance is known by in the registry (the pointer the host holds).
+pub(crate) fn owner<M: Model>(inst: &Instance<M>) -> usize {
+    inst as *const Instance<M> as usize
+}
+
+/// Stores `snapshot` in the host's FMU-state slot: a new registered box for NULL, else
+/// overwrites the state there, which must be a live state of `inst`.
+pub(crate) fn store<M: Model>(inst: &Instance<M>, slot: &mut Fmi3FmuState, snapshot: Snapshot<M>) -> Result<(), String> {
+    let stamp = registry::checksum(&inst.serialize(&snapshot));
+    if slot.is_null() {
+        let state = Box::into_raw(Box::new(snapshot));
+        registry::add_state::<M>(state as usize, owner(inst), stamp);
+        *slot = state as Fmi3FmuState;
+    } else {
+        registry::check_state::<M>(*slot as usize, owner(inst))?;
+        // SAFETY: the registry says `*slot` is a live Snapshot<M> boxed here for this instance;
+        // FMI lets the host pass it back to be overwritten.
+        unsafe { *(*slot as *mut Snapshot<M>) = snapshot };
+        registry::restamp_state(*slot as usize, stamp);
+    }
+    Ok(())
+}
+
+/// fmi3FreeInstance / fmi2FreeInstance (`function`): frees a live instance and the states it
+/// still has; anything else is refused on stderr (the call returns nothing) and nothing freed.
+pub(crate) fn free<M: Model>(instance: Fmi3Instance, function: &str) {
+    if instance.is_null() {
+        return;
+    }
+    let _ = catch_unwind(AssertUnwindSafe(|| match registry::remove_instance::<M>(instance as usize) {
+        Ok(states) => {
+            for state in states {
+                // SAFETY: the registry held it as a live state boxed by `store`; it is
+                // forgotten now, so this is its one free.
+                drop(unsafe { Box::from_raw(state as *mut Snapshot<M>) });
+            }
+            // SAFETY: the registry held it as a live instance boxed in `instantiate`; it is
+            // forgotten now, so this is its one free.
+            drop(unsafe { Box::from_raw(instance as *mut Instance<M>) });
+        }
+        Err(message) => eprintln!("{}: {function}: {message}; nothing freed", M::INFO.identifier),
+    }));
+}
+
+/// fmi3FreeFMUState / fmi2FreeFMUstate (`function`): frees a live state of the instance.
 ///
 /// # Safety
-/// A non-NULL `*slot` is a `Snapshot<M>` boxed by this layer and not yet freed.
-pub(crate) unsafe fn store<M: Model>(slot: &mut Fmi3FmuState, snapshot: Snapshot<M>) {
-    if slot.is_null() {
-        *slot = Box::into_raw(Box::new(snapshot)) as Fmi3FmuState;
-    } else {
-        // SAFETY: FMI: a non-NULL state passed back is one of ours to overwrite (the contract).
-        unsafe { *(*slot as *mut Snapshot<M>) = snapshot };
-    }
+/// `state` is NULL or the host's writable slot (contract).
+pub(crate) unsafe fn free_state<M: Model>(instance: Fmi3Instance, function: &str, state: *mut Fmi3FmuState) -> Fmi3Status {
+    guard::<M>(instance, function, |inst| {
+        // SAFETY: the host's slot or NULL (this function's contract).
+        let Some(slot) = (unsafe { state.as_mut() }) else { return Ok(()) };
+        if !slot.is_null() {
+            registry::remove_state::<M>(*slot as usize, owner(inst))?;
+            // SAFETY: the registry held it as a live state boxed by `store`; it is forgotten
+            // now, so this is its one free.
+            drop(unsafe { Box::from_raw(*slot as *mut Snapshot<M>) });
+            *slot = std::ptr::null_mut();
+        }
+        Ok(())
+    })
 }
 
 /// # Safety
@@ -183,7 +246,9 @@ pub(crate) unsafe fn instantiate<M: Model>(
         match check() {
             Ok(()) => {
                 inst.log_event(&format!("instantiated for {interface:?}"));
-                Box::into_raw(inst) as Fmi3Instance
+                let instance = Box::into_raw(inst);
+                registry::add_instance::<M>(instance as usize);
+                instance as Fmi3Instance
             }
             Err(message) => {
                 inst.log_error(function, &message);
@@ -280,13 +345,7 @@ pub trait Exports: Model {
     }
 
     unsafe fn free_instance(instance: Fmi3Instance) {
-        if instance.is_null() {
-            return;
-        }
-        let _ = catch_unwind(AssertUnwindSafe(|| {
-            // SAFETY: the instance came from Box::into_raw in `instantiate` and the host frees it once.
-            drop(unsafe { Box::from_raw(instance as *mut Instance<Self>) });
-        }));
+        free::<Self>(instance, "fmi3FreeInstance");
     }
 
     unsafe fn enter_initialization_mode(
@@ -322,7 +381,7 @@ pub trait Exports: Model {
     // ------------------------------------------------------------ getters and setters
 
     unsafe fn get_values<T: FmiValue>(instance: Fmi3Instance, vrs: *const Fmi3ValueReference, n_vrs: usize, values: *mut T, n: usize) -> Fmi3Status {
-        guard::<Self>(instance, T::VALUE_TYPE.fmi3_accessor(false), |inst| {
+        guard_refusal::<Self>(instance, T::VALUE_TYPE.fmi3_accessor(false), |inst| {
             // SAFETY: the host's arrays of the stated lengths (contract).
             let vrs = unsafe { slice(vrs, n_vrs, "valueReferences") }?;
             // SAFETY: the host's argument, valid as the FMI contract says (see the module doc).
@@ -541,40 +600,28 @@ pub trait Exports: Model {
             // SAFETY: the host's out-parameter (contract).
             let slot = unsafe { out(state, "FMUState") }?;
             let snapshot = inst.snapshot()?;
-            // SAFETY: a non-NULL slot holds one of our states (contract).
-            unsafe { store(slot, snapshot) };
-            Ok(())
+            store(inst, slot, snapshot)
         })
     }
 
     unsafe fn set_fmu_state(instance: Fmi3Instance, state: Fmi3FmuState) -> Fmi3Status {
         guard::<Self>(instance, "fmi3SetFMUState", |inst| {
             require_state_capability::<Self>()?;
-            // SAFETY: one of our states (contract).
-            let snapshot = unsafe { snapshot::<Self>(state) }?;
+            let snapshot = snapshot(inst, state)?;
             inst.restore(snapshot);
             Ok(())
         })
     }
 
     unsafe fn free_fmu_state(instance: Fmi3Instance, state: *mut Fmi3FmuState) -> Fmi3Status {
-        guard::<Self>(instance, "fmi3FreeFMUState", |_| {
-            // SAFETY: the host's slot or NULL (contract).
-            let Some(slot) = (unsafe { state.as_mut() }) else { return Ok(()) };
-            if !slot.is_null() {
-                // SAFETY: a non-NULL state is one we boxed and the host frees it once.
-                drop(unsafe { Box::from_raw(*slot as *mut Snapshot<Self>) });
-                *slot = std::ptr::null_mut();
-            }
-            Ok(())
-        })
+        // SAFETY: the host's slot or NULL (contract).
+        unsafe { free_state::<Self>(instance, "fmi3FreeFMUState", state) }
     }
 
     unsafe fn serialized_fmu_state_size(instance: Fmi3Instance, state: Fmi3FmuState, size: *mut usize) -> Fmi3Status {
         guard::<Self>(instance, "fmi3SerializedFMUStateSize", |inst| {
             require_serialize_capability::<Self>()?;
-            // SAFETY: one of our states and the host's out-parameter (contract).
-            let snapshot = unsafe { snapshot::<Self>(state) }?;
+            let snapshot = snapshot(inst, state)?;
             // SAFETY: the host's argument, valid as the FMI contract says (see the module doc).
             *unsafe { out(size, "size") }? = inst.serialize(snapshot).len();
             Ok(())
@@ -584,8 +631,7 @@ pub trait Exports: Model {
     unsafe fn serialize_fmu_state(instance: Fmi3Instance, state: Fmi3FmuState, serialized: *mut Fmi3Byte, size: usize) -> Fmi3Status {
         guard::<Self>(instance, "fmi3SerializeFMUState", |inst| {
             require_serialize_capability::<Self>()?;
-            // SAFETY: one of our states (contract).
-            let snapshot = unsafe { snapshot::<Self>(state) }?;
+            let snapshot = snapshot(inst, state)?;
             let bytes = inst.serialize(snapshot);
             if size != bytes.len() {
                 return Err(format!("size = {size}, fmi3SerializedFMUStateSize says {}", bytes.len()));
@@ -604,9 +650,7 @@ pub trait Exports: Model {
             // SAFETY: the host's argument, valid as the FMI contract says (see the module doc).
             let slot = unsafe { out(state, "FMUState") }?;
             let snapshot = inst.deserialize(bytes)?;
-            // SAFETY: a non-NULL slot holds one of our states (contract).
-            unsafe { store(slot, snapshot) };
-            Ok(())
+            store(inst, slot, snapshot)
         })
     }
 
@@ -671,12 +715,12 @@ pub trait Exports: Model {
 
     unsafe fn get_continuous_state_derivatives(instance: Fmi3Instance, dx: *mut f64, nx: usize) -> Fmi3Status {
         // SAFETY: the host's array of nx values (contract).
-        guard::<Self>(instance, "fmi3GetContinuousStateDerivatives", |inst| inst.state_derivatives(unsafe { slice_mut(dx, nx, "derivatives") }?))
+        guard_refusal::<Self>(instance, "fmi3GetContinuousStateDerivatives", |inst| inst.state_derivatives(unsafe { slice_mut(dx, nx, "derivatives") }?))
     }
 
     unsafe fn get_event_indicators(instance: Fmi3Instance, indicators: *mut f64, ni: usize) -> Fmi3Status {
         // SAFETY: the host's array of ni values (contract).
-        guard::<Self>(instance, "fmi3GetEventIndicators", |inst| inst.event_indicators(unsafe { slice_mut(indicators, ni, "eventIndicators") }?))
+        guard_refusal::<Self>(instance, "fmi3GetEventIndicators", |inst| inst.event_indicators(unsafe { slice_mut(indicators, ni, "eventIndicators") }?))
     }
 
     unsafe fn get_continuous_states(instance: Fmi3Instance, x: *mut f64, nx: usize) -> Fmi3Status {

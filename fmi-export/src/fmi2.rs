@@ -64,15 +64,26 @@ pub trait Exports2: Model {
             FMI2_CO_SIMULATION => (Interface::CoSimulation, true),
             _ => (Interface::CoSimulation, false),
         };
-        let extra = || if known { Ok(()) } else { Err(format!("fmuType = {fmu_type} is neither fmi2ModelExchange (0) nor fmi2CoSimulation (1)")) };
+        // SAFETY: the host's string or NULL (contract); NULL is refused by `instantiate`.
+        let blank = unsafe { crate::ffi::string(name) }.is_some_and(|n| n.trim().is_empty());
+        let extra = || {
+            if !known {
+                Err(format!("fmuType = {fmu_type} is neither fmi2ModelExchange (0) nor fmi2CoSimulation (1)"))
+            } else if blank {
+                // FMI 2.0 section 2.1.5: instanceName must be non-empty, with at least one
+                // character that is not white space.
+                Err("instanceName is empty (FMI 2.0 requires at least one character that is not white space)".into())
+            } else {
+                Ok(())
+            }
+        };
         let log = LogCallback::Fmi2(callbacks.logger);
         // SAFETY: the host's arguments, passed on (contract).
         unsafe { instantiate::<Self>("fmi2Instantiate", interface, name, guid, logging_on != 0, callbacks.component_environment, log, extra) }
     }
 
     unsafe fn fmi2_free_instance(c: Fmi2Component) {
-        // SAFETY: the same instance type as FMI 3.0's (contract).
-        unsafe { <Self as crate::ffi::Exports>::free_instance(c) }
+        crate::ffi::free::<Self>(c, "fmi2FreeInstance");
     }
 
     unsafe fn fmi2_setup_experiment(
@@ -88,7 +99,12 @@ pub trait Exports2: Model {
             if !start_time.is_finite() {
                 return Err(format!("startTime = {start_time} is not finite"));
             }
-            inst.experiment = (start_time, (stop_time_defined != 0).then_some(stop_time));
+            let stop = (stop_time_defined != 0).then_some(stop_time);
+            // Refused here, where the host made the mistake, not at the next call.
+            if let Some(stop) = stop.filter(|&stop| !(stop.is_finite() && stop >= start_time)) {
+                return Err(format!("stopTime = {stop} is before startTime = {start_time} (or not finite)"));
+            }
+            inst.experiment = (start_time, stop);
             Ok(())
         })
     }
@@ -118,7 +134,7 @@ pub trait Exports2: Model {
     // ------------------------------------------------------------ getters and setters
 
     unsafe fn fmi2_get_real(c: Fmi2Component, vrs: *const Fmi2ValueReference, n: usize, values: *mut Fmi2Real) -> Fmi2Status {
-        guard::<Self>(c, "fmi2GetReal", |inst| {
+        guard_refusal::<Self>(c, "fmi2GetReal", |inst| {
             // SAFETY: the host's arrays of n elements (contract).
             let (vrs, values) = unsafe { (slice(vrs, n, "vr")?, slice_mut(values, n, "value")?) };
             inst.get(vrs, values)
@@ -134,7 +150,7 @@ pub trait Exports2: Model {
     }
 
     unsafe fn fmi2_get_boolean(c: Fmi2Component, vrs: *const Fmi2ValueReference, n: usize, values: *mut Fmi2Boolean) -> Fmi2Status {
-        guard::<Self>(c, "fmi2GetBoolean", |inst| {
+        guard_refusal::<Self>(c, "fmi2GetBoolean", |inst| {
             // SAFETY: the host's arrays of n elements (contract).
             let (vrs, values) = unsafe { (slice(vrs, n, "vr")?, slice_mut(values, n, "value")?) };
             let mut flags = vec![false; n];
@@ -183,32 +199,28 @@ pub trait Exports2: Model {
             // SAFETY: the host's out-parameter (contract).
             let slot = unsafe { out(state, "FMUstate") }?;
             let taken = inst.snapshot()?;
-            // SAFETY: a non-NULL slot holds one of our states (contract).
-            unsafe { store(slot, taken) };
-            Ok(())
+            store(inst, slot, taken)
         })
     }
 
     unsafe fn fmi2_set_fmu_state(c: Fmi2Component, state: Fmi2FmuState) -> Fmi2Status {
         guard::<Self>(c, "fmi2SetFMUstate", |inst| {
             require_state_capability::<Self>()?;
-            // SAFETY: one of our states (contract).
-            let taken = unsafe { snapshot::<Self>(state) }?;
+            let taken = snapshot(inst, state)?;
             inst.restore(taken);
             Ok(())
         })
     }
 
     unsafe fn fmi2_free_fmu_state(c: Fmi2Component, state: *mut Fmi2FmuState) -> Fmi2Status {
-        // SAFETY: the same states as FMI 3.0's (contract).
-        unsafe { <Self as crate::ffi::Exports>::free_fmu_state(c, state) }
+        // SAFETY: the host's slot or NULL (contract); the same states as FMI 3.0's.
+        unsafe { crate::ffi::free_state::<Self>(c, "fmi2FreeFMUstate", state) }
     }
 
     unsafe fn fmi2_serialized_fmu_state_size(c: Fmi2Component, state: Fmi2FmuState, size: *mut usize) -> Fmi2Status {
         guard::<Self>(c, "fmi2SerializedFMUstateSize", |inst| {
             require_serialize_capability::<Self>()?;
-            // SAFETY: one of our states (contract).
-            let taken = unsafe { snapshot::<Self>(state) }?;
+            let taken = snapshot(inst, state)?;
             // SAFETY: the host's out-parameter (contract).
             *unsafe { out(size, "size") }? = inst.serialize(taken).len();
             Ok(())
@@ -218,8 +230,7 @@ pub trait Exports2: Model {
     unsafe fn fmi2_serialize_fmu_state(c: Fmi2Component, state: Fmi2FmuState, serialized: *mut Fmi2Byte, size: usize) -> Fmi2Status {
         guard::<Self>(c, "fmi2SerializeFMUstate", |inst| {
             require_serialize_capability::<Self>()?;
-            // SAFETY: one of our states (contract).
-            let taken = unsafe { snapshot::<Self>(state) }?;
+            let taken = snapshot(inst, state)?;
             let bytes = inst.serialize(taken);
             if size != bytes.len() {
                 return Err(format!("size = {size}, fmi2SerializedFMUstateSize says {}", bytes.len()));
@@ -239,9 +250,7 @@ pub trait Exports2: Model {
             // SAFETY: as above.
             let slot = unsafe { out(state, "FMUstate") }?;
             let taken = inst.deserialize(bytes)?;
-            // SAFETY: a non-NULL slot holds one of our states (contract).
-            unsafe { store(slot, taken) };
-            Ok(())
+            store(inst, slot, taken)
         })
     }
 
@@ -313,12 +322,12 @@ pub trait Exports2: Model {
 
     unsafe fn fmi2_get_derivatives(c: Fmi2Component, dx: *mut Fmi2Real, nx: usize) -> Fmi2Status {
         // SAFETY: the host's array of nx values (contract).
-        guard::<Self>(c, "fmi2GetDerivatives", |inst| inst.state_derivatives(unsafe { slice_mut(dx, nx, "derivatives") }?))
+        guard_refusal::<Self>(c, "fmi2GetDerivatives", |inst| inst.state_derivatives(unsafe { slice_mut(dx, nx, "derivatives") }?))
     }
 
     unsafe fn fmi2_get_event_indicators(c: Fmi2Component, z: *mut Fmi2Real, ni: usize) -> Fmi2Status {
         // SAFETY: the host's array of ni values (contract).
-        guard::<Self>(c, "fmi2GetEventIndicators", |inst| inst.event_indicators(unsafe { slice_mut(z, ni, "eventIndicators") }?))
+        guard_refusal::<Self>(c, "fmi2GetEventIndicators", |inst| inst.event_indicators(unsafe { slice_mut(z, ni, "eventIndicators") }?))
     }
 
     unsafe fn fmi2_get_continuous_states(c: Fmi2Component, x: *mut Fmi2Real, nx: usize) -> Fmi2Status {

@@ -147,6 +147,11 @@ pub trait FmiValue: Copy + 'static {
     fn check_range<K: Copy + PartialEq>(_var: &Variable<K>, _values: &[Self]) -> Result<(), String> {
         Ok(())
     }
+
+    /// Whether a value read from the model may be handed out (Float64: finite only).
+    fn is_finite(self) -> bool {
+        true
+    }
 }
 
 impl FmiValue for f64 {
@@ -158,6 +163,10 @@ impl FmiValue for f64 {
 
     fn set<M: Model>(model: &mut M, var: &Variable<M::Key>, values: &[f64]) -> Result<(), String> {
         model.set_float64(var, values)
+    }
+
+    fn is_finite(self) -> bool {
+        f64::is_finite(self)
     }
 
     fn from_time(t: f64) -> Option<f64> {
@@ -208,6 +217,9 @@ pub struct Instance<M: Model> {
     /// Table position by value reference (NO_VARIABLE where none or not indexed), for the value
     /// references below MAX_INDEXED_VR; others are searched for.
     by_vr: Vec<u16>,
+    /// Made by fmi2Instantiate: its modelDescription.xml has no independent variable, so
+    /// that value reference is unknown to it.
+    fmi2: bool,
 }
 
 const NO_VARIABLE: u16 = u16::MAX;
@@ -215,12 +227,14 @@ const NO_VARIABLE: u16 = u16::MAX;
 /// of this many entries costs 8 KB at most.
 const MAX_INDEXED_VR: u32 = 4096;
 
-fn vr_index<K>(table: &[Variable<K>]) -> Vec<u16> {
+fn vr_index<K>(table: &[Variable<K>], fmi2: bool) -> Vec<u16> {
     let top = table.iter().map(|v| v.vr).filter(|&vr| vr < MAX_INDEXED_VR).max().map_or(0, |m| m as usize + 1);
     let mut index = vec![NO_VARIABLE; top];
     // First wins, as the search would (rev: earlier rows overwrite later ones); a position that
     // does not fit stays NO_VARIABLE and is searched for.
-    for (i, v) in table.iter().enumerate().rev() {
+    // FMI 2.0 instances leave the independent variable out (their XML has none): its value
+    // reference stays NO_VARIABLE, and the search refuses it too.
+    for (i, v) in table.iter().enumerate().rev().filter(|(_, v)| !(fmi2 && v.causality == Causality::Independent)) {
         if let (Some(slot), Ok(i)) = (index.get_mut(v.vr as usize), u16::try_from(i)) {
             if i != NO_VARIABLE {
                 *slot = i;
@@ -235,6 +249,7 @@ const TIME_TOLERANCE: f64 = 1e-9;
 
 impl<M: Model> Instance<M> {
     pub fn new(name: String, interface: Interface, logging_on: bool, callback: LogCallback, env: Fmi3InstanceEnvironment) -> Self {
+        let fmi2 = matches!(callback, LogCallback::Fmi2(_));
         Instance {
             name,
             interface,
@@ -246,7 +261,8 @@ impl<M: Model> Instance<M> {
             experiment: (0.0, None),
             warned: false,
             warning_raised: false,
-            by_vr: vr_index(M::variables()),
+            by_vr: vr_index(M::variables(), fmi2),
+            fmi2,
         }
     }
 
@@ -375,8 +391,13 @@ impl<M: Model> Instance<M> {
         match self.by_vr.get(vr as usize) {
             Some(&i) if i != NO_VARIABLE => table.get(usize::from(i)),
             // Not indexed (or unknown, which only an error path asks): search.
-            _ => table.iter().find(|v| v.vr == vr),
+            _ => table.iter().find(|v| v.vr == vr && self.declares(v)),
         }
+    }
+
+    /// Whether this instance's modelDescription.xml declares `v` (FMI 2.0's has no time).
+    fn declares(&self, v: &Variable<M::Key>) -> bool {
+        !(self.fmi2 && v.causality == Causality::Independent)
     }
 
     /// Checks value references of one type against `n_values` (their total element count);
@@ -426,24 +447,31 @@ impl<M: Model> Instance<M> {
 
     /// One pass over the value references (every step of a run reads the outputs): what is
     /// written before an error is left to the caller, which the error tells to ignore it.
-    pub fn get<T: FmiValue>(&self, vrs: &[u32], values: &mut [T]) -> Result<(), String> {
+    ///
+    /// A non-finite value is discarded (fmi3Discard / fmi2Discard), not handed out: the model
+    /// was evaluated outside its domain, which the importer can still back out of.
+    pub fn get<T: FmiValue>(&self, vrs: &[u32], values: &mut [T]) -> Result<(), Refusal> {
         self.require_get()?;
         let mut offset = 0;
         for &vr in vrs {
             let var = self.typed(vr, T::VALUE_TYPE)?;
             // Too few values: `resolve` counts them all and says so.
             let Some(out) = values.get_mut(offset..offset + var.len) else {
-                return self.resolve(vrs, T::VALUE_TYPE, values.len());
+                return Ok(self.resolve(vrs, T::VALUE_TYPE, values.len())?);
             };
             if var.causality == Causality::Independent {
                 out[0] = T::from_time(self.time).ok_or_else(|| format!("{} is the independent variable", var.name))?;
             } else {
                 T::get(&self.model, var, out)?;
+                if let Some(v) = out.iter().position(|v| !v.is_finite()) {
+                    let element = if var.len > 1 { format!("[{v}]") } else { String::new() };
+                    return Err(Refusal::Discard(format!("{}{element} is not finite at t = {}: the model is outside its domain", var.name, self.time)));
+                }
             }
             offset += var.len;
         }
         if offset != values.len() {
-            return self.resolve(vrs, T::VALUE_TYPE, values.len());
+            return Ok(self.resolve(vrs, T::VALUE_TYPE, values.len())?);
         }
         Ok(())
     }
@@ -489,7 +517,7 @@ impl<M: Model> Instance<M> {
         }
         match vrs.first() {
             None => Ok(()),
-            Some(&vr) => match M::variables().iter().find(|v| v.vr == vr) {
+            Some(&vr) => match self.variable(vr) {
                 Some(v) => Err(format!("value reference {vr} ({}) is {}, not {}", v.name, v.value_type.xml_name(), value_type.xml_name())),
                 None => Err(format!("unknown value reference {vr} (this model has no {} variables)", value_type.xml_name())),
             },
@@ -554,7 +582,9 @@ impl<M: Model> Instance<M> {
 
     pub fn set_continuous_states(&mut self, x: &[f64]) -> Result<(), String> {
         self.require_interface(Interface::ModelExchange)?;
-        self.require(&[Mode::Event, Mode::ContinuousTime])?;
+        // Both standards allow it in Continuous-Time Mode only (Event Mode changes states
+        // through the event update, not from outside).
+        self.require(&[Mode::ContinuousTime])?;
         self.require_states_len(x.len())?;
         let mut model = self.model.clone();
         model.set_continuous_states(x)?;
@@ -573,9 +603,19 @@ impl<M: Model> Instance<M> {
         self.model.continuous_states(x)
     }
 
-    pub fn state_derivatives(&self, dx: &mut [f64]) -> Result<(), String> {
+    /// Non-finite derivatives are discarded, not returned: the state is outside the model's
+    /// domain, which FMI's fmi3Discard / fmi2Discard tells an integrator (retry with a smaller
+    /// step) where an OK would hand it inf or NaN.
+    pub fn state_derivatives(&self, dx: &mut [f64]) -> Result<(), Refusal> {
         self.require_state_read(dx.len())?;
-        self.model.state_derivatives(dx)
+        self.model.state_derivatives(dx)?;
+        if let Some((i, v)) = dx.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(Refusal::Discard(format!(
+                "the derivative of continuous state {i} is {v} at t = {}: the state is outside the model's domain",
+                self.time
+            )));
+        }
+        Ok(())
     }
 
     pub fn state_nominals(&self, n: &mut [f64]) -> Result<(), String> {
@@ -604,15 +644,18 @@ impl<M: Model> Instance<M> {
         M::variables().iter().filter(|v| v.event_indicator).count()
     }
 
-    pub fn event_indicators(&self, z: &mut [f64]) -> Result<(), String> {
+    pub fn event_indicators(&self, z: &mut [f64]) -> Result<(), Refusal> {
         self.require_interface(Interface::ModelExchange)?;
         self.require(&[Mode::Initialization, Mode::Event, Mode::ContinuousTime, Mode::Terminated])?;
         let n = Self::number_of_event_indicators();
         if z.len() != n {
-            return Err(format!("nEventIndicators = {}, the model has {n}", z.len()));
+            return Err(format!("nEventIndicators = {}, the model has {n}", z.len()).into());
         }
         for (slot, var) in z.iter_mut().zip(M::variables().iter().filter(|v| v.event_indicator)) {
             self.model.get_float64(var, std::slice::from_mut(slot))?;
+            if !slot.is_finite() {
+                return Err(Refusal::Discard(format!("event indicator {} is {slot} at t = {}: the model is outside its domain", var.name, self.time)));
+            }
         }
         Ok(())
     }

@@ -11,7 +11,8 @@
 //!   (a library may export both: one binary for the FMI 3.0 and the FMI 2.0 FMU);
 //! - [`description`]: modelDescription.xml (3.0 and 2.0) generated from the table, and the
 //!   instantiation token;
-//! - [`package`]: the `.fmu` archive.
+//! - [`package`]: the `.fmu` archive;
+//! - `registry`: every instance and FMU state handed to the host, checked before it is read.
 #![deny(unsafe_op_in_unsafe_fn, clippy::undocumented_unsafe_blocks)]
 
 pub mod description;
@@ -20,6 +21,7 @@ pub mod fmi2;
 pub mod instance;
 pub mod model;
 pub mod package;
+mod registry;
 pub mod types;
 pub mod variable;
 

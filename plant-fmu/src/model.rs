@@ -448,8 +448,10 @@ impl Model for Quadrotor {
     fn do_step(&mut self, duration: f64) -> Result<(), Refusal> {
         let (full, _) = dynamics::substeps(duration, self.internal_step);
         if full > MAX_INTERNAL_STEPS_PER_DO_STEP {
-            return Err(Refusal::Error(format!(
-                "a communication step of {duration} s needs {full} internal steps of {} s; one fmi3DoStep takes at most {MAX_INTERNAL_STEPS_PER_DO_STEP}: use shorter communication steps",
+            // Discard: the instance is unchanged and a shorter step will do (the importer's
+            // remedy), which Error would forbid (Error ends the instance for the host).
+            return Err(Refusal::Discard(format!(
+                "a communication step of {duration} s needs {full} internal steps of {} s; one step takes at most {MAX_INTERNAL_STEPS_PER_DO_STEP}: the step was not taken; use shorter communication steps",
                 self.internal_step
             )));
         }

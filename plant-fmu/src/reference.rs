@@ -85,12 +85,12 @@ pub fn result_csv() -> Result<String, String> {
             row.push(match var.value_type {
                 ValueType::Boolean => {
                     let mut b = [false];
-                    inst.get(&[var.vr], &mut b)?;
+                    inst.get(&[var.vr], &mut b).map_err(|r| r.message().to_string())?;
                     u8::from(b[0]).to_string()
                 }
                 _ => {
                     let mut x = [0.0];
-                    inst.get(&[var.vr], &mut x)?;
+                    inst.get(&[var.vr], &mut x).map_err(|r| r.message().to_string())?;
                     format!("{:?}", x[0])
                 }
             });

@@ -168,12 +168,16 @@ def test_debug_logging_reports_mode_changes(fmu):
 
 # ----- issue 10: the FMU bounds its work, and what it declares it checks -----
 
-def test_a_do_step_needing_too_many_internal_steps_is_refused_quickly(inst):
+def test_a_do_step_needing_too_many_internal_steps_is_discarded_quickly(inst):
     import time
     running(inst)
     for step in (1e4, 1e12):
         start = time.monotonic()
-        fails(inst, lambda: inst.doStep(0.0, step), "fmi3DoStep", "at most 1000000")
+        with pytest.raises(FMICallException) as e:
+            inst.doStep(0.0, step)
+        assert e.value.status == 2, "fmi3Discard: the instance is unchanged, a shorter step will do"
+        assert "fmi3DoStep" in inst.log.text() and "at most 1000000" in inst.log.text()
+        # A hang guard, not a speed test: refusing must not run the million steps first.
         assert time.monotonic() - start < 1.0, f"doStep(0, {step}) took {time.monotonic() - start:.1f} s to refuse"
     inst.doStep(0.0, 0.01)  # and the instance still works
 
