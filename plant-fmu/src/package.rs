@@ -28,8 +28,10 @@ pub struct PackageArgs {
     /// FMI version of the FMU: 3 (3.0) or 2 (2.0, Model Exchange and Co-Simulation).
     #[arg(long = "fmi-version", value_name = "2|3", default_value = "3")]
     pub fmi_version: FmiVersion,
-    /// A library of this model built on another machine, to merge into the FMU next to this
-    /// host's (e.g. libquadrotor.dylib from a Mac); give one --platform per --add-binary, in order.
+    /// A library of this model built on another machine or for another target, to merge into the
+    /// FMU next to this host's (e.g. libquadrotor.dylib from a Mac); give one --platform per
+    /// --add-binary, in order. One for this host's platform replaces the host's library
+    /// (scripts/build-fmu-all-platforms gives an x86_64 Linux library for glibc 2.17).
     #[arg(long = "add-binary", value_name = "FILE")]
     pub add_binary: Vec<PathBuf>,
     /// The platform of the --add-binary at the same position: an FMI 3.0 tuple (aarch64-darwin)
@@ -60,7 +62,10 @@ pub fn write_fmu_with(library: &Path, args: &PackageArgs, out: &Path) -> Result<
     if args.add_binary.len() != args.platform.len() {
         return Err(format!("{} --add-binary but {} --platform: give one platform per binary", args.add_binary.len(), args.platform.len()));
     }
-    let mut libraries: Vec<(Platform, &Path)> = vec![(Platform::host()?, library)];
+    // An --add-binary for this host's own platform replaces the host's library (the multi-platform
+    // FMU carries an x86_64 Linux library linked against an older glibc than this machine's).
+    let host = Platform::host()?;
+    let mut libraries: Vec<(Platform, &Path)> = if args.platform.contains(&host) { vec![] } else { vec![(host, library)] };
     libraries.extend(args.platform.iter().copied().zip(args.add_binary.iter().map(PathBuf::as_path)));
     // The page importers open (fmpy's GUI looks only there), made from the same MODEL.md.
     let index = fmi_export::package::markdown_page("quadrotor.fmu: the model", DOCUMENTS[0].1);

@@ -80,7 +80,9 @@ def test_package_carries_the_licences_and_a_stripped_library(fmu_path):
     sections = elf_section_names(binary)
     assert ".text" in sections and ".dynsym" in sections, sections
     assert not [s for s in sections if s.startswith(".debug")], sections
-    assert len(binary) < 2_000_000, f"{len(binary)} bytes"
+    # Stripped of its symbol table too (the exports are in .dynsym).
+    assert ".symtab" not in sections and ".strtab" not in sections, sections
+    assert len(binary) < 1_000_000, f"{len(binary)} bytes"
 
 
 def test_package_opens_on_its_documentation_and_shows_degrees_and_rpm(fmu_path):
