@@ -58,8 +58,12 @@ pub fn input_csv() -> String {
     out
 }
 
-/// quadrotor_ref.csv: time and every output, at each multiple of INTERVAL, read after the inputs
-/// in force from that time are set (Booleans as 0 and 1).
+/// quadrotor_ref.csv: time and every output, at each multiple of INTERVAL (Booleans as 0 and 1).
+///
+/// A row is read when the step to its time has ended and before the inputs in force from that
+/// time are set (at t = 0: after the initial inputs), as fmpy's and fmusim's co-simulation
+/// loops record: where an input steps, a feedthrough output (rotor speeds with no motor lag,
+/// `saturated`) shows its value from before the step, and the new input acts from that time on.
 pub fn result_csv() -> Result<String, String> {
     let e = Quadrotor::INFO.default_experiment;
     let inputs: Vec<u32> = VARIABLES.iter().filter(|v| v.causality == Causality::Input).map(|v| v.vr).collect();
@@ -79,7 +83,6 @@ pub fn result_csv() -> Result<String, String> {
     for k in 0..=steps {
         // k / 10 rather than k * 0.1: the times print as the decimals they are.
         let t = e.start_time + k as f64 / (1.0 / INTERVAL).round();
-        set_inputs(&mut inst, t)?;
         let mut row = vec![format!("{t:?}")];
         for var in &outputs {
             row.push(match var.value_type {
@@ -98,6 +101,7 @@ pub fn result_csv() -> Result<String, String> {
         out.push_str(&row.join(","));
         out.push('\n');
         if k < steps {
+            set_inputs(&mut inst, t)?;
             inst.do_step(t, INTERVAL).map_err(|r| r.message().to_string())?;
         }
     }
@@ -121,8 +125,9 @@ mod tests {
         // The schedule does what it says: a saturated interval, and the vehicle moves.
         let rows: Vec<Vec<f64>> = made.lines().skip(1).map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
         assert_eq!(rows.len(), 451);
+        // Full throttle from 5.0 to 5.1 s: the row at 5.1 is read before the throttle is cut.
         let saturated: Vec<f64> = rows.iter().filter(|r| r[17] == 1.0).map(|r| r[0]).collect();
-        assert_eq!(saturated, [5.0]);
+        assert_eq!(saturated, [5.1]);
         assert!(rows.iter().all(|r| r.iter().all(|x| x.is_finite())));
         assert!(rows[450][1].abs() > 1.0 && rows[450][17] == 0.0);
     }

@@ -296,14 +296,35 @@ def test_the_fmu_reproduces_its_reference_result(any_fmu_path):
     inst.exitInitializationMode()
     got = []
     for k, t in enumerate(ref[:, 0]):
-        fmu.set_inputs(inst, inputs_at(t)[:4], inputs_at(t)[4:])
+        # Recorded as fmpy and fmusim record: when the step to t has ended, before t's inputs.
         got.append([t] + fmu.record(inst) + [float(fmu.flag(inst, "saturated")), float(fmu.flag(inst, "near_singularity"))])
         if k + 1 < len(ref):
+            fmu.set_inputs(inst, inputs_at(t)[:4], inputs_at(t)[4:])
             inst.doStep(t, round(ref[k + 1, 0] - t, 12))
     inst.freeInstance()
     got = np.array(got)
     assert np.abs(ref[:, 1:4]).max() > 50, "the reference flight goes somewhere"
     assert np.allclose(got, ref, rtol=1e-13, atol=1e-12), np.abs(got - ref).max()
+
+
+def test_fmpy_simulate_reproduces_the_reference_result(any_fmu_path, tmp_path):
+    """fmpy's own co-simulation loop, fed quadrotor_in.csv, gives quadrotor_ref.csv within the
+    tolerance docs/MODEL.md states (rtol 1e-13, atol 1e-12; measured 1.7e-15 and 2.8e-14 m),
+    feedthrough outputs at the input steps included (issue 25: they once differed by 100 rad/s)."""
+    from fmpy.util import read_csv as fmpy_csv
+    with zipfile.ZipFile(any_fmu_path) as z:
+        for name in ("quadrotor_in.csv", "quadrotor_ref.csv"):
+            (tmp_path / name).write_bytes(z.read(f"documentation/{name}"))
+    inputs, ref = fmpy_csv(str(tmp_path / "quadrotor_in.csv")), fmpy_csv(str(tmp_path / "quadrotor_ref.csv"))
+    names = list(ref.dtype.names[1:])
+    result = fmpy.simulate_fmu(str(any_fmu_path), stop_time=45.0, output_interval=0.1, input=inputs, output=names)
+    assert len(result) == len(ref) == 451
+    assert np.allclose(result["time"], ref["time"], rtol=0, atol=1e-12)
+    for name in names:
+        got, want = result[name].astype(float), ref[name].astype(float)
+        assert np.allclose(got, want, rtol=1e-13, atol=1e-12), (name, np.abs(got - want).max())
+    # The instants where the feedthrough outputs step are in the file, as fmpy sees them.
+    assert ref["saturated"].astype(float).sum() == 1 and ref["saturated"][51]
 
 
 # ----- platforms -----
