@@ -77,6 +77,73 @@ fn token_of(text: &str) -> String {
     format!("{{{}-{}-{}-{}-{}}}", &s[0..8], &s[8..12], &s[12..16], &s[16..20], &s[20..32])
 }
 
+/// The XML as packaged: `xml` with `generationDateAndTime` after its generationTool. The date is
+/// the packaging time, not part of the XML the token hashes (a binary computes its token from
+/// the XML without it, so FMUs packaged at different times of one build stay the same model).
+pub fn with_generation_date(xml: &str, date: &str) -> String {
+    xml.replacen(" generationTool=", &format!(r#" generationDateAndTime="{}" generationTool="#, escape(date)), 1)
+}
+
+/// Seconds since the Unix epoch as the xs:dateTime FMI asks for, in UTC: `2026-12-24T01:40:00Z`.
+pub fn utc_date_time(unix_seconds: u64) -> String {
+    let days = (unix_seconds / 86_400) as i64;
+    let rem = unix_seconds % 86_400;
+    // Howard Hinnant's civil-from-days: the proleptic Gregorian date of a day count.
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1_460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!("{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}Z", rem / 3600, rem / 60 % 60, rem % 60)
+}
+
+/// The model's variables as Markdown tables for its documentation page, from the same table
+/// the XML comes from: every variable (value reference, causality, variability, unit and the
+/// display unit importers show, start, declared range, description), then the continuous
+/// states in the order of fmi3GetContinuousStates with their derivatives. FMI 2.0's page
+/// (`fmi2`) leaves the independent variable out, as its XML does.
+pub fn variables_markdown<M: Model>(fmi2: bool) -> String {
+    let model = M::default();
+    let table = M::variables();
+    let cell = |s: &str| s.replace('|', "\\|");
+    let mut x =
+        String::from("| name | vr | causality | variability | unit (shown in) | start | min | max | description |\n|---|---|---|---|---|---|---|---|---|\n");
+    for var in table.iter().filter(|v| !(fmi2 && v.causality == Causality::Independent)) {
+        let unit = var.unit.and_then(|u| M::units().iter().find(|x| x.name == u));
+        let shown = var.display_unit.or_else(|| unit.and_then(|u| u.displays.first().map(|(name, _)| *name)));
+        let unit_cell = match (var.unit, shown) {
+            (Some(u), Some(d)) => format!("{u} ({d})"),
+            (Some(u), None) => u.to_string(),
+            _ => String::new(),
+        };
+        let (min, max) = var.range.map_or((String::new(), String::new()), |(a, b)| (number(a), number(b)));
+        let _ = writeln!(
+            x,
+            "| `{}` | {} | {} | {} | {} | {} | {min} | {max} | {} |",
+            var.name,
+            var.vr,
+            var.causality.xml_name(),
+            var.variability.xml_name(),
+            cell(&unit_cell),
+            start_value(&model, var).unwrap_or_default(),
+            cell(var.description)
+        );
+    }
+    x.push_str("\n| index | continuous state | its derivative |\n|---|---|---|\n");
+    let mut index = 0;
+    for derivative in table.iter().filter(|v| v.is_state_derivative()) {
+        if let Some(state) = table.iter().find(|v| Some(v.key) == derivative.derivative_of) {
+            let _ = writeln!(x, "| {index} | `{}` | `{}` |", state.name, derivative.name);
+            index += state.len;
+        }
+    }
+    x
+}
+
 pub fn escape(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
 }
@@ -126,8 +193,11 @@ fn render<M: Model>(token: &str) -> String {
     let _ = writeln!(x, r#"<?xml version="1.0" encoding="UTF-8"?>"#);
     let _ = writeln!(
         x,
-        r#"<fmiModelDescription fmiVersion="3.0" modelName="{id}" description="{}" generationTool="{}" version="{}" instantiationToken="{token}" variableNamingConvention="flat">"#,
+        r#"<fmiModelDescription fmiVersion="3.0" modelName="{id}" description="{}" author="{}" copyright="{}" license="{}" generationTool="{}" version="{}" instantiationToken="{token}" variableNamingConvention="flat">"#,
         escape(info.description),
+        escape(info.author),
+        escape(info.copyright),
+        escape(info.license),
         escape(info.generation_tool),
         escape(info.version),
     );
@@ -153,7 +223,7 @@ fn render<M: Model>(token: &str) -> String {
             never(&["providesIntermediateUpdate", "canReturnEarlyAfterIntermediateUpdate", "hasEventMode", "providesEvaluateDiscreteStates"]),
         );
     }
-    write_units_to_experiment::<M>(&mut x, |q, unit, display| format!(r#"<Float64Type name="{q}" quantity="{q}" unit="{unit}"{display}/>"#));
+    write_units_to_experiment::<M>(&mut x, |name, q, unit, display| format!(r#"<Float64Type name="{name}" quantity="{q}" unit="{unit}"{display}/>"#));
     let _ = writeln!(x, "  <ModelVariables>");
     for var in M::variables() {
         write_variable(&mut x, &model, var);
@@ -212,8 +282,11 @@ fn render2<M: Model>(guid: &str) -> String {
     let _ = writeln!(x, r#"<?xml version="1.0" encoding="UTF-8"?>"#);
     let _ = writeln!(
         x,
-        r#"<fmiModelDescription fmiVersion="2.0" modelName="{id}" guid="{guid}" description="{}" generationTool="{}" version="{}" variableNamingConvention="flat" numberOfEventIndicators="{indicators}">"#,
+        r#"<fmiModelDescription fmiVersion="2.0" modelName="{id}" guid="{guid}" description="{}" author="{}" copyright="{}" license="{}" generationTool="{}" version="{}" variableNamingConvention="flat" numberOfEventIndicators="{indicators}">"#,
         escape(info.description),
+        escape(info.author),
+        escape(info.copyright),
+        escape(info.license),
         escape(info.generation_tool),
         escape(info.version),
     );
@@ -233,7 +306,9 @@ fn render2<M: Model>(guid: &str) -> String {
             flag(caps.can_handle_variable_communication_step_size),
         );
     }
-    write_units_to_experiment::<M>(&mut x, |q, unit, display| format!(r#"<SimpleType name="{q}"><Real quantity="{q}" unit="{unit}"{display}/></SimpleType>"#));
+    write_units_to_experiment::<M>(&mut x, |name, q, unit, display| {
+        format!(r#"<SimpleType name="{name}"><Real quantity="{q}" unit="{unit}"{display}/></SimpleType>"#)
+    });
     // FMI 2.0 refers to variables by their 1-based position in ModelVariables.
     let index = |k: &M::Key| table.iter().position(|v| v.key == *k).map(|i| i + 1);
     let _ = writeln!(x, "  <ModelVariables>");
@@ -302,7 +377,7 @@ fn render2<M: Model>(guid: &str) -> String {
 /// UnitDefinitions, TypeDefinitions (one type per unit, written by `type_element` from the
 /// escaped quantity, unit and displayUnit attribute: the versions differ only there),
 /// LogCategories and DefaultExperiment: the same in FMI 2.0 and 3.0.
-fn write_units_to_experiment<M: Model>(x: &mut String, type_element: impl Fn(&str, &str, &str) -> String) {
+fn write_units_to_experiment<M: Model>(x: &mut String, type_element: impl Fn(&str, &str, &str, &str) -> String) {
     let units = M::units();
     if !units.is_empty() {
         let _ = writeln!(x, "  <UnitDefinitions>");
@@ -312,8 +387,13 @@ fn write_units_to_experiment<M: Model>(x: &mut String, type_element: impl Fn(&st
         let _ = writeln!(x, "  </UnitDefinitions>");
         let _ = writeln!(x, "  <TypeDefinitions>");
         for u in units {
-            let display = u.display.map_or(String::new(), |(name, _)| format!(r#" displayUnit="{}""#, escape(name)));
-            let _ = writeln!(x, "    {}", type_element(&escape(u.quantity), &escape(u.name), &display));
+            // One type per display unit (the first named after the quantity): a variable picks
+            // its display unit by its declared type, which every importer reads (the `fmi`
+            // crate refuses a displayUnit attribute on the variable itself).
+            for k in 0..u.displays.len().max(1) {
+                let display = u.displays.get(k).map_or(String::new(), |(name, _)| format!(r#" displayUnit="{}""#, escape(name)));
+                let _ = writeln!(x, "    {}", type_element(&escape(&type_name(u, k)), &escape(u.quantity), &escape(u.name), &display));
+            }
         }
         let _ = writeln!(x, "  </TypeDefinitions>");
     }
@@ -326,6 +406,15 @@ fn write_units_to_experiment<M: Model>(x: &mut String, type_element: impl Fn(&st
     let _ = writeln!(x, r#"  <DefaultExperiment startTime="{}" stopTime="{}" stepSize="{}"/>"#, number(e.start_time), number(e.stop_time), number(e.step_size));
 }
 
+/// The declared type of `unit` shown in its `k`-th display unit: the quantity's name for the
+/// first, `<quantity>_<display unit>` (non-alphanumerics as `_`) for the others.
+fn type_name(unit: &crate::variable::Unit, k: usize) -> String {
+    match unit.displays.get(k) {
+        Some((display, _)) if k > 0 => format!("{}_{}", unit.quantity, display.replace(|c: char| !c.is_ascii_alphanumeric(), "_")),
+        _ => unit.quantity.to_string(),
+    }
+}
+
 /// A `<Unit>` element with its base-unit exponents and display unit (the same in FMI 2.0 and 3.0).
 fn unit_element(u: &crate::variable::Unit) -> String {
     let mut base = String::new();
@@ -334,7 +423,7 @@ fn unit_element(u: &crate::variable::Unit) -> String {
             let _ = write!(base, r#" {k}="{e}""#);
         }
     }
-    let display = u.display.map_or(String::new(), |(name, factor)| format!(r#"<DisplayUnit name="{}" factor="{}"/>"#, escape(name), number(factor)));
+    let display: String = u.displays.iter().map(|(name, factor)| format!(r#"<DisplayUnit name="{}" factor="{}"/>"#, escape(name), number(*factor))).collect();
     format!(r#"    <Unit name="{}"><BaseUnit{base}/>{display}</Unit>"#, escape(u.name))
 }
 
@@ -354,7 +443,8 @@ fn identity_attributes<K>(var: &Variable<K>) -> String {
 fn value_attributes<M: Model>(model: &M, var: &Variable<M::Key>) -> String {
     let mut attrs = String::new();
     if let Some(unit) = var.unit.and_then(|u| M::units().iter().find(|x| x.name == u)) {
-        let _ = write!(attrs, r#" declaredType="{}""#, escape(unit.quantity));
+        let k = var.display_unit.and_then(|d| unit.displays.iter().position(|(name, _)| *name == d)).unwrap_or(0);
+        let _ = write!(attrs, r#" declaredType="{}""#, escape(&type_name(unit, k)));
     }
     if let Some((min, max)) = var.range {
         let _ = write!(attrs, r#" min="{}" max="{}""#, number(min), number(max));
@@ -422,6 +512,12 @@ pub fn check_table<M: Model>() -> Result<(), String> {
         if let Some(u) = a.unit {
             if !M::units().iter().any(|x| x.name == u) {
                 return Err(format!("{}: unit {u} is not in the model's units()", a.name));
+            }
+        }
+        if let Some(d) = a.display_unit {
+            let unit = a.unit.and_then(|u| M::units().iter().find(|x| x.name == u));
+            if !unit.is_some_and(|u| u.displays.iter().any(|(name, _)| *name == d)) {
+                return Err(format!("{}: display unit {d} is not one of its unit's", a.name));
             }
         }
         if let Some(k) = a.derivative_of {

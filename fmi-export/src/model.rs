@@ -31,6 +31,10 @@ pub struct ModelInfo {
     /// modelIdentifier: the name of the shared library inside the FMU and of the model.
     pub identifier: &'static str,
     pub description: &'static str,
+    /// modelDescription.xml's author, copyright and license attributes.
+    pub author: &'static str,
+    pub copyright: &'static str,
+    pub license: &'static str,
     /// The generating tool and version, e.g. "quadhil plant-fmu 0.1.0".
     pub generation_tool: &'static str,
     pub version: &'static str,

@@ -194,10 +194,23 @@ pub fn library_next_to_exe(lib: &str, build_hint: &str) -> Result<std::path::Pat
 /// folder are refused. Writes to a temporary file first, so a failure never leaves a
 /// half-written FMU behind.
 pub fn write_fmu<M: Model>(version: FmiVersion, libraries: &[(Platform, &Path)], out: &Path, documents: &[(&str, &[u8])]) -> Result<(), String> {
+    write_fmu_dated::<M>(version, libraries, out, documents, &packaging_date()?)
+}
+
+/// As [`write_fmu`], with the XML's generationDateAndTime given (a documentation page that
+/// states the date then says the same one).
+pub fn write_fmu_dated<M: Model>(
+    version: FmiVersion,
+    libraries: &[(Platform, &Path)],
+    out: &Path,
+    documents: &[(&str, &[u8])],
+    date: &str,
+) -> Result<(), String> {
     let xml = match version {
         FmiVersion::V3 => description::xml::<M>(),
         FmiVersion::V2 => description::xml2::<M>()?,
     };
+    let xml = description::with_generation_date(xml, date);
     if libraries.is_empty() {
         return Err("no library to package".into());
     }
@@ -242,6 +255,18 @@ pub fn write_fmu<M: Model>(version: FmiVersion, libraries: &[(Platform, &Path)],
 /// documentation/index.html (FMI 3.0 section 2.5: the entry point tools such as fmpy open) from
 /// a Markdown text: headings, paragraphs, lists, tables, code blocks, `code` and **bold**. Not a
 /// full Markdown: enough for a model's documentation written plainly.
+/// When the FMU is packaged, as FMI's xs:dateTime in UTC: `SOURCE_DATE_EPOCH` when set
+/// (reproducible builds: the same sources give the same FMU byte for byte), else now.
+pub fn packaging_date() -> Result<String, String> {
+    let seconds = match std::env::var("SOURCE_DATE_EPOCH") {
+        Ok(text) => text.trim().parse().map_err(|_| format!("SOURCE_DATE_EPOCH = {text:?} is not a number of seconds"))?,
+        Err(_) => {
+            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).map_err(|e| format!("the clock is before 1970: {e}"))?
+        }
+    };
+    Ok(description::utc_date_time(seconds))
+}
+
 pub fn markdown_page(title: &str, markdown: &str) -> String {
     let mut html = format!(
         "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>{}</title>\n<style>body{{font-family:sans-serif;max-width:60em;margin:2em auto;line-height:1.4}}table{{border-collapse:collapse}}td,th{{border:1px solid #aaa;padding:2px 6px}}pre{{background:#f4f4f4;padding:8px;overflow-x:auto}}</style></head><body>\n",

@@ -127,9 +127,18 @@ pub struct Variable<K: 'static> {
     /// A Model Exchange event indicator (Float64, continuous): an event happens where it
     /// crosses zero. The table order of the indicators is the order of the indicator vector.
     pub event_indicator: bool,
+    /// The display unit importers show it in, when not its unit's first (one of the unit's
+    /// `displays`: rotor speeds in rpm where body rates, of the same unit, show in deg/s).
+    pub display_unit: Option<&'static str>,
 }
 
 impl<K: Copy + PartialEq> Variable<K> {
+    /// The same variable, shown in another of its unit's display units.
+    pub const fn shown_in(mut self, display_unit: &'static str) -> Variable<K> {
+        self.display_unit = Some(display_unit);
+        self
+    }
+
     /// The same variable with a declared and enforced range.
     pub const fn ranged(mut self, min: f64, max: f64) -> Variable<K> {
         self.range = Some((min, max));
@@ -184,17 +193,18 @@ pub struct Unit {
     pub m: i32,
     pub s: i32,
     pub rad: i32,
-    /// How importers should show it: a display unit's name and its factor (display = factor x
-    /// value), e.g. deg for rad.
-    pub display: Option<(&'static str, f64)>,
+    /// How importers may show it: display units' names and factors (display = factor x value),
+    /// e.g. deg for rad. The first is the default; a variable may name another
+    /// ([`Variable::shown_in`]).
+    pub displays: &'static [(&'static str, f64)],
 }
 
 impl Unit {
     pub const fn new(name: &'static str, quantity: &'static str) -> Unit {
-        Unit { name, quantity, kg: 0, m: 0, s: 0, rad: 0, display: None }
+        Unit { name, quantity, kg: 0, m: 0, s: 0, rad: 0, displays: &[] }
     }
-    pub const fn display(self, name: &'static str, factor: f64) -> Unit {
-        Unit { display: Some((name, factor)), ..self }
+    pub const fn display(self, displays: &'static [(&'static str, f64)]) -> Unit {
+        Unit { displays, ..self }
     }
     pub const fn kg(self, e: i32) -> Unit {
         Unit { kg: e, ..self }

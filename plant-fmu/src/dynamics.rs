@@ -62,35 +62,35 @@ impl Params {
         let positive = [
             ("mass", self.mass),
             ("arm_length", self.arm_length),
-            ("inertia[0]", self.inertia[0]),
-            ("inertia[1]", self.inertia[1]),
-            ("inertia[2]", self.inertia[2]),
+            ("inertia_x", self.inertia[0]),
+            ("inertia_y", self.inertia[1]),
+            ("inertia_z", self.inertia[2]),
             ("thrust_coefficient", self.thrust_coefficient),
             ("max_rotor_speed", self.max_rotor_speed),
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{name} must be finite and > 0, got {v}"));
+                return Err(format!("{name} must be finite and > 0, got {v:?}"));
             }
         }
         let non_negative = [
             ("drag_torque_coefficient", self.drag_torque_coefficient),
             ("rotor_inertia", self.rotor_inertia),
-            ("translational_drag[0]", self.translational_drag[0]),
-            ("translational_drag[1]", self.translational_drag[1]),
-            ("translational_drag[2]", self.translational_drag[2]),
-            ("rotational_drag[0]", self.rotational_drag[0]),
-            ("rotational_drag[1]", self.rotational_drag[1]),
-            ("rotational_drag[2]", self.rotational_drag[2]),
+            ("translational_drag_x", self.translational_drag[0]),
+            ("translational_drag_y", self.translational_drag[1]),
+            ("translational_drag_z", self.translational_drag[2]),
+            ("rotational_drag_x", self.rotational_drag[0]),
+            ("rotational_drag_y", self.rotational_drag[1]),
+            ("rotational_drag_z", self.rotational_drag[2]),
             ("motor_time_constant", self.motor_time_constant),
         ];
         for (name, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("{name} must be finite and >= 0, got {v}"));
+                return Err(format!("{name} must be finite and >= 0, got {v:?}"));
             }
         }
         if !self.gravity.is_finite() {
-            return Err(format!("gravity must be finite, got {}", self.gravity));
+            return Err(format!("gravity must be finite, got {:?}", self.gravity));
         }
         Ok(())
     }

@@ -244,6 +244,9 @@ impl Model for Quadrotor {
     const INFO: ModelInfo = ModelInfo {
         identifier: "quadrotor",
         description: "Quadrotor UAV plant: full nonlinear model of Fuzzy PID-Type ILC for Quadrotor UAV, eqs 5-7 (rotor speeds in, rigid-body state out)",
+        author: "the quadhil developers",
+        copyright: "Copyright (c) 2026 the quadhil developers",
+        license: "MIT OR Apache-2.0 (documentation/licenses/)",
         generation_tool: concat!("quadhil plant-fmu ", env!("CARGO_PKG_VERSION")),
         version: env!("CARGO_PKG_VERSION"),
         // The paper's 45 s trial at the default internal step.
@@ -392,8 +395,8 @@ impl Model for Quadrotor {
             Var::InitialBodyRates => next.initial.body_rates = array(values)?,
             Var::InitialRotorSpeed => {
                 let w: [f64; 4] = array(values)?;
-                if w.iter().any(|&x| x < 0.0) {
-                    return Err(format!("initial_rotor_speed must be >= 0, got {w:?}"));
+                if let Some(i) = w.iter().position(|&x| x < 0.0) {
+                    return Err(format!("initial_rotor_speed_{} must be >= 0, got {:?}", i + 1, w[i]));
                 }
                 next.initial.rotor_speed = w;
             }

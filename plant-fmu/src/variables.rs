@@ -102,9 +102,10 @@ pub const UNITS: &[Unit] = &[
     Unit::new("m", "Length").m(1),
     Unit::new("m/s", "Velocity").m(1).s(-1),
     Unit::new("m/s2", "Acceleration").m(1).s(-2),
-    // Shown in degrees; angular velocities (body rates and rotor speeds share the unit) in rpm.
-    Unit::new("rad", "Angle").rad(1).display("deg", 180.0 / std::f64::consts::PI),
-    Unit::new("rad/s", "AngularVelocity").s(-1).rad(1).display("rpm", 30.0 / std::f64::consts::PI),
+    // Angles shown in degrees; angular velocities in deg/s (body and attitude rates), rotor
+    // speeds in rpm (their variables say so).
+    Unit::new("rad", "Angle").rad(1).display(&[("deg", 180.0 / std::f64::consts::PI)]),
+    Unit::new("rad/s", "AngularVelocity").s(-1).rad(1).display(&[("deg/s", 180.0 / std::f64::consts::PI), ("rpm", 30.0 / std::f64::consts::PI)]),
     Unit::new("rad/s2", "AngularAcceleration").s(-2).rad(1),
     Unit::new("kg", "Mass").kg(1),
     Unit::new("kg.m2", "Inertia").kg(1).m(2),
@@ -140,6 +141,7 @@ const fn v(
         derivative_of: None,
         range: None,
         event_indicator: false,
+        display_unit: None,
     }
 }
 
@@ -197,7 +199,10 @@ use Initial as I;
 use Var::*;
 use Variability as V;
 
-const PI_2: f64 = std::f64::consts::FRAC_PI_2;
+/// The largest start pitch declared (and so accepted): 1.5707963 rad, 27 nrad short of pi/2,
+/// where eq 7 is singular. A range up to pi/2 itself declared a value the model refuses.
+#[allow(clippy::approx_constant)] // deliberately short of FRAC_PI_2, not an approximation of it
+const PITCH_LIMIT: f64 = 1.5707963;
 
 // One row per variable, read positionally: kept as a table. Value references: 1-9 inputs,
 // 10-29 outputs, 30-47 derivatives and local states, 49 calculated, 50-69 parameters, 70-89 start
@@ -205,10 +210,10 @@ const PI_2: f64 = std::f64::consts::FRAC_PI_2;
 #[rustfmt::skip]
 pub const VARIABLES: &[Variable] = &[
     v(whole(Time), 0, "time", C::Independent, V::Continuous, None, Some("s"), "Simulation time"),
-    input(RotorSpeedCommand, 0, 1, "rotor_speed_command_1", "rad/s", "Commanded speed of rotor 1 (+x arm), clipped to [0, max_rotor_speed]"),
-    input(RotorSpeedCommand, 1, 2, "rotor_speed_command_2", "rad/s", "Commanded speed of rotor 2 (-y arm), clipped to [0, max_rotor_speed]"),
-    input(RotorSpeedCommand, 2, 3, "rotor_speed_command_3", "rad/s", "Commanded speed of rotor 3 (-x arm), clipped to [0, max_rotor_speed]"),
-    input(RotorSpeedCommand, 3, 4, "rotor_speed_command_4", "rad/s", "Commanded speed of rotor 4 (+y arm), clipped to [0, max_rotor_speed]"),
+    input(RotorSpeedCommand, 0, 1, "rotor_speed_command_1", "rad/s", "Commanded speed of rotor 1 (+x arm), clipped to [0, max_rotor_speed]").shown_in("rpm"),
+    input(RotorSpeedCommand, 1, 2, "rotor_speed_command_2", "rad/s", "Commanded speed of rotor 2 (-y arm), clipped to [0, max_rotor_speed]").shown_in("rpm"),
+    input(RotorSpeedCommand, 2, 3, "rotor_speed_command_3", "rad/s", "Commanded speed of rotor 3 (-x arm), clipped to [0, max_rotor_speed]").shown_in("rpm"),
+    input(RotorSpeedCommand, 3, 4, "rotor_speed_command_4", "rad/s", "Commanded speed of rotor 4 (+y arm), clipped to [0, max_rotor_speed]").shown_in("rpm"),
     input(WindForce, 0, 5, "wind_force_x", "N", "World-frame disturbance force along x, added to m x''"),
     input(WindForce, 1, 6, "wind_force_y", "N", "World-frame disturbance force along y, added to m y''"),
     input(WindForce, 2, 7, "wind_force_z", "N", "World-frame disturbance force along z, added to m z''"),
@@ -224,10 +229,10 @@ pub const VARIABLES: &[Variable] = &[
     output(BodyRates, 0, 19, "body_rates_p", "rad/s", "Body angular rate p (about body x)"),
     output(BodyRates, 1, 20, "body_rates_q", "rad/s", "Body angular rate q (about body y)"),
     output(BodyRates, 2, 21, "body_rates_r", "rad/s", "Body angular rate r (about body z)"),
-    output(RotorSpeed, 0, 22, "rotor_speed_1", "rad/s", "Speed of rotor 1 acting on the airframe: the clipped command, or the motor state with the lag on"),
-    output(RotorSpeed, 1, 23, "rotor_speed_2", "rad/s", "Speed of rotor 2 acting on the airframe: the clipped command, or the motor state with the lag on"),
-    output(RotorSpeed, 2, 24, "rotor_speed_3", "rad/s", "Speed of rotor 3 acting on the airframe: the clipped command, or the motor state with the lag on"),
-    output(RotorSpeed, 3, 25, "rotor_speed_4", "rad/s", "Speed of rotor 4 acting on the airframe: the clipped command, or the motor state with the lag on"),
+    output(RotorSpeed, 0, 22, "rotor_speed_1", "rad/s", "Speed of rotor 1 acting on the airframe: the clipped command, or the motor state with the lag on").shown_in("rpm"),
+    output(RotorSpeed, 1, 23, "rotor_speed_2", "rad/s", "Speed of rotor 2 acting on the airframe: the clipped command, or the motor state with the lag on").shown_in("rpm"),
+    output(RotorSpeed, 2, 24, "rotor_speed_3", "rad/s", "Speed of rotor 3 acting on the airframe: the clipped command, or the motor state with the lag on").shown_in("rpm"),
+    output(RotorSpeed, 3, 25, "rotor_speed_4", "rad/s", "Speed of rotor 4 acting on the airframe: the clipped command, or the motor state with the lag on").shown_in("rpm"),
     flag(Saturated, 26, "saturated", "True while any rotor is at a limit: its command at or beyond 0 or max_rotor_speed (clipped); changes at events only"),
     flag(NearSingularity, 27, "near_singularity",
         "True while |pitch| is within 5 deg of 90 deg, where eq 7 (Euler angles) is singular: angles beyond are meaningless; changes at events only"),
@@ -240,26 +245,26 @@ pub const VARIABLES: &[Variable] = &[
     derivative(BodyAcceleration, 0, 36, "body_acceleration_p", "rad/s2", BodyRates, "Body angular acceleration dp/dt (eq 6)"),
     derivative(BodyAcceleration, 1, 37, "body_acceleration_q", "rad/s2", BodyRates, "Body angular acceleration dq/dt (eq 6)"),
     derivative(BodyAcceleration, 2, 38, "body_acceleration_r", "rad/s2", BodyRates, "Body angular acceleration dr/dt (eq 6)"),
-    local_state(MotorSpeed, 0, 40, "motor_speed_1", "rad/s", "State of rotor 1's first-order motor lag (unused, constant, when motor_time_constant = 0)"),
-    local_state(MotorSpeed, 1, 41, "motor_speed_2", "rad/s", "State of rotor 2's first-order motor lag (unused, constant, when motor_time_constant = 0)"),
-    local_state(MotorSpeed, 2, 42, "motor_speed_3", "rad/s", "State of rotor 3's first-order motor lag (unused, constant, when motor_time_constant = 0)"),
-    local_state(MotorSpeed, 3, 43, "motor_speed_4", "rad/s", "State of rotor 4's first-order motor lag (unused, constant, when motor_time_constant = 0)"),
+    local_state(MotorSpeed, 0, 40, "motor_speed_1", "rad/s", "State of rotor 1's first-order motor lag (unused, constant, when motor_time_constant = 0)").shown_in("rpm"),
+    local_state(MotorSpeed, 1, 41, "motor_speed_2", "rad/s", "State of rotor 2's first-order motor lag (unused, constant, when motor_time_constant = 0)").shown_in("rpm"),
+    local_state(MotorSpeed, 2, 42, "motor_speed_3", "rad/s", "State of rotor 3's first-order motor lag (unused, constant, when motor_time_constant = 0)").shown_in("rpm"),
+    local_state(MotorSpeed, 3, 43, "motor_speed_4", "rad/s", "State of rotor 4's first-order motor lag (unused, constant, when motor_time_constant = 0)").shown_in("rpm"),
     derivative(MotorAcceleration, 0, 44, "motor_acceleration_1", "rad/s2", MotorSpeed, "Rate of motor_speed_1 (zero when motor_time_constant = 0)"),
     derivative(MotorAcceleration, 1, 45, "motor_acceleration_2", "rad/s2", MotorSpeed, "Rate of motor_speed_2 (zero when motor_time_constant = 0)"),
     derivative(MotorAcceleration, 2, 46, "motor_acceleration_3", "rad/s2", MotorSpeed, "Rate of motor_speed_3 (zero when motor_time_constant = 0)"),
     derivative(MotorAcceleration, 3, 47, "motor_acceleration_4", "rad/s2", MotorSpeed, "Rate of motor_speed_4 (zero when motor_time_constant = 0)"),
-    indicator(element(CommandAboveFloor, 0), 90, "command_above_floor_1", Some("rad/s"), "Event indicator: rotor_speed_command_1 - 0 (saturated at or below zero)"),
-    indicator(element(CommandBelowCeiling, 0), 91, "command_below_ceiling_1", Some("rad/s"), "Event indicator: max_rotor_speed - rotor_speed_command_1 (saturated at or below zero)"),
-    indicator(element(CommandAboveFloor, 1), 92, "command_above_floor_2", Some("rad/s"), "Event indicator: rotor_speed_command_2 - 0"),
-    indicator(element(CommandBelowCeiling, 1), 93, "command_below_ceiling_2", Some("rad/s"), "Event indicator: max_rotor_speed - rotor_speed_command_2"),
-    indicator(element(CommandAboveFloor, 2), 94, "command_above_floor_3", Some("rad/s"), "Event indicator: rotor_speed_command_3 - 0"),
-    indicator(element(CommandBelowCeiling, 2), 95, "command_below_ceiling_3", Some("rad/s"), "Event indicator: max_rotor_speed - rotor_speed_command_3"),
-    indicator(element(CommandAboveFloor, 3), 96, "command_above_floor_4", Some("rad/s"), "Event indicator: rotor_speed_command_4 - 0"),
-    indicator(element(CommandBelowCeiling, 3), 97, "command_below_ceiling_4", Some("rad/s"), "Event indicator: max_rotor_speed - rotor_speed_command_4"),
+    indicator(element(CommandAboveFloor, 0), 90, "command_above_floor_1", Some("rad/s"), "Event indicator: rotor_speed_command_1 - 0 (saturated at or below zero)").shown_in("rpm"),
+    indicator(element(CommandBelowCeiling, 0), 91, "command_below_ceiling_1", Some("rad/s"), "Event indicator: max_rotor_speed - rotor_speed_command_1 (saturated at or below zero)").shown_in("rpm"),
+    indicator(element(CommandAboveFloor, 1), 92, "command_above_floor_2", Some("rad/s"), "Event indicator: rotor_speed_command_2 - 0").shown_in("rpm"),
+    indicator(element(CommandBelowCeiling, 1), 93, "command_below_ceiling_2", Some("rad/s"), "Event indicator: max_rotor_speed - rotor_speed_command_2").shown_in("rpm"),
+    indicator(element(CommandAboveFloor, 2), 94, "command_above_floor_3", Some("rad/s"), "Event indicator: rotor_speed_command_3 - 0").shown_in("rpm"),
+    indicator(element(CommandBelowCeiling, 2), 95, "command_below_ceiling_3", Some("rad/s"), "Event indicator: max_rotor_speed - rotor_speed_command_3").shown_in("rpm"),
+    indicator(element(CommandAboveFloor, 3), 96, "command_above_floor_4", Some("rad/s"), "Event indicator: rotor_speed_command_4 - 0").shown_in("rpm"),
+    indicator(element(CommandBelowCeiling, 3), 97, "command_below_ceiling_4", Some("rad/s"), "Event indicator: max_rotor_speed - rotor_speed_command_4").shown_in("rpm"),
     indicator(whole(SingularityIndicator), 98, "singularity_indicator", None,
         "Event indicator: cos(pitch) - sin(5 deg), at or below zero while near_singularity"),
     v(whole(HoverRotorSpeed), 49, "hover_rotor_speed", C::CalculatedParameter, V::Fixed, Some(I::Calculated), Some("rad/s"),
-        "Rotor speed that carries the weight: sqrt(m g / (4 b))"),
+        "Rotor speed that carries the weight: sqrt(m g / (4 b))").shown_in("rpm"),
     parameter(Mass, 50, "mass", "kg", "Total mass m (Table 1)").ranged(0.01, 1000.0),
     parameter(ArmLength, 51, "arm_length", "m", "Distance l from motor shaft to centre (Table 1)").ranged(0.01, 10.0),
     parameter_element(Inertia, 0, 52, "inertia_x", "kg.m2", "Airframe inertia I_x (Table 1)").ranged(1e-06, 100.0),
@@ -274,7 +279,7 @@ pub const VARIABLES: &[Variable] = &[
     parameter_element(RotationalDrag, 0, 61, "rotational_drag_x", "N.m.s/rad", "Rotational drag K_dmx").ranged(0.0, 100.0),
     parameter_element(RotationalDrag, 1, 62, "rotational_drag_y", "N.m.s/rad", "Rotational drag K_dmy").ranged(0.0, 100.0),
     parameter_element(RotationalDrag, 2, 63, "rotational_drag_z", "N.m.s/rad", "Rotational drag K_dmz").ranged(0.0, 100.0),
-    parameter(MaxRotorSpeed, 64, "max_rotor_speed", "rad/s", "Rotor saturation omega_max (Table 1)").ranged(1.0, 100000.0),
+    parameter(MaxRotorSpeed, 64, "max_rotor_speed", "rad/s", "Rotor saturation omega_max (Table 1)").shown_in("rpm").ranged(1.0, 100000.0),
     parameter(Gravity, 65, "gravity", "m/s2", "Gravitational acceleration g, acting along -z").ranged(0.0, 100.0),
     parameter(MotorTimeConstant, 66, "motor_time_constant", "s",
         "First-order motor lag time constant; 0 = rotors follow the clipped command at once (the paper)").ranged(0.0, 10.0),
@@ -286,15 +291,15 @@ pub const VARIABLES: &[Variable] = &[
     parameter_element(InitialVelocity, 1, 74, "initial_velocity_y", "m/s", "World-frame velocity y at the start time"),
     parameter_element(InitialVelocity, 2, 75, "initial_velocity_z", "m/s", "World-frame velocity z at the start time"),
     parameter_element(InitialAttitude, 0, 76, "initial_attitude_phi", "rad", "Roll at the start time"),
-    parameter_element(InitialAttitude, 1, 77, "initial_attitude_theta", "rad", "Pitch at the start time (|theta| < pi/2)").ranged(-PI_2, PI_2),
+    parameter_element(InitialAttitude, 1, 77, "initial_attitude_theta", "rad", "Pitch at the start time (|theta| < pi/2)").ranged(-PITCH_LIMIT, PITCH_LIMIT),
     parameter_element(InitialAttitude, 2, 78, "initial_attitude_psi", "rad", "Yaw at the start time"),
     parameter_element(InitialBodyRates, 0, 79, "initial_body_rates_p", "rad/s", "Body rate p at the start time"),
     parameter_element(InitialBodyRates, 1, 80, "initial_body_rates_q", "rad/s", "Body rate q at the start time"),
     parameter_element(InitialBodyRates, 2, 81, "initial_body_rates_r", "rad/s", "Body rate r at the start time"),
-    parameter_element(InitialRotorSpeed, 0, 82, "initial_rotor_speed_1", "rad/s", "Speed of rotor 1 at the start time (used with the motor lag)").ranged(0.0, 100000.0),
-    parameter_element(InitialRotorSpeed, 1, 83, "initial_rotor_speed_2", "rad/s", "Speed of rotor 2 at the start time (used with the motor lag)").ranged(0.0, 100000.0),
-    parameter_element(InitialRotorSpeed, 2, 84, "initial_rotor_speed_3", "rad/s", "Speed of rotor 3 at the start time (used with the motor lag)").ranged(0.0, 100000.0),
-    parameter_element(InitialRotorSpeed, 3, 85, "initial_rotor_speed_4", "rad/s", "Speed of rotor 4 at the start time (used with the motor lag)").ranged(0.0, 100000.0),
+    parameter_element(InitialRotorSpeed, 0, 82, "initial_rotor_speed_1", "rad/s", "Speed of rotor 1 at the start time (used with the motor lag)").shown_in("rpm").ranged(0.0, 100000.0),
+    parameter_element(InitialRotorSpeed, 1, 83, "initial_rotor_speed_2", "rad/s", "Speed of rotor 2 at the start time (used with the motor lag)").shown_in("rpm").ranged(0.0, 100000.0),
+    parameter_element(InitialRotorSpeed, 2, 84, "initial_rotor_speed_3", "rad/s", "Speed of rotor 3 at the start time (used with the motor lag)").shown_in("rpm").ranged(0.0, 100000.0),
+    parameter_element(InitialRotorSpeed, 3, 85, "initial_rotor_speed_4", "rad/s", "Speed of rotor 4 at the start time (used with the motor lag)").shown_in("rpm").ranged(0.0, 100000.0),
 ];
 
 pub fn by_vr(vr: u32) -> Option<&'static Variable> {

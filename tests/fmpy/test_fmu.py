@@ -85,20 +85,94 @@ def test_package_carries_the_licences_and_a_stripped_library(fmu_path):
     assert len(binary) < 1_000_000, f"{len(binary)} bytes"
 
 
-def test_package_opens_on_its_documentation_and_shows_degrees_and_rpm(fmu_path):
-    with zipfile.ZipFile(fmu_path) as z:
+def test_package_opens_on_the_fmus_own_page_generated_from_its_variables(any_fmu_path):
+    with zipfile.ZipFile(any_fmu_path) as z:
         page = z.read("documentation/index.html").decode()
-    # The page importers open, made from docs/MODEL.md: its headings and tables are there.
-    assert page.startswith("<!DOCTYPE html>") and "<h1>The quadrotor model</h1>" in page
-    assert "<table>" in page and "<h2>Equations</h2>" in page
-    md = fmpy.read_model_description(str(fmu_path))
+        names = set(z.namelist())
+    md = fmpy.read_model_description(str(any_fmu_path))
+    # The FMU's own page (plant-fmu/documentation/index.md), not the repository's MODEL.md.
+    assert "documentation/MODEL.md" not in names
+    assert page.startswith("<!DOCTYPE html>") and "<h1>quadrotor.fmu</h1>" in page
+    for heading in ("Equations", "Using it", "Variables", "Reference result"):
+        assert f"<h2>{heading}</h2>" in page, heading
+    assert "fmusim --interface-type cs" in page and "simulate_fmu(" in page and "CosimExecution" in page
+    for foreign in ("plant-fmu/", "docs/", "quadhil run", "controller", "zenoh", "w1..w4"):
+        assert foreign not in page, foreign
+    # Every variable of the XML is in the generated table, with its value reference and range;
+    # the states table names the FMU's own state variables.
+    for var in md.modelVariables:
+        assert f"<code>{var.name}</code>" in page, var.name
+    assert "<td><code>motor_speed_1</code></td><td><code>motor_acceleration_1</code></td>" in page
+    theta = next(v for v in md.modelVariables if v.name == "initial_attitude_theta")
+    assert f"<td>{theta.max}</td>" in page
+    version = "FMI 2.0" if md.fmiVersion.startswith("2") else "FMI 3.0"
+    assert f"{version}, version {md.version}, generated {md.generationDateAndTime}" in page
+
+
+def test_both_xmls_name_author_copyright_licence_and_generation_date(any_fmu_path):
+    import datetime
+    md = fmpy.read_model_description(str(any_fmu_path))
+    assert md.author == "the quadhil developers"
+    assert "Copyright" in md.copyright and "quadhil" in md.copyright
+    assert md.license.startswith("MIT OR Apache-2.0")
+    stamp = datetime.datetime.strptime(md.generationDateAndTime, "%Y-%m-%dT%H:%M:%SZ")
+    assert abs((datetime.datetime.utcnow() - stamp).days) < 30, md.generationDateAndTime
+
+
+def test_display_units_people_use(any_fmu_path):
+    md = fmpy.read_model_description(str(any_fmu_path))
     units = {u.name: u for u in md.unitDefinitions}
     deg, = units["rad"].displayUnits
-    rpm, = units["rad/s"].displayUnits
     assert deg.name == "deg" and abs(deg.factor - 180 / np.pi) < 1e-12
-    assert rpm.name == "rpm" and abs(rpm.factor - 30 / np.pi) < 1e-12
+    per_second = {d.name: d.factor for d in units["rad/s"].displayUnits}
+    assert abs(per_second["deg/s"] - 180 / np.pi) < 1e-12 and abs(per_second["rpm"] - 30 / np.pi) < 1e-12
     types = {t.name: t for t in md.typeDefinitions}
-    assert types["Angle"].displayUnit == "deg" and types["AngularVelocity"].displayUnit == "rpm"
+    assert types["Angle"].displayUnit == "deg" and types["AngularVelocity"].displayUnit == "deg/s"
+    assert types["AngularVelocity_rpm"].displayUnit == "rpm" and types["AngularVelocity_rpm"].unit == "rad/s"
+    # A variable's display unit is its declared type's: body and attitude rates in deg/s, every
+    # rotor speed (commands, outputs, motor states, parameters) in rpm.
+    shown = {v.name: v.declaredType.displayUnit for v in md.modelVariables if v.declaredType is not None}
+    assert all(shown[f"body_rates_{a}"] == "deg/s" for a in "pqr")
+    assert all(shown[f"attitude_rate_{a}"] == "deg/s" for a in ("phi", "theta", "psi"))
+    speeds = [n for n in shown if "rotor_speed" in n or n.startswith("motor_speed")]
+    assert len(speeds) == 18 and all(shown[n] == "rpm" for n in speeds)
+
+
+def test_every_declared_range_is_accepted_and_just_beyond_it_refused(any_fmu_path):
+    """Each ranged variable at its declared min and max initializes; the next double beyond
+    either end is refused at the set (issue 25: a pitch of pi/2 was declared and refused)."""
+    from fmpy.fmi1 import FMICallException
+    from helpers import Fmu
+    fmu = Fmu(any_fmu_path)
+    ranged = [v for v in fmu.md.modelVariables if v.min is not None and v.max is not None and v.causality in ("parameter", "input")]
+    # Every declared range is a parameter's (inputs are clipped, not ranged), all 23 of them.
+    assert len(ranged) == len([v for v in fmu.md.modelVariables if v.min is not None or v.max is not None]) == 23
+    for var in ranged:
+        lo, hi = float(var.min), float(var.max)
+        for value in (lo, hi):
+            inst = fmu.cs(f"range-{var.name}")
+            fmu.set_reals(inst, [var.valueReference], [value])
+            if fmu.v2:
+                inst.setupExperiment(startTime=0.0)
+            inst.enterInitializationMode()
+            inst.exitInitializationMode()
+            assert fmu.get_reals(inst, [var.valueReference]) == [value], var.name
+            inst.freeInstance()
+        for value in (np.nextafter(lo, -np.inf), np.nextafter(hi, np.inf)):
+            inst = fmu.cs("beyond")
+            with pytest.raises(FMICallException):
+                fmu.set_reals(inst, [var.valueReference], [float(value)])
+            # Refused by the range check, or first by the model's own (a negative drag); the
+            # message names the variable set (FMI 3.0's starts with the instance name).
+            status, _, message = inst.log.messages[-1]
+            assert status == 3 and var.name in message.removeprefix("beyond: "), (var.name, value, message)
+            # Nothing changed: it initializes with its start value.
+            if fmu.v2:
+                inst.setupExperiment(startTime=0.0)
+            inst.enterInitializationMode()
+            inst.exitInitializationMode()
+            assert fmu.get_reals(inst, [var.valueReference]) == [float(var.start)], var.name
+            inst.freeInstance()
 
 
 def simulate(fmu_path, fmi_type, **kw):

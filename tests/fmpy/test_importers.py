@@ -54,7 +54,7 @@ def test_the_fmi2_fmu_is_the_same_model_in_fmi2_terms(fmu2_path, fmu3):
     same = {v.name: v.valueReference for v in fmu3.md.modelVariables if v.name != "time"}
     assert {v.name: v.valueReference for v in md.modelVariables} == same
     types = {t.name: t for t in md.typeDefinitions}
-    assert types["Angle"].displayUnit == "deg" and types["AngularVelocity"].displayUnit == "rpm"
+    assert types["Angle"].displayUnit == "deg" and types["AngularVelocity"].displayUnit == "deg/s"
 
 
 def test_every_variable_is_a_scalar(fmu3):

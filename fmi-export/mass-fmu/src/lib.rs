@@ -41,6 +41,7 @@ const fn var(
         derivative_of: None,
         range: None,
         event_indicator: false,
+        display_unit: None,
     }
 }
 
@@ -109,6 +110,9 @@ impl Model for Mass {
     const INFO: ModelInfo = ModelInfo {
         identifier: "mass",
         description: "A point mass on a line: m x'' = F",
+        author: "the quadhil developers",
+        copyright: "Copyright (c) 2026 the quadhil developers",
+        license: "MIT OR Apache-2.0",
         generation_tool: concat!("quadhil mass-fmu ", env!("CARGO_PKG_VERSION")),
         version: env!("CARGO_PKG_VERSION"),
         default_experiment: DefaultExperiment { start_time: 0.0, stop_time: 10.0, step_size: 0.1 },
