@@ -1,0 +1,298 @@
+//! The plant's side of a ROS 2 controller: a `quadhil_sim::Controller` that publishes each
+//! step's measurement and waits for the command stamped with that step's time.
+//!
+//! **The lockstep rule.** Step k is simulated time `t_k = k * step` (integer nanoseconds). The
+//! plant publishes `/clock` = t_k, then `/odom`, `/imu` and the reference (`/reference/pose`,
+//! `/reference/twist`, `/reference/accel`), all stamped t_k, and holds the simulation until a
+//! `/rotor_speed_command` (sensor_msgs/JointState) stamped t_k arrives; it holds that command
+//! over [t_k, t_k+1) and goes on. A command with another stamp is dropped (counted): late ones
+//! are answers to an earlier step, early ones cannot be. While it waits it publishes the same
+//! step again every `REPEAT` (the same messages: a controller answers the repeat with the same
+//! command), so a controller that joined late or lost a message catches up; nothing that
+//! arrives changes what a step computes, so the trace is the same whatever the scheduling.
+
+use crate::frames::{self, BODY_FRAME, WORLD_FRAME};
+use crate::msgs::*;
+use quadhil_controller::learning::TrialMetrics;
+use quadhil_controller::trajectory::ReferenceTable;
+use quadhil_sim::{Command, Controller, Exit, RunError, Sample, TrialStart};
+use quadrotor::outputs::PlantOutputs;
+use ros2_client::dds::{Context, ContextOptions, Node, Publisher, Subscription};
+use ros2_client::qos::{Durability, History, QosProfile, WhenFull};
+use ros2_client::{MessageTypeName, Name, NodeName, NodeOptions};
+use std::time::{Duration, Instant};
+
+/// How often a waiting plant publishes its step again.
+pub const REPEAT: Duration = Duration::from_millis(50);
+
+/// Topic names, relative to the node's namespace (`/` by default: `/odom`, `/clock`, ...).
+pub const CLOCK: &str = "clock";
+pub const ODOM: &str = "odom";
+pub const IMU: &str = "imu";
+pub const REFERENCE_POSE: &str = "reference/pose";
+pub const REFERENCE_TWIST: &str = "reference/twist";
+pub const REFERENCE_ACCEL: &str = "reference/accel";
+pub const COMMAND: &str = "rotor_speed_command";
+pub const STATUS: &str = "quadhil/status";
+
+/// What the link was told to be.
+#[derive(Clone, Debug)]
+pub struct LinkOptions {
+    pub domain_id: u16,
+    /// How long the plant waits for the first command (a controller starting up).
+    pub first_contact: Duration,
+    /// How long it waits for any later one.
+    pub timeout: Duration,
+    /// Standard deviations the measurement carries (for the covariances): position [m],
+    /// velocity [m/s], attitude [rad], rates [rad/s].
+    pub noise: [f64; 4],
+}
+
+/// Counts of what the link saw.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LinkCounts {
+    pub commands: u64,
+    /// Commands for another step than the one waited for.
+    pub dropped: u64,
+    /// Commands that were not four finite rotor speeds.
+    pub malformed: u64,
+    pub repeats: u64,
+}
+
+struct Topics {
+    clock: Publisher<Clock>,
+    odom: Publisher<Odometry>,
+    imu: Publisher<Imu>,
+    pose: Publisher<PoseStamped>,
+    twist: Publisher<TwistStamped>,
+    accel: Publisher<TwistStamped>,
+    status: Publisher<Text>,
+    command: Subscription<JointState>,
+}
+
+/// What the plant publishes for one step, all stamped `ns`.
+struct StepMessages {
+    ns: u64,
+    odom: Odometry,
+    imu: Imu,
+    pose: PoseStamped,
+    twist: TwistStamped,
+    accel: TwistStamped,
+}
+
+/// The ROS 2 controller, seen from the plant.
+pub struct Ros2Controller {
+    _context: Context,
+    _node: Node,
+    topics: Topics,
+    options: LinkOptions,
+    reference: ReferenceTable,
+    step_ns: u64,
+    initial: PlantOutputs,
+    started: bool,
+    /// The step's messages, ready to be published again while the plant waits.
+    pending: Option<StepMessages>,
+    contacted: bool,
+    pub counts: LinkCounts,
+    scenario: String,
+}
+
+fn link_error(what: &str, e: impl std::fmt::Debug) -> RunError {
+    RunError::new(Exit::Other, format!("ROS 2: {what}: {e:?}"))
+}
+
+/// Reliable, keep the last `depth`: a lockstep has one message per step in flight.
+fn reliable(depth: usize) -> QosProfile {
+    QosProfile::publisher_default().reliability_reliable(WhenFull::DEFAULT).history(History::KeepLast { depth })
+}
+
+impl Ros2Controller {
+    pub fn open(scenario: &str, namespace: &str, reference: ReferenceTable, initial: PlantOutputs, options: LinkOptions) -> Result<Ros2Controller, RunError> {
+        let context = Context::with_options(ContextOptions::new().domain_id(options.domain_id)).map_err(|e| link_error("cannot start DDS", e))?;
+        let name = NodeName::new(namespace, "quadhil_plant").map_err(|e| link_error("node name", e))?;
+        let mut node = context.new_node(name, NodeOptions::new()).map_err(|e| link_error("cannot create the node", e))?;
+        let topic = |node: &mut Node, name: &str, package: &str, kind: &str, qos: &QosProfile| {
+            // A name with a slash (reference/pose) is a base name in a deeper namespace.
+            let (space, base) = match name.rsplit_once('/') {
+                Some((prefix, base)) => (format!("{}/{prefix}", namespace.trim_end_matches('/')), base),
+                None => (namespace.to_string(), name),
+            };
+            let n = Name::new(&space, base).map_err(|e| link_error(name, e))?;
+            node.create_topic(&n, MessageTypeName::new(package, kind), qos).map_err(|e| link_error(name, e))
+        };
+        let qos = reliable(10);
+        let latched = reliable(1).durability(Durability::TransientLocal);
+        macro_rules! publisher {
+            ($name:expr, $package:expr, $kind:expr, $qos:expr) => {{
+                let t = topic(&mut node, $name, $package, $kind, $qos)?;
+                node.create_publisher(&t, None).map_err(|e| link_error($name, e))?
+            }};
+        }
+        let clock = publisher!(CLOCK, "rosgraph_msgs", "Clock", &reliable(1));
+        let odom = publisher!(ODOM, "nav_msgs", "Odometry", &qos);
+        let imu = publisher!(IMU, "sensor_msgs", "Imu", &qos);
+        let pose = publisher!(REFERENCE_POSE, "geometry_msgs", "PoseStamped", &qos);
+        let twist = publisher!(REFERENCE_TWIST, "geometry_msgs", "TwistStamped", &qos);
+        let accel = publisher!(REFERENCE_ACCEL, "geometry_msgs", "AccelStamped", &qos);
+        let status = publisher!(STATUS, "std_msgs", "String", &latched);
+        let command_topic = topic(&mut node, COMMAND, "sensor_msgs", "JointState", &qos)?;
+        let command = node.create_subscription(&command_topic, None).map_err(|e| link_error(COMMAND, e))?;
+        let step_ns = reference.step_ns();
+        let link = Ros2Controller {
+            _context: context,
+            _node: node,
+            topics: Topics { clock, odom, imu, pose, twist, accel, status, command },
+            options,
+            reference,
+            step_ns,
+            initial,
+            started: false,
+            pending: None,
+            contacted: false,
+            counts: LinkCounts::default(),
+            scenario: scenario.to_string(),
+        };
+        link.status("waiting", 0, None)?;
+        Ok(link)
+    }
+
+    /// `/quadhil/status`: JSON with the run's state (latched: a late joiner gets the last one).
+    pub fn status(&self, state: &str, step: u64, detail: Option<&str>) -> Result<(), RunError> {
+        let detail = detail.map_or(String::new(), |d| format!(",\"detail\":{}", json_string(d)));
+        let text = format!(
+            "{{\"scenario\":{},\"state\":\"{state}\",\"step\":{step},\"steps\":{},\"step_ns\":{}{detail}}}",
+            json_string(&self.scenario),
+            self.reference.steps(),
+            self.step_ns
+        );
+        self.topics.status.publish(Text { data: text }).map_err(|e| link_error(STATUS, e))
+    }
+
+    fn publish_pending(&self) -> Result<(), RunError> {
+        let Some(m) = &self.pending else { return Ok(()) };
+        let t = &self.topics;
+        t.clock.publish(Clock { clock: Time::from_ns(m.ns) }).map_err(|e| link_error(CLOCK, e))?;
+        t.odom.publish(m.odom.clone()).map_err(|e| link_error(ODOM, e))?;
+        t.imu.publish(m.imu.clone()).map_err(|e| link_error(IMU, e))?;
+        t.pose.publish(m.pose.clone()).map_err(|e| link_error(REFERENCE_POSE, e))?;
+        t.twist.publish(m.twist.clone()).map_err(|e| link_error(REFERENCE_TWIST, e))?;
+        t.accel.publish(m.accel.clone()).map_err(|e| link_error(REFERENCE_ACCEL, e))
+    }
+
+    /// The step's messages from the measured outputs (never the truth: what a real vehicle's
+    /// sensors would give its controller).
+    fn messages(&self, step: u64, y: &PlantOutputs) -> StepMessages {
+        let ns = step * self.step_ns;
+        let header = |frame: &str| Header { stamp: Time::from_ns(ns), frame_id: frame.to_string() };
+        let [pos_std, vel_std, att_std, rate_std] = self.options.noise;
+        let orientation = frames::quaternion(&y.attitude);
+        let odom = Odometry {
+            header: header(WORLD_FRAME),
+            child_frame_id: BODY_FRAME.to_string(),
+            pose: PoseWithCovariance { pose: Pose { position: frames::vector(&y.position), orientation }, covariance: frames::covariance6(pos_std, att_std) },
+            twist: TwistWithCovariance {
+                twist: frames::body_twist(&y.attitude, &y.velocity, &y.body_rates),
+                covariance: frames::covariance6(vel_std, rate_std),
+            },
+        };
+        let imu = Imu {
+            header: header(BODY_FRAME),
+            orientation,
+            orientation_covariance: frames::covariance3(Some(att_std)),
+            angular_velocity: frames::vector(&y.body_rates),
+            angular_velocity_covariance: frames::covariance3(Some(rate_std)),
+            // No accelerometer in the sensor model: "not measured", as sensor_msgs/Imu says.
+            linear_acceleration: Vector3::default(),
+            linear_acceleration_covariance: frames::covariance3(None),
+        };
+        let r = self.reference.at(step as usize);
+        let pose = PoseStamped {
+            header: header(WORLD_FRAME),
+            pose: Pose { position: frames::vector(&r.position), orientation: frames::quaternion(&[0.0, 0.0, r.yaw[0]]) },
+        };
+        let twist = TwistStamped {
+            header: header(WORLD_FRAME),
+            twist: Twist { linear: frames::vector(&r.velocity), angular: Vector3 { x: 0.0, y: 0.0, z: r.yaw[1] } },
+        };
+        let accel = TwistStamped {
+            header: header(WORLD_FRAME),
+            twist: Twist { linear: frames::vector(&r.acceleration), angular: Vector3 { x: 0.0, y: 0.0, z: r.yaw[2] } },
+        };
+        StepMessages { ns, odom, imu, pose, twist, accel }
+    }
+}
+
+fn json_string(s: &str) -> String {
+    let mut out = String::from("\"");
+    for c in s.chars() {
+        match c {
+            '"' => out.push_str("\\\""),
+            '\\' => out.push_str("\\\\"),
+            c if (c as u32) < 0x20 => out.push_str(&format!("\\u{:04x}", c as u32)),
+            c => out.push(c),
+        }
+    }
+    out.push('"');
+    out
+}
+
+impl Controller for Ros2Controller {
+    fn next_trial(&mut self) -> Result<Option<TrialStart>, RunError> {
+        // One trial: sim time runs forward only (a ROS node with use_sim_time does not expect
+        // its clock to jump back), so a run is one flight.
+        if std::mem::replace(&mut self.started, true) {
+            return Ok(None);
+        }
+        Ok(Some(TrialStart { trial: 0, initial: self.initial }))
+    }
+
+    fn begin_trial(&mut self, _trial: u32, _start: &PlantOutputs) -> Result<(), RunError> {
+        Ok(())
+    }
+
+    fn measure(&mut self, step: u64, sample: &Sample) -> Result<(), RunError> {
+        self.pending = Some(self.messages(step, &sample.measured));
+        self.status("flying", step, None)?;
+        self.publish_pending()
+    }
+
+    fn command(&mut self, step: u64) -> Result<Command, RunError> {
+        let want = step * self.step_ns;
+        let limit = if self.contacted { self.options.timeout } else { self.options.first_contact };
+        let start = Instant::now();
+        let mut repeated = Instant::now();
+        loop {
+            while let Some((m, _)) = self.topics.command.take().map_err(|e| link_error(COMMAND, e))? {
+                if m.header.stamp.as_ns() != Some(want) {
+                    self.counts.dropped += 1;
+                    continue;
+                }
+                let Ok(rotor_speed) = <[f64; 4]>::try_from(m.velocity.as_slice()) else {
+                    self.counts.malformed += 1;
+                    continue;
+                };
+                if rotor_speed.iter().any(|w| !w.is_finite()) {
+                    self.counts.malformed += 1;
+                    continue;
+                }
+                self.contacted = true;
+                self.counts.commands += 1;
+                return Ok(Command { rotor_speed });
+            }
+            if start.elapsed() > limit {
+                let what = if self.contacted { "no command" } else { "no ROS 2 controller answered" };
+                return Err(RunError::new(Exit::PeerSilent, format!("{what} for step {step} (t = {} s) within {} ms", want as f64 / 1e9, limit.as_millis())));
+            }
+            if repeated.elapsed() >= REPEAT {
+                self.publish_pending()?;
+                self.counts.repeats += 1;
+                repeated = Instant::now();
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+
+    fn end_trial(&mut self, _last: &Sample, _metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
+        Ok(())
+    }
+}
