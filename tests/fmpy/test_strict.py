@@ -39,12 +39,17 @@ def refused(inst, call, status, *said):
         assert text in new, f"{text!r} not in log: {new!r}"
 
 
-def me_in_continuous_time(fmu):
-    inst = fmu.me()
+def initialized(fmu, inst):
+    """`inst` through (FMI 2.0's experiment and) initialization."""
     if fmu.v2:
         inst.setupExperiment(startTime=0.0)
     inst.enterInitializationMode()
     inst.exitInitializationMode()
+    return inst
+
+
+def me_in_continuous_time(fmu):
+    inst = initialized(fmu, fmu.me())
     (inst.newDiscreteStates if fmu.v2 else inst.updateDiscreteStates)()
     inst.enterContinuousTimeMode()
     return inst
@@ -101,11 +106,7 @@ def test_set_continuous_states_only_in_continuous_time_mode(fmu):
 
 
 def test_a_step_too_long_is_discarded_by_the_function_called(fmu):
-    inst = fmu.cs()
-    if fmu.v2:
-        inst.setupExperiment(startTime=0.0)
-    inst.enterInitializationMode()
-    inst.exitInitializationMode()
+    inst = initialized(fmu, fmu.cs())
     v = "fmi2" if fmu.v2 else "fmi3"
     other = "fmi3" if fmu.v2 else "fmi2"
     before = fmu.get(inst, "position")
