@@ -15,7 +15,7 @@ use crate::frames::{self, BODY_FRAME, WORLD_FRAME};
 use crate::msgs::*;
 use quadhil_controller::learning::TrialMetrics;
 use quadhil_controller::trajectory::ReferenceTable;
-use quadhil_sim::{Command, Controller, Exit, RunError, Sample, TrialStart};
+use quadhil_sim::{Command, Controller, Exit, RunError, Sample, Stop, TrialStart};
 use quadrotor::outputs::PlantOutputs;
 use ros2_client::dds::{Context, ContextOptions, Node, Publisher, Subscription};
 use ros2_client::qos::{Durability, History, QosProfile, WhenFull};
@@ -46,6 +46,8 @@ pub struct LinkOptions {
     /// Standard deviations the measurement carries (for the covariances): position [m],
     /// velocity [m/s], attitude [rad], rates [rad/s].
     pub noise: [f64; 4],
+    /// A signal ends the wait for a command at once (the run ends as interrupted).
+    pub stop: Stop,
 }
 
 /// Counts of what the link saw.
@@ -278,6 +280,9 @@ impl Controller for Ros2Controller {
                 self.contacted = true;
                 self.counts.commands += 1;
                 return Ok(Command { rotor_speed });
+            }
+            if let Some(why) = self.options.stop.requested() {
+                return Err(RunError::interrupted(why));
             }
             if start.elapsed() > limit {
                 let what = if self.contacted { "no command" } else { "no ROS 2 controller answered" };

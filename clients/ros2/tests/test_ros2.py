@@ -108,3 +108,24 @@ def test_the_controller_in_docs_ros2_md_flies_the_plant(tmp_path):
         rows = list(csv.DictReader(f))
     assert float(rows[-1]["time"]) == 2.0
     assert all(abs(float(r["z"]) - 1.0) < 0.05 for r in rows), "the snippet holds the altitude"
+
+
+def test_a_signal_ends_the_wait_for_a_controller_as_interrupted(tmp_path):
+    """SIGTERM while the plant waits for its first command: it stops at once (exit 143), says
+    why, and leaves a well-formed trace (its header: no step was completed, none half written)."""
+    import signal
+    import time
+    scenario = one_trial(tmp_path, "hover", iterations=1)
+    trace = tmp_path / "waiting.csv"
+    plant = subprocess.Popen([str(PLANT), "--scenario", str(scenario), "--trace", str(trace)],
+                             env={**os.environ, "ROS_DOMAIN_ID": str(next(DOMAINS))}, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(2.0)
+    assert plant.poll() is None, "it waits for a controller (60 s by default)"
+    plant.send_signal(signal.SIGTERM)
+    _, err = plant.communicate(timeout=10)
+    assert plant.returncode == 143, err
+    assert "stopped: interrupted" in err, err
+    with open(trace) as f:
+        reader = csv.DictReader(f)
+        rows = list(reader)
+    assert reader.fieldnames[:3] == ["trial", "step", "time"] and rows == []

@@ -83,8 +83,13 @@ fn fly(args: &Args, stop: &Stop) -> Result<String, RunError> {
         (None, Ok(text)) => text.trim().parse().map_err(|_| RunError::new(Exit::Input, format!("ROS_DOMAIN_ID = {text:?} is not a domain (0-232)")))?,
         (None, Err(_)) => 0,
     };
-    let options =
-        LinkOptions { domain_id, first_contact: Duration::from_millis(args.first_contact_ms), timeout: Duration::from_millis(s.transport.timeout_ms), noise };
+    let options = LinkOptions {
+        domain_id,
+        first_contact: Duration::from_millis(args.first_contact_ms),
+        timeout: Duration::from_millis(s.transport.timeout_ms),
+        noise,
+        stop: stop.clone(),
+    };
     let initial = setup.controller().initial_state();
     let mut link = Ros2Controller::open(&s.name, &args.namespace, setup.reference.clone(), initial, options)?;
     let mut plant = setup.direct_plant();
