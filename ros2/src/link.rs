@@ -160,14 +160,15 @@ impl Ros2Controller {
 
     /// `/quadhil/status`: JSON with the run's state (latched: a late joiner gets the last one).
     pub fn status(&self, state: &str, step: u64, detail: Option<&str>) -> Result<(), RunError> {
-        let detail = detail.map_or(String::new(), |d| format!(",\"detail\":{}", json_string(d)));
-        let text = format!(
-            "{{\"scenario\":{},\"state\":\"{state}\",\"step\":{step},\"steps\":{},\"step_ns\":{}{detail}}}",
-            json_string(&self.scenario),
-            self.reference.steps(),
-            self.step_ns
-        );
-        self.topics.status.publish(Text { data: text }).map_err(|e| link_error(STATUS, e))
+        let status = serde_json::json!({
+            "scenario": self.scenario,
+            "state": state,
+            "step": step,
+            "steps": self.reference.steps(),
+            "step_ns": self.step_ns,
+            "detail": detail,
+        });
+        self.topics.status.publish(Text { data: status.to_string() }).map_err(|e| link_error(STATUS, e))
     }
 
     fn publish_pending(&self) -> Result<(), RunError> {
@@ -224,20 +225,6 @@ impl Ros2Controller {
     }
 }
 
-fn json_string(s: &str) -> String {
-    let mut out = String::from("\"");
-    for c in s.chars() {
-        match c {
-            '"' => out.push_str("\\\""),
-            '\\' => out.push_str("\\\\"),
-            c if (c as u32) < 0x20 => out.push_str(&format!("\\u{:04x}", c as u32)),
-            c => out.push(c),
-        }
-    }
-    out.push('"');
-    out
-}
-
 impl Controller for Ros2Controller {
     fn next_trial(&mut self) -> Result<Option<TrialStart>, RunError> {
         // One trial: sim time runs forward only (a ROS node with use_sim_time does not expect
@@ -254,7 +241,10 @@ impl Controller for Ros2Controller {
 
     fn measure(&mut self, step: u64, sample: &Sample) -> Result<(), RunError> {
         self.pending = Some(self.messages(step, &sample.measured));
-        self.status("flying", step, None)?;
+        // The status changes once, when the flight begins (latched, not a message per step).
+        if step == 0 {
+            self.status("flying", step, None)?;
+        }
         self.publish_pending()
     }
 
@@ -264,22 +254,20 @@ impl Controller for Ros2Controller {
         let start = Instant::now();
         let mut repeated = Instant::now();
         loop {
-            while let Some((m, _)) = self.topics.command.take().map_err(|e| link_error(COMMAND, e))? {
-                if m.header.stamp.as_ns() != Some(want) {
-                    self.counts.dropped += 1;
-                    continue;
+            // One message per turn: a flood of wrong stamps still meets the stop and the timeout.
+            let taken = self.topics.command.take().map_err(|e| link_error(COMMAND, e))?;
+            let idle = taken.is_none();
+            if let Some((m, _)) = taken {
+                let rotor_speed = <[f64; 4]>::try_from(m.velocity.as_slice()).ok().filter(|w| w.iter().all(|x| x.is_finite()));
+                match (m.header.stamp.as_ns() == Some(want), rotor_speed) {
+                    (false, _) => self.counts.dropped += 1,
+                    (true, None) => self.counts.malformed += 1,
+                    (true, Some(rotor_speed)) => {
+                        self.contacted = true;
+                        self.counts.commands += 1;
+                        return Ok(Command { rotor_speed });
+                    }
                 }
-                let Ok(rotor_speed) = <[f64; 4]>::try_from(m.velocity.as_slice()) else {
-                    self.counts.malformed += 1;
-                    continue;
-                };
-                if rotor_speed.iter().any(|w| !w.is_finite()) {
-                    self.counts.malformed += 1;
-                    continue;
-                }
-                self.contacted = true;
-                self.counts.commands += 1;
-                return Ok(Command { rotor_speed });
             }
             if let Some(why) = self.options.stop.requested() {
                 return Err(RunError::interrupted(why));
@@ -293,7 +281,9 @@ impl Controller for Ros2Controller {
                 self.counts.repeats += 1;
                 repeated = Instant::now();
             }
-            std::thread::sleep(Duration::from_micros(200));
+            if idle {
+                std::thread::sleep(Duration::from_micros(200));
+            }
         }
     }
 
