@@ -120,6 +120,17 @@ pub enum ControllerKind {
     /// Any controller that speaks docs/PROTOCOL.md, started by you: only the plant node is
     /// started, and it serves the first conforming controller that says Hello
     External,
+    /// A ROS 2 node (docs/ROS2.md), started by you: the plant flies in quadhil's process and
+    /// speaks ROS 2 topics in lockstep on simulated time (`quadhil run` only)
+    Ros2,
+}
+
+impl ControllerKind {
+    /// Someone else's controller: the plant judges the trials, and what it cannot know (the
+    /// law, the attitude commanded) is left out of the summary.
+    pub fn is_foreign(self) -> bool {
+        self != ControllerKind::Quadhil
+    }
 }
 
 /// How long a plant node started for an external controller waits for it to say Hello.

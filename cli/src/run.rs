@@ -29,7 +29,7 @@ pub struct RunArgs {
     #[command(flatten)]
     pub engine: EngineArgs,
     /// Whose controller flies the plant (external: only the plant node is started; needs
-    /// --transport zenoh or iceoryx2)
+    /// --transport zenoh or iceoryx2; ros2: a ROS 2 node on DDS, docs/ROS2.md)
     #[arg(long, value_enum, default_value_t)]
     pub controller: ControllerKind,
     #[command(flatten)]
@@ -78,8 +78,10 @@ enum Plan {
 fn plan(args: &RunArgs) -> Result<Plan, CliError> {
     let flag = |e: &str| Err(CliError::Flag(e.to_string()));
     if args.files.len() > 1 {
-        if args.vehicles.is_some() || args.controller == ControllerKind::External || args.telemetry_listen.is_some() || args.pacing.real_time.is_some() {
-            return flag("several scenario files run as plain runs: --vehicles, --controller external, --telemetry-listen and --real-time take one file");
+        if args.vehicles.is_some() || args.controller.is_foreign() || args.telemetry_listen.is_some() || args.pacing.real_time.is_some() {
+            return flag(
+                "several scenario files run as plain runs: --vehicles, --controller external or ros2, --telemetry-listen and --real-time take one file",
+            );
         }
         return plan_files(args).map(Plan::Many);
     }
@@ -91,8 +93,23 @@ fn plan(args: &RunArgs) -> Result<Plan, CliError> {
     let scenario = &setup.scenario;
     let cross_process = matches!(scenario.transport.kind, TransportKind::Iceoryx2 | TransportKind::Zenoh);
     args.pacing.pacing_for(setup.step_ns)?;
-    if args.pacing.real_time.is_some() && scenario.transport.kind == TransportKind::Direct {
-        return flag("--real-time paces a plant node: use --transport in-process, iceoryx2 or zenoh");
+    let ros2 = args.controller == ControllerKind::Ros2;
+    if ros2 {
+        // ROS 2 is the link: the plant flies in this process, as in a direct run.
+        if scenario.transport.kind != TransportKind::Direct {
+            return flag(&format!(
+                "--controller ros2 flies the model in quadhil's process with DDS as the link; {}'s transport is {} (leave transport.kind direct, give no --transport)",
+                file.display(),
+                scenario.transport.kind
+            ));
+        }
+        if args.vehicles.is_some() || args.telemetry_listen.is_some() {
+            return flag("--controller ros2 flies one vehicle on its own topics: no --vehicles or --telemetry-listen");
+        }
+        quadhil_ros2::flight::check(&setup, file)?;
+    }
+    if args.pacing.real_time.is_some() && scenario.transport.kind == TransportKind::Direct && !ros2 {
+        return flag("--real-time paces a plant node: use --transport in-process, iceoryx2 or zenoh (or --controller ros2)");
     }
     if args.telemetry_listen.is_some() && !cross_process {
         return flag("--telemetry-listen is the plant node's: use --transport zenoh or iceoryx2");

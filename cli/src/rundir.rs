@@ -269,7 +269,7 @@ impl Summary {
     /// controller commanded) is left out rather than reported as ours or as 0.
     pub fn flown_by(&mut self, controller: quadhil_bridge::args::ControllerKind) {
         self.controller = controller;
-        if controller == quadhil_bridge::args::ControllerKind::External {
+        if controller.is_foreign() {
             self.scheme = None;
             // Who flew: the name and version its Hello gave the plant.
             self.client = self.link.as_ref().and_then(|l| l.plant.as_ref()).map(|p| p.peer.clone()).filter(|p| !p.is_empty());

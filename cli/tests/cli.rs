@@ -585,3 +585,28 @@ fn a_monte_carlo_sweep_is_reproducible_and_gives_statistics_per_scheme() {
         assert!(!bad.exists(), "{args:?}: nothing written");
     }
 }
+
+/// `--controller ros2` flies one trial of a direct scenario: anything else is refused with
+/// exit 2 before a run directory is made (the flights themselves are clients/ros2/tests').
+#[test]
+fn a_ros2_controller_run_refuses_what_a_ros2_node_cannot_fly() {
+    let d = dir("ros2-refusals");
+    let five = short(&d, "five", 5, "fuzzy-pid-ilc");
+    let one = short(&d, "one", 1, "fuzzy-pid-ilc");
+    let cases: [(&str, Vec<&str>, &Path, &str); 4] = [
+        ("trials", vec![], &five, "learning.iterations = 5: a ROS 2 controller flies one trial"),
+        ("transport", vec!["--transport", "zenoh"], &one, "--controller ros2 flies the model in quadhil's process"),
+        ("fleet", vec!["--vehicles", "2"], &one, "--controller ros2 flies one vehicle"),
+        ("pacing", vec!["--real-time", "5000"], &one, "--real-time 5000"),
+    ];
+    for (name, flags, file, expected) in cases {
+        let out = d.join(format!("run-{name}"));
+        let o = quadhil().args(["run", "--quiet", "--controller", "ros2"]).args(&flags).arg(file).arg("--out").arg(&out).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "{name}: {}", stderr(&o));
+        assert!(stderr(&o).contains(expected), "{name}: {}", stderr(&o));
+        assert!(!out.exists(), "{name}: run wrote {}", out.display());
+    }
+    let o = quadhil().args(["run", "--quiet", "--controller", "ros2"]).arg(&one).arg(&one).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--controller external or ros2"), "{}", stderr(&o));
+}

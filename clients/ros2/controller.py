@@ -8,9 +8,10 @@ ros-geometry-msgs, ros-std-msgs, ros-rosgraph-msgs, ros-rmw-fastrtps-cpp); nothi
     python3 clients/ros2/controller.py
 
 The lockstep rule: the plant publishes /odom and the reference for step k, stamped t_k, and waits
-for /rotor_speed_command stamped t_k. This node answers each stamp once it has the odometry and
+for /rotor_speed_command stamped t_k (or, with --command wrench, /thrust_torque_command: the
+total thrust and body torques, which the vehicle's own mixer turns into rotor speeds). This node answers each stamp once it has the odometry and
 the three reference messages of that stamp, and answers a repeated stamp with the same command.
-It exits when /quadhil/status says the flight is done (or failed).
+It exits when /quadhil/status says the flight is done (or failed, or interrupted).
 """
 
 import argparse
@@ -19,7 +20,7 @@ import math
 import sys
 
 import rclpy
-from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
+from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -70,7 +71,8 @@ class Pid:
     def __init__(self):
         self.integral = [0.0, 0.0, 0.0]
 
-    def command(self, h, x, v, attitude, rates, pr, vr, ar, psi_r):
+    def wrench(self, h, x, v, attitude, rates, pr, vr, ar, psi_r):
+        """Total thrust [N] and body torques [N m] for one step."""
         phi, theta, psi = attitude
         p, q, r = rates
         a = []
@@ -88,6 +90,12 @@ class Pid:
         tau_x = INERTIA[0] * (self.KP_ATT * (phi_d - phi) - self.KD_ATT * p)
         tau_y = INERTIA[1] * (self.KP_ATT * (theta_d - theta) - self.KD_ATT * q)
         tau_z = INERTIA[2] * (self.KP_YAW * yaw_error - self.KD_YAW * r)
+        return thrust, (tau_x, tau_y, tau_z)
+
+    @staticmethod
+    def mix(thrust, torque):
+        """Rotor speeds [rad/s] for a thrust and torques: the inverse of the rotor layout."""
+        tau_x, tau_y, tau_z = torque
         base = thrust / (4 * THRUST_COEFF)
         roll, pitch, yaw = tau_x / (2 * ARM * THRUST_COEFF), tau_y / (2 * ARM * THRUST_COEFF), tau_z / (4 * DRAG_COEFF)
         squares = (base - pitch + yaw, base - roll - yaw, base + pitch + yaw, base + roll - yaw)
@@ -95,7 +103,7 @@ class Pid:
 
 
 class QuadController(Node):
-    def __init__(self, namespace):
+    def __init__(self, namespace, wrench=False):
         super().__init__("quadhil_pd", namespace=namespace, parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, True)])
         self.pid = Pid()
         self.step_ns = None
@@ -103,7 +111,11 @@ class QuadController(Node):
         self.pending = {}  # stamp -> {"odom": ..., "pose": ..., "twist": ..., "accel": ...}
         self.answered = (None, None)  # the last stamp answered and its command
         self.steps = 0
-        self.publisher = self.create_publisher(JointState, "rotor_speed_command", LOCKSTEP)
+        self.wrench = wrench
+        if wrench:
+            self.publisher = self.create_publisher(WrenchStamped, "thrust_torque_command", LOCKSTEP)
+        else:
+            self.publisher = self.create_publisher(JointState, "rotor_speed_command", LOCKSTEP)
         for topic, kind, key in (("odom", Odometry, "odom"), ("reference/pose", PoseStamped, "pose"),
                                  ("reference/twist", TwistStamped, "twist"), ("reference/accel", AccelStamped, "accel")):
             self.create_subscription(kind, topic, lambda m, key=key: self.heard(key, m), LOCKSTEP)
@@ -112,8 +124,8 @@ class QuadController(Node):
     def status(self, message):
         s = json.loads(message.data)
         self.step_ns, self.state = s["step_ns"], s["state"]
-        if self.state == "failed":
-            self.get_logger().error(f"the plant failed: {s.get('detail')}")
+        if self.state in ("failed", "interrupted"):
+            self.get_logger().error(f"the plant {self.state}: {s.get('detail')}")
 
     def heard(self, key, message):
         stamp = stamp_ns(message.header)
@@ -137,32 +149,41 @@ class QuadController(Node):
         rates = (tw.angular.x, tw.angular.y, tw.angular.z)
         rp, rv, ra = m["pose"].pose.position, m["twist"].twist.linear, m["accel"].accel.linear
         psi_r = euler(m["pose"].pose.orientation)[2]
-        command = self.pid.command(self.step_ns / 1e9, [p.x, p.y, p.z], v, attitude, rates,
+        command = self.pid.wrench(self.step_ns / 1e9, [p.x, p.y, p.z], v, attitude, rates,
                                    [rp.x, rp.y, rp.z], [rv.x, rv.y, rv.z], [ra.x, ra.y, ra.z], psi_r)
         self.answered = (stamp, command)
         self.steps += 1
         self.send(stamp, command)
 
     def send(self, stamp, command):
-        m = JointState()
+        thrust, torque = command
+        if self.wrench:
+            m = WrenchStamped()
+            m.header.frame_id = "base_link"
+            m.wrench.force.z = float(thrust)
+            m.wrench.torque.x, m.wrench.torque.y, m.wrench.torque.z = (float(t) for t in torque)
+        else:
+            m = JointState()
+            m.name = ["rotor_1", "rotor_2", "rotor_3", "rotor_4"]
+            m.velocity = [float(w) for w in Pid.mix(thrust, torque)]
         m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
-        m.name = ["rotor_1", "rotor_2", "rotor_3", "rotor_4"]
-        m.velocity = [float(w) for w in command]
         self.publisher.publish(m)
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--namespace", default="/", help="the plant's namespace (ros2-plant --namespace)")
+    parser.add_argument("--command", choices=("rotor-speeds", "wrench"), default="rotor-speeds",
+                        help="what to command: rotor speeds (sensor_msgs/JointState) or thrust and torques (geometry_msgs/WrenchStamped)")
     parser.add_argument("--timeout", type=float, default=60.0, help="give up after this many seconds without a message [s]")
     args = parser.parse_args()
     rclpy.init()
-    node = QuadController(args.namespace)
+    node = QuadController(args.namespace, wrench=args.command == "wrench")
     import time
     heard = time.monotonic()
     before = 0
     try:
-        while node.state not in ("done", "failed"):
+        while node.state not in ("done", "failed", "interrupted"):
             rclpy.spin_once(node, timeout_sec=0.1)
             if node.steps != before:
                 before, heard = node.steps, time.monotonic()

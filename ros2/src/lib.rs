@@ -4,8 +4,10 @@
 //!
 //! - [`msgs`]: the standard messages spoken, as serde structs (CDR on the wire);
 //! - [`frames`]: the one conversion of the model's frames to REP 103 / REP 105;
-//! - [`link`]: the lockstep as a `quadhil_sim::Controller`: measurement out, command in.
+//! - [`link`]: the lockstep as a `quadhil_sim::Controller`: measurement out, command in;
+//! - [`flight`]: one flight of a scenario through it (`ros2-plant`, `quadhil run --controller ros2`).
 
+pub mod flight;
 pub mod frames;
 pub mod link;
 pub mod msgs;

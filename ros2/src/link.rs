@@ -4,22 +4,35 @@
 //! **The lockstep rule.** Step k is simulated time `t_k = k * step` (integer nanoseconds). The
 //! plant publishes `/clock` = t_k, then `/odom`, `/imu` and the reference (`/reference/pose`,
 //! `/reference/twist`, `/reference/accel`), all stamped t_k, and holds the simulation until a
-//! `/rotor_speed_command` (sensor_msgs/JointState) stamped t_k arrives; it holds that command
-//! over [t_k, t_k+1) and goes on. A command with another stamp is dropped (counted): late ones
-//! are answers to an earlier step, early ones cannot be. While it waits it publishes the same
-//! step again every `REPEAT` (the same messages: a controller answers the repeat with the same
-//! command), so a controller that joined late or lost a message catches up; nothing that
-//! arrives changes what a step computes, so the trace is the same whatever the scheduling.
+//! command stamped t_k arrives: a `/rotor_speed_command` (sensor_msgs/JointState) or a
+//! `/thrust_torque_command` (geometry_msgs/WrenchStamped, mixed into rotor speeds by the
+//! vehicle's own mixer); it holds that command over [t_k, t_k+1) and goes on. A command with
+//! another stamp is dropped (counted): late ones are answers to an earlier step, early ones
+//! cannot be. While it waits it publishes the same step again every `REPEAT` (the same
+//! messages: a controller answers the repeat with the same command), so a controller that
+//! joined late or lost a message catches up; nothing that arrives changes what a step
+//! computes, so the trace is the same whatever the scheduling.
+//!
+//! **Pacing** (`--real-time`, as on the other links: `quadhil_bridge::pacing`) decides only when
+//! a step is published. It starts once the controller has answered step 0 (a ROS node may take
+//! seconds to come up). In lockstep the plant still waits for every command (bit-identical
+//! traces, late steps counted); free-running, it waits until the step's deadline and otherwise
+//! flies the newest command it has (the trace's `command_step` says which).
 
 use crate::frames::{self, BODY_FRAME, WORLD_FRAME};
 use crate::msgs::*;
+use quadhil_bridge::pacing::{DeadlineReport, Pacer, Pacing, Policy};
+use quadhil_controller::inner_loop::mix;
 use quadhil_controller::learning::TrialMetrics;
 use quadhil_controller::trajectory::ReferenceTable;
 use quadhil_sim::{Command, Controller, Exit, RunError, Sample, Stop, TrialStart};
+use quadrotor::dynamics::Params;
 use quadrotor::outputs::PlantOutputs;
 use ros2_client::dds::{Context, ContextOptions, Node, Publisher, Subscription};
 use ros2_client::qos::{Durability, History, QosProfile, WhenFull};
 use ros2_client::{MessageTypeName, Name, NodeName, NodeOptions};
+use std::cell::Cell;
+use std::rc::Rc;
 use std::time::{Duration, Instant};
 
 /// How often a waiting plant publishes its step again.
@@ -33,6 +46,7 @@ pub const REFERENCE_POSE: &str = "reference/pose";
 pub const REFERENCE_TWIST: &str = "reference/twist";
 pub const REFERENCE_ACCEL: &str = "reference/accel";
 pub const COMMAND: &str = "rotor_speed_command";
+pub const WRENCH_COMMAND: &str = "thrust_torque_command";
 pub const STATUS: &str = "quadhil/status";
 
 /// What the link was told to be.
@@ -48,6 +62,11 @@ pub struct LinkOptions {
     pub noise: [f64; 4],
     /// A signal ends the wait for a command at once (the run ends as interrupted).
     pub stop: Stop,
+    /// Wall-clock pacing (None: as fast as the controller answers).
+    pub pacing: Option<Pacing>,
+    /// The vehicle's own parameters, which its mixer uses to turn a thrust-and-torques command
+    /// into rotor speeds (a flight stack's mixer knows its airframe; the controller need not).
+    pub airframe: Params,
 }
 
 /// Counts of what the link saw.
@@ -56,8 +75,11 @@ pub struct LinkCounts {
     pub commands: u64,
     /// Commands for another step than the one waited for.
     pub dropped: u64,
-    /// Commands that were not four finite rotor speeds.
+    /// Commands that were not four finite rotor speeds (or a finite thrust >= 0, torques, and
+    /// no sideways force).
     pub malformed: u64,
+    /// Of the commands, thrust-and-torques ones.
+    pub wrenches: u64,
     pub repeats: u64,
 }
 
@@ -70,6 +92,7 @@ struct Topics {
     accel: Publisher<TwistStamped>,
     status: Publisher<Text>,
     command: Subscription<JointState>,
+    wrench: Subscription<WrenchStamped>,
 }
 
 /// What the plant publishes for one step, all stamped `ns`.
@@ -97,6 +120,31 @@ pub struct Ros2Controller {
     contacted: bool,
     pub counts: LinkCounts,
     scenario: String,
+    pacer: Option<Pacer>,
+    /// Free-run: the newest command received (its step; None: the start's rotor speeds), and
+    /// when a command last came.
+    held: (Option<u64>, [f64; 4]),
+    heard: Instant,
+    /// The step the command just applied was computed for (-1: the start's rotor speeds).
+    applied: Rc<Cell<i64>>,
+}
+
+/// The vehicle's mixer: rotor speeds for a thrust-and-torques command (`force.z` the thrust,
+/// `torque` the body torques, in `base_link`), each clipped to [0, the airframe's maximum] as
+/// the rotor-speed command is; None for what it cannot fly: a non-finite value, a negative
+/// thrust, or a sideways force (a quadrotor makes none: a controller asking for one has a
+/// mistake in it, not a wish to round away).
+pub fn rotor_speeds_for(airframe: &Params, w: &Wrench) -> Option<[f64; 4]> {
+    let finite = [w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z].iter().all(|x| x.is_finite());
+    let flyable = finite && w.force.x == 0.0 && w.force.y == 0.0 && w.force.z >= 0.0;
+    flyable.then(|| mix(airframe, w.force.z, &nalgebra::Vector3::new(w.torque.x, w.torque.y, w.torque.z)))
+}
+
+/// A command as it came, for the step its stamp names.
+enum Received {
+    Valid(u64, [f64; 4]),
+    /// Stamped, but not a command the plant can fly.
+    Malformed(Option<u64>),
 }
 
 fn link_error(what: &str, e: impl std::fmt::Debug) -> RunError {
@@ -139,11 +187,17 @@ impl Ros2Controller {
         let status = publisher!(STATUS, "std_msgs", "String", &latched);
         let command_topic = topic(&mut node, COMMAND, "sensor_msgs", "JointState", &qos)?;
         let command = node.create_subscription(&command_topic, None).map_err(|e| link_error(COMMAND, e))?;
+        let wrench_topic = topic(&mut node, WRENCH_COMMAND, "geometry_msgs", "WrenchStamped", &qos)?;
+        let wrench = node.create_subscription(&wrench_topic, None).map_err(|e| link_error(WRENCH_COMMAND, e))?;
         let step_ns = reference.step_ns();
         let link = Ros2Controller {
             _context: context,
             _node: node,
-            topics: Topics { clock, odom, imu, pose, twist, accel, status, command },
+            topics: Topics { clock, odom, imu, pose, twist, accel, status, command, wrench },
+            pacer: options.pacing.map(|p| Pacer::new(p, step_ns)),
+            held: (None, initial.rotor_speed),
+            heard: Instant::now(),
+            applied: Rc::new(Cell::new(-1)),
             options,
             reference,
             step_ns,
@@ -169,6 +223,149 @@ impl Ros2Controller {
             "detail": detail,
         });
         self.topics.status.publish(Text { data: status.to_string() }).map_err(|e| link_error(STATUS, e))
+    }
+
+    /// What a trace records of each command: the step it was computed for (free-run).
+    pub fn applied_steps(&self) -> Rc<Cell<i64>> {
+        self.applied.clone()
+    }
+
+    /// The deadline accounting of a paced run.
+    pub fn deadlines(&self) -> Option<DeadlineReport> {
+        self.pacer.as_ref().map(Pacer::report)
+    }
+
+    /// At most one message from each command topic.
+    fn take(&mut self) -> Result<Vec<Received>, RunError> {
+        let mut got = Vec::with_capacity(2);
+        if let Some((m, _)) = self.topics.command.take().map_err(|e| link_error(COMMAND, e))? {
+            let stamp = m.header.stamp.as_ns();
+            let rotor_speed = <[f64; 4]>::try_from(m.velocity.as_slice()).ok().filter(|w| w.iter().all(|x| x.is_finite()));
+            got.push(match (stamp, rotor_speed) {
+                (Some(ns), Some(w)) => Received::Valid(ns, w),
+                (stamp, _) => Received::Malformed(stamp),
+            });
+        }
+        if let Some((m, _)) = self.topics.wrench.take().map_err(|e| link_error(WRENCH_COMMAND, e))? {
+            let stamp = m.header.stamp.as_ns();
+            got.push(match (stamp, rotor_speeds_for(&self.options.airframe, &m.wrench)) {
+                (Some(ns), Some(w)) => {
+                    self.counts.wrenches += 1;
+                    Received::Valid(ns, w)
+                }
+                (stamp, _) => Received::Malformed(stamp),
+            });
+        }
+        Ok(got)
+    }
+
+    fn silent(&self, step: u64, limit: Duration) -> RunError {
+        let what = if self.contacted { "no command" } else { "no ROS 2 controller answered" };
+        RunError::new(Exit::PeerSilent, format!("{what} for step {step} (t = {} s) within {} ms", (step * self.step_ns) as f64 / 1e9, limit.as_millis()))
+    }
+
+    /// Lockstep: waits for the command of `step`, publishing the step again while it waits.
+    fn await_command(&mut self, step: u64) -> Result<[f64; 4], RunError> {
+        let want = step * self.step_ns;
+        let limit = if self.contacted { self.options.timeout } else { self.options.first_contact };
+        let start = Instant::now();
+        let mut repeated = Instant::now();
+        loop {
+            // One message per topic per turn: a flood of wrong stamps still meets the stop and
+            // the timeout.
+            let got = self.take()?;
+            let idle = got.is_empty();
+            for r in got {
+                match r {
+                    Received::Valid(ns, rotor_speed) if ns == want => {
+                        self.contacted = true;
+                        self.counts.commands += 1;
+                        return Ok(rotor_speed);
+                    }
+                    Received::Malformed(Some(ns)) if ns == want => self.counts.malformed += 1,
+                    _ => self.counts.dropped += 1,
+                }
+            }
+            if let Some(why) = self.options.stop.requested() {
+                return Err(RunError::interrupted(why));
+            }
+            if start.elapsed() > limit {
+                return Err(self.silent(step, limit));
+            }
+            if repeated.elapsed() >= REPEAT {
+                self.publish_pending()?;
+                self.counts.repeats += 1;
+                repeated = Instant::now();
+            }
+            if idle {
+                std::thread::sleep(Duration::from_micros(200));
+            }
+        }
+    }
+
+    /// Free-run: the command of `step` if it comes by the step's deadline, else the newest one
+    /// held (and a late one is held from then on).
+    fn command_by_deadline(&mut self, step: u64, deadline: Instant) -> Result<([f64; 4], Option<u64>), RunError> {
+        let want = step * self.step_ns;
+        loop {
+            let got = self.take()?;
+            let idle = got.is_empty();
+            for r in got {
+                let (ns, rotor_speed) = match r {
+                    Received::Valid(ns, w) => (ns, w),
+                    Received::Malformed(Some(ns)) if ns <= want => {
+                        self.counts.malformed += 1;
+                        continue;
+                    }
+                    Received::Malformed(_) => {
+                        self.counts.dropped += 1;
+                        continue;
+                    }
+                };
+                let j = ns / self.step_ns;
+                if ns > want || ns % self.step_ns != 0 || self.held.0.is_some_and(|h| j <= h) {
+                    self.counts.dropped += 1;
+                    continue;
+                }
+                let now = Instant::now();
+                self.heard = now;
+                self.counts.commands += 1;
+                if ns == want && now <= deadline {
+                    if let Some(p) = self.pacer.as_mut() {
+                        p.answered(step, now);
+                    }
+                    self.held = (Some(step), rotor_speed);
+                    return Ok((rotor_speed, Some(step)));
+                }
+                // Past its deadline: the plant keeps its clock, so this step flies the command
+                // held before, and this one is held for the steps to come.
+                if let Some(p) = self.pacer.as_mut() {
+                    p.arrived_late(j, now);
+                }
+                let flown = std::mem::replace(&mut self.held, (Some(j), rotor_speed));
+                if ns == want {
+                    if let Some(p) = self.pacer.as_mut() {
+                        p.missed();
+                    }
+                    return Ok((flown.1, flown.0));
+                }
+            }
+            if let Some(why) = self.options.stop.requested() {
+                return Err(RunError::interrupted(why));
+            }
+            if Instant::now() >= deadline {
+                if self.heard.elapsed() > self.options.timeout {
+                    return Err(self.silent(step, self.options.timeout));
+                }
+                if let Some(p) = self.pacer.as_mut() {
+                    p.missed();
+                }
+                return Ok((self.held.1, self.held.0));
+            }
+            if idle {
+                std::thread::sleep(Duration::from_micros(50).min(deadline.saturating_duration_since(Instant::now())));
+            }
+        }
     }
 
     fn publish_pending(&self) -> Result<(), RunError> {
@@ -236,6 +433,9 @@ impl Controller for Ros2Controller {
     }
 
     fn begin_trial(&mut self, _trial: u32, _start: &PlantOutputs) -> Result<(), RunError> {
+        if let Some(p) = self.pacer.as_mut() {
+            p.begin_trial();
+        }
         Ok(())
     }
 
@@ -245,49 +445,67 @@ impl Controller for Ros2Controller {
         if step == 0 {
             self.status("flying", step, None)?;
         }
+        // The clock starts once the controller is there (see the module's comment).
+        if let Some(p) = self.pacer.as_mut().filter(|_| self.contacted) {
+            p.start_step(step);
+        }
         self.publish_pending()
     }
 
     fn command(&mut self, step: u64) -> Result<Command, RunError> {
-        let want = step * self.step_ns;
-        let limit = if self.contacted { self.options.timeout } else { self.options.first_contact };
-        let start = Instant::now();
-        let mut repeated = Instant::now();
-        loop {
-            // One message per turn: a flood of wrong stamps still meets the stop and the timeout.
-            let taken = self.topics.command.take().map_err(|e| link_error(COMMAND, e))?;
-            let idle = taken.is_none();
-            if let Some((m, _)) = taken {
-                let rotor_speed = <[f64; 4]>::try_from(m.velocity.as_slice()).ok().filter(|w| w.iter().all(|x| x.is_finite()));
-                match (m.header.stamp.as_ns() == Some(want), rotor_speed) {
-                    (false, _) => self.counts.dropped += 1,
-                    (true, None) => self.counts.malformed += 1,
-                    (true, Some(rotor_speed)) => {
-                        self.contacted = true;
-                        self.counts.commands += 1;
-                        return Ok(Command { rotor_speed });
-                    }
+        let paced = self.pacer.as_ref().filter(|_| self.contacted).map(|p| (p.pacing.policy, p.deadline(step)));
+        let (rotor_speed, applied) = match paced {
+            Some((Policy::FreeRun, deadline)) => self.command_by_deadline(step, deadline)?,
+            _ => {
+                let was = self.contacted;
+                let u = self.await_command(step)?;
+                self.heard = Instant::now();
+                self.held = (Some(step), u);
+                if let Some(p) = self.pacer.as_mut().filter(|_| was) {
+                    p.answered(step, self.heard);
                 }
+                (u, Some(step))
             }
-            if let Some(why) = self.options.stop.requested() {
-                return Err(RunError::interrupted(why));
-            }
-            if start.elapsed() > limit {
-                let what = if self.contacted { "no command" } else { "no ROS 2 controller answered" };
-                return Err(RunError::new(Exit::PeerSilent, format!("{what} for step {step} (t = {} s) within {} ms", want as f64 / 1e9, limit.as_millis())));
-            }
-            if repeated.elapsed() >= REPEAT {
-                self.publish_pending()?;
-                self.counts.repeats += 1;
-                repeated = Instant::now();
-            }
-            if idle {
-                std::thread::sleep(Duration::from_micros(200));
-            }
-        }
+        };
+        self.applied.set(applied.map_or(-1, |s| s as i64));
+        Ok(Command { rotor_speed })
     }
 
     fn end_trial(&mut self, _last: &Sample, _metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_mixer_flies_what_a_quadrotor_can_and_refuses_the_rest() {
+        let airframe = Params::default();
+        let hover = airframe.mass * airframe.gravity;
+        let level = |thrust: f64, torque: [f64; 3]| Wrench {
+            force: Vector3 { x: 0.0, y: 0.0, z: thrust },
+            torque: Vector3 { x: torque[0], y: torque[1], z: torque[2] },
+        };
+        let w = rotor_speeds_for(&airframe, &level(hover, [0.0; 3])).unwrap_or_default();
+        assert!(w.iter().all(|x| (x - airframe.hover_rotor_speed()).abs() < 1e-9), "{w:?}");
+        // A roll torque speeds rotor 4 (+y) and slows rotor 2 (-y), eq 6; a yaw torque the pair 1, 3.
+        let roll = rotor_speeds_for(&airframe, &level(hover, [0.01, 0.0, 0.0])).unwrap_or_default();
+        assert!(roll[3] > w[3] && roll[1] < w[1] && (roll[0] - w[0]).abs() < 1e-9, "{roll:?}");
+        let yaw = rotor_speeds_for(&airframe, &level(hover, [0.0, 0.0, 1e-3])).unwrap_or_default();
+        assert!(yaw[0] > w[0] && yaw[2] > w[2] && yaw[1] < w[1], "{yaw:?}");
+        // Clipped as rotor speeds are.
+        let full = rotor_speeds_for(&airframe, &level(1e6, [0.0; 3])).unwrap_or_default();
+        assert_eq!(full, [airframe.max_rotor_speed; 4]);
+        for bad in [
+            Wrench { force: Vector3 { x: 0.1, y: 0.0, z: hover }, torque: Vector3::default() },
+            Wrench { force: Vector3 { x: 0.0, y: -1e-9, z: hover }, torque: Vector3::default() },
+            level(-1.0, [0.0; 3]),
+            level(f64::NAN, [0.0; 3]),
+            level(hover, [0.0, f64::INFINITY, 0.0]),
+        ] {
+            assert_eq!(rotor_speeds_for(&airframe, &bad), None, "{bad:?}");
+        }
     }
 }

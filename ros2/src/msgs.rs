@@ -159,6 +159,21 @@ pub struct TwistStamped {
     pub twist: Twist,
 }
 
+/// geometry_msgs/Wrench.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Wrench {
+    pub force: Vector3,
+    pub torque: Vector3,
+}
+
+/// geometry_msgs/WrenchStamped: the thrust-and-torques command, in `base_link` (FLU):
+/// `force.z` the total thrust [N], `torque` the body torques [N m]; `header.stamp` names the step.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct WrenchStamped {
+    pub header: Header,
+    pub wrench: Wrench,
+}
+
 /// sensor_msgs/JointState: the rotor speed command. `velocity` holds the four rotor speeds
 /// [rad/s] (rotor_1 .. rotor_4, in `name`'s order when names are given); `header.stamp` names
 /// the step the command is for.

@@ -85,6 +85,10 @@ fn hil(args: &Args, stop: &Stop) -> ExitCode {
     if args.controller == ControllerKind::External && matches!(kind, TransportKind::Direct | TransportKind::InProcess) {
         return refuse("--controller external");
     }
+    if args.controller == ControllerKind::Ros2 {
+        eprintln!("hil: --controller ros2 is quadhil run's (or ros2-plant's): hil flies over the bench's own links");
+        return ExitCode::from(2);
+    }
     let start = Instant::now();
     let code = match kind {
         TransportKind::Direct => direct(args, &setup, stop),

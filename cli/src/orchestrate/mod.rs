@@ -23,6 +23,7 @@ mod resume;
 use crate::error::CliError;
 use crate::plots;
 use crate::rundir::{RecordKind, RunRecord, Summary, Verdict};
+use quadhil_bridge::args::ControllerKind;
 use quadhil_bridge::lock::RunLock;
 use quadhil_controller::learning::TrialMetrics;
 use quadhil_scenario::{Scenario, Setup, TransportKind, ZenohMode};
@@ -233,6 +234,8 @@ pub fn execute(planned: &Planned, show: Show, stop: &Stop, slot: u32) -> Result<
 /// Runs one planned run and says how it went: the last line, and the exit code.
 pub fn single(planned: &Planned, show: Show, stop: &Stop) -> ExitCode {
     let dir = &planned.dir;
+    // The link the run flew over: a ROS 2 controller's is DDS, whatever the scenario's transport.
+    let over = |s: &Summary| if s.controller == ControllerKind::Ros2 { "ROS 2".to_string() } else { s.transport.to_string() };
     match execute(planned, show, stop, 0) {
         Ok(Finished { summary, failure }) => {
             if show.json {
@@ -241,13 +244,13 @@ pub fn single(planned: &Planned, show: Show, stop: &Stop) -> ExitCode {
                     serde_json::json!({"event": "done", "run": dir, "verdict": summary.verdict, "final_max_position_error": summary.final_max_position_error, "trace_digest": summary.trace_digest})
                 );
             } else if summary.iterations.is_empty() {
-                println!("{}: no iteration completed over {} ({}); run directory {}", summary.scenario, summary.transport, summary.verdict, dir.display());
+                println!("{}: no iteration completed over {} ({}); run directory {}", summary.scenario, over(&summary), summary.verdict, dir.display());
             } else {
                 println!(
                     "{}: {} over {}, final max position error {:.3e} m ({}); run directory {}",
                     summary.scenario,
                     count(summary.iterations.len(), "iteration"),
-                    summary.transport,
+                    over(&summary),
                     summary.final_max_position_error,
                     summary.verdict,
                     dir.display()

@@ -37,6 +37,7 @@ pub struct Outcome {
 pub fn fly(setup: &Setup, dir: &Path, show: Show, record: &RunRecord, session: &str, stop: &Stop, start: &Start) -> Result<Outcome, CliError> {
     let progress = Progress::new(show, setup.scenario.learning.iterations, start.trials);
     let outcome = match setup.scenario.transport.kind {
+        _ if record.controller == ControllerKind::Ros2 => ros2(setup, dir, &progress, stop, start, record, show.no_traces),
         TransportKind::Direct => direct(setup, dir, &progress, stop, start, show.no_traces),
         TransportKind::InProcess => in_process(setup, dir, &progress, stop, start, record, show.no_traces),
         TransportKind::Iceoryx2 | TransportKind::Zenoh => across_processes(setup, record, session, dir, &progress, stop, start, show.no_traces),
@@ -300,6 +301,52 @@ fn direct(setup: &Setup, dir: &Path, progress: &Progress, stop: &Stop, start: &S
         }
     };
     Ok(Outcome { metrics: outcome.metrics, digest, failure: outcome.failure, deadlines: None, link: None, singularity: outcome.singularity })
+}
+
+/// A ROS 2 controller (docs/ROS2.md): the dynamics in this thread and the files as in a direct
+/// run, the controller a ROS 2 node on DDS that answers each step in lockstep.
+fn ros2(setup: &Setup, dir: &Path, progress: &Progress, stop: &Stop, start: &Start, record: &RunRecord, no_traces: bool) -> Result<Outcome, CliError> {
+    use quadhil_ros2::flight::{self, FlightOptions};
+    let options = FlightOptions {
+        domain_id: flight::domain_id(None)?,
+        namespace: "/".into(),
+        first_contact: EXTERNAL_WAIT,
+        pacing: record.pacing.pacing_for(setup.step_ns)?,
+        stop: stop.clone(),
+    };
+    eprintln!(
+        "quadhil: the plant waits up to {} s for a ROS 2 controller on domain {} (ROS_DOMAIN_ID), topics /odom, /clock, /reference/* out, /rotor_speed_command in (docs/ROS2.md)",
+        EXTERNAL_WAIT.as_secs(),
+        options.domain_id
+    );
+    let mut traces = Traces::start(setup, dir, plant_trace(setup, dir, None, start)?, !no_traces);
+    let mut iters = iterations(dir, progress, stop)?;
+    let flown = flight::fly(setup, &options, None, &mut Both(&mut traces, &mut iters));
+    let finished = traces.finish();
+    let mut flight = flown?;
+    let digest = match finished {
+        Ok(writer) => writer.digest.hex(),
+        Err(e) => {
+            flight.outcome.failure.get_or_insert(e);
+            String::new()
+        }
+    };
+    for line in flight.describe() {
+        eprintln!("quadhil: ROS 2: {line}");
+    }
+    flight.announce(flight.outcome.failure.as_ref().map_or(Ok(digest.as_str()), Err), setup.steps as u64);
+    if let Some(d) = &flight.deadlines {
+        write_deadlines(dir, d)?;
+    }
+    let failure = flight.outcome.failure.take();
+    Ok(Outcome {
+        metrics: flight.judged.take().into_iter().collect(),
+        digest,
+        failure,
+        deadlines: flight.deadlines.take(),
+        link: None,
+        singularity: flight.outcome.singularity,
+    })
 }
 
 /// Mode in-process: the FMU in a plant thread, the controller here, the lockstep over channels.

@@ -40,7 +40,7 @@ pub fn verify(setup: &Setup, dir: &Path, controller: ControllerKind, wanted: Tra
     let (trials, metrics, checkpoint) = match controller {
         // An external controller keeps nothing here: the plant's chain is the whole record,
         // and its judgements are the run's metrics.
-        ControllerKind::External => {
+        ControllerKind::External | ControllerKind::Ros2 => {
             if let Some(d) = damage {
                 return Err(CliError::resume(&chain_path, d));
             }

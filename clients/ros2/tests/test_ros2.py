@@ -4,6 +4,7 @@ simulated time. Two flights of the same scenario give the same trace digest; the
 controller holds hover and follows the paper's helix; what the plant cannot fly is refused."""
 
 import csv
+import json
 import os
 import subprocess
 import sys
@@ -13,13 +14,14 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[3]
 PLANT = ROOT / "target" / "release" / "ros2-plant"
+QUADHIL = ROOT / "target" / "release" / "quadhil"
 CONTROLLER = ROOT / "clients" / "ros2" / "controller.py"
 # A domain of its own per flight: concurrent runs on one machine never hear each other.
 DOMAINS = iter(range(40 + os.getpid() % 50, 233))
 
 
-def one_trial(tmp_path, name, **replace):
-    text = (ROOT / "scenarios" / f"{name}.toml").read_text()
+def one_trial(tmp_path, name, append="", **replace):
+    text = (ROOT / "scenarios" / f"{name}.toml").read_text() + append
     lines = []
     for line in text.splitlines():
         key = line.split("=")[0].strip()
@@ -29,15 +31,17 @@ def one_trial(tmp_path, name, **replace):
     return path
 
 
-def fly(scenario, tmp_path, tag):
+def fly(scenario, tmp_path, tag, plant_args=(), controller_args=()):
+    """ros2-plant flies `scenario` with controller.py; the digest, the trace rows, the plant's
+    judgement of the true error and its log."""
     assert PLANT.is_file(), "cargo build --release -p quadhil-ros2 first"
     domain = str(next(DOMAINS))
     env = {**os.environ, "ROS_DOMAIN_ID": domain}
     trace, digest = tmp_path / f"{tag}.csv", tmp_path / f"{tag}.digest"
-    plant = subprocess.Popen([str(PLANT), "--scenario", str(scenario), "--trace", str(trace), "--digest-file", str(digest)],
+    plant = subprocess.Popen([str(PLANT), "--scenario", str(scenario), "--trace", str(trace), "--digest-file", str(digest), *plant_args],
                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        controller = subprocess.run([sys.executable, str(CONTROLLER), "--timeout", "60"], env=env, capture_output=True, text=True, timeout=900)
+        controller = subprocess.run([sys.executable, str(CONTROLLER), "--timeout", "60", *controller_args], env=env, capture_output=True, text=True, timeout=900)
         out, err = plant.communicate(timeout=120)
     finally:
         if plant.poll() is None:
@@ -47,16 +51,19 @@ def fly(scenario, tmp_path, tag):
     assert "0 dropped" in err and "0 malformed" in err, err
     with open(trace) as f:
         rows = list(csv.DictReader(f))
+    return digest.read_text().strip(), rows, judged_max(err), err
+
+
+def judged_max(err):
     judged = [line for line in err.splitlines() if "true position error max" in line]
     assert judged, err
-    max_error = float(judged[0].split("max ")[1].split(" m")[0])
-    return digest.read_text().strip(), rows, max_error
+    return float(judged[0].split("max ")[1].split(" m")[0])
 
 
 def test_two_flights_of_hover_give_the_same_digest_and_hold_the_point(tmp_path):
     scenario = one_trial(tmp_path, "hover", iterations=1)
-    first, rows, max_error = fly(scenario, tmp_path, "a")
-    second, _, again = fly(scenario, tmp_path, "b")
+    first, rows, max_error, _ = fly(scenario, tmp_path, "a")
+    second, _, again, _ = fly(scenario, tmp_path, "b")
     # The true error, judged by the plant: the same in both flights, a few cm at most (the wind's
     # first push, before the integral has learned it).
     assert max_error == again and max_error < 0.05, max_error
@@ -70,7 +77,7 @@ def test_two_flights_of_hover_give_the_same_digest_and_hold_the_point(tmp_path):
 
 def test_the_paper_helix_is_followed(tmp_path):
     scenario = one_trial(tmp_path, "paper-helix", iterations=1)
-    _, rows, max_error = fly(scenario, tmp_path, "helix")
+    _, rows, max_error, _ = fly(scenario, tmp_path, "helix")
     assert float(rows[-1]["time"]) == 45.0, "the whole 45 s flown (the scenario keeps every 10th sample)"
     # The helix climbs and circles (the flight went somewhere), and the PID loop, reading only
     # the odometry and the reference topics, stays within 10 cm of it all along (the plant
@@ -129,3 +136,66 @@ def test_a_signal_ends_the_wait_for_a_controller_as_interrupted(tmp_path):
         reader = csv.DictReader(f)
         rows = list(reader)
     assert reader.fieldnames[:3] == ["trial", "step", "time"] and rows == []
+
+
+def test_quadhil_run_with_a_ros2_controller_writes_a_run_directory_with_the_same_digest(tmp_path):
+    """`quadhil run FILE --controller ros2`: the plant in quadhil's process, the run directory as
+    for any run (summary, iterations, traces, digest chain), and the digest of ros2-plant's flight."""
+    scenario = one_trial(tmp_path, "hover", iterations=1, duration=2.0)
+    alone, _, max_error, _ = fly(scenario, tmp_path, "alone")
+    env = {**os.environ, "ROS_DOMAIN_ID": str(next(DOMAINS))}
+    out = tmp_path / "run"
+    run = subprocess.Popen([str(QUADHIL), "run", "--quiet", "--no-plots", "--controller", "ros2", str(scenario), "--out", str(out)],
+                           env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        controller = subprocess.run([sys.executable, str(CONTROLLER), "--timeout", "60"], env=env, capture_output=True, text=True, timeout=300)
+        _, err = run.communicate(timeout=120)
+    finally:
+        if run.poll() is None:
+            run.kill()
+    assert controller.returncode == 0 and run.returncode == 0, controller.stdout + controller.stderr + err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["controller"] == "ros2" and "scheme" not in summary, summary
+    assert summary["trace_digest"] == alone
+    assert summary["iterations"][0]["max_position_error"] == pytest.approx(max_error, rel=1e-3)
+    assert len((out / "iterations.csv").read_text().splitlines()) == 2
+    with open(out / "traces" / "iteration-000.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert float(rows[-1]["time"]) == 2.0
+    assert len((out / "digest-chain.txt").read_text().splitlines()) == 1
+
+
+def test_thrust_and_torques_fly_as_the_same_rotor_speeds_would(tmp_path):
+    """/thrust_torque_command (geometry_msgs/WrenchStamped): the vehicle's mixer turns it into
+    rotor speeds; the flight is the rotor-speed one up to the mixers' last bits, and repeatable."""
+    scenario = one_trial(tmp_path, "hover", iterations=1, duration=2.0)
+    _, _, by_speeds, _ = fly(scenario, tmp_path, "speeds")
+    first, rows, by_wrench, err = fly(scenario, tmp_path, "wrench", controller_args=("--command", "wrench"))
+    second, _, _, _ = fly(scenario, tmp_path, "wrench-again", controller_args=("--command", "wrench"))
+    assert "2000 commands (2000 thrust-and-torques)" in err, err
+    assert first == second
+    assert by_wrench == pytest.approx(by_speeds, rel=1e-6)
+    assert all(abs(float(r["z"]) - 1.0) < 0.05 for r in rows)
+
+
+def test_real_time_pacing_keeps_the_lockstep_digest_and_free_run_holds_late_commands(tmp_path):
+    """--real-time decides when a step is published, never what it computes: paced in lockstep
+    the digest is the unpaced one; free-running, the plant flies the newest command it has when
+    one is late, and the trace says which step each applied command was for."""
+    # Every sample in the trace (hover has no [output]: the default keeps every 10th).
+    scenario = one_trial(tmp_path, "hover", append="\n[output]\ndecimation = 1\n", iterations=1, duration=1.0)
+    unpaced, _, _, _ = fly(scenario, tmp_path, "unpaced")
+    paced, _, _, err = fly(scenario, tmp_path, "paced", plant_args=("--real-time", "1.0"))
+    assert paced == unpaced
+    assert "paced x1 lockstep" in err, err
+    _, rows, max_error, err = fly(scenario, tmp_path, "free", plant_args=("--real-time", "0.5", "--pacing", "free-run"))
+    line = [x for x in err.splitlines() if "paced x0.5 free-run" in x]
+    assert line, err
+    held = int(line[0].split(", ")[1].split(" flew")[0])
+    applied = [int(r["command_step"]) for r in rows if r["command_step"] != "NaN"]
+    steps = [int(r["step"]) for r in rows if r["command_step"] != "NaN"]
+    # Each applied command is for its step or an earlier one, never a later one; as many steps
+    # flew an older command as the plant counted held.
+    assert all(a <= s for a, s in zip(applied, steps)), list(zip(applied, steps))[:20]
+    assert len(steps) == 1000 and sum(a < s for a, s in zip(applied, steps)) == held
+    assert max_error < 0.05, max_error
