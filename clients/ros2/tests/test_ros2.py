@@ -199,3 +199,22 @@ def test_real_time_pacing_keeps_the_lockstep_digest_and_free_run_holds_late_comm
     assert all(a <= s for a, s in zip(applied, steps)), list(zip(applied, steps))[:20]
     assert len(steps) == 1000 and sum(a < s for a, s in zip(applied, steps)) == held
     assert max_error < 0.05, max_error
+
+
+def test_the_latency_bench_times_round_trips_to_an_rclpy_echo(tmp_path):
+    """ros2-latency (scripts/bench-ros2's probe) against clients/ros2/echo.py over DDS: every
+    step answered with its own stamp, the quantiles ordered."""
+    domain = str(next(DOMAINS))
+    env = {**os.environ, "ROS_DOMAIN_ID": domain}
+    echo = subprocess.Popen([sys.executable, str(ROOT / "clients" / "ros2" / "echo.py")], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        run = subprocess.run([str(ROOT / "target" / "release" / "ros2-latency"), "--domain-id", domain, "--rounds", "100", "--warmup", "20"],
+                             capture_output=True, text=True, timeout=120)
+    finally:
+        echo.terminate()
+        echo.wait(timeout=10)
+    assert run.returncode == 0, run.stderr
+    report = json.loads(run.stdout)
+    assert report["link"] == "ros2-client" and report["rounds"] == 100
+    q = report["round_trip_us"]
+    assert 0 < q["p50"] <= q["p90"] <= q["p99"] <= q["max"], q
