@@ -103,16 +103,16 @@ fn plan(args: &RunArgs) -> Result<Plan, CliError> {
                 scenario.transport.kind
             ));
         }
-        if args.vehicles.is_some() || args.telemetry_listen.is_some() {
-            return flag("--controller ros2 flies one vehicle on its own topics: no --vehicles or --telemetry-listen");
+        if args.vehicles.is_some() {
+            return flag("--controller ros2 flies one vehicle on its own topics: no --vehicles");
         }
         quadhil_ros2::flight::check(&setup, file)?;
     }
     if args.pacing.real_time.is_some() && scenario.transport.kind == TransportKind::Direct && !ros2 {
         return flag("--real-time paces a plant node: use --transport in-process, iceoryx2 or zenoh (or --controller ros2)");
     }
-    if args.telemetry_listen.is_some() && !cross_process {
-        return flag("--telemetry-listen is the plant node's: use --transport zenoh or iceoryx2");
+    if args.telemetry_listen.is_some() && !cross_process && !ros2 {
+        return flag("--telemetry-listen is the plant node's: use --transport zenoh or iceoryx2 (or --controller ros2)");
     }
     if args.telemetry_listen.is_some() && args.vehicles.is_some() {
         return flag("--telemetry-listen with --vehicles: the vehicles' plants cannot share one endpoint (fleets over zenoh publish on their sessions)");

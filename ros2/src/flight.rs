@@ -4,6 +4,7 @@
 
 use crate::link::{LinkCounts, LinkOptions, Ros2Controller};
 use quadhil_bridge::pacing::{DeadlineReport, Pacing};
+use quadhil_bridge::telemetry::Telemetry;
 use quadhil_controller::learning::TrialMetrics;
 use quadhil_scenario::Setup;
 use quadhil_sim::trace::TraceWriter;
@@ -49,6 +50,17 @@ pub fn check(setup: &Setup, file: &Path) -> Result<(), RunError> {
         ));
     }
     Ok(())
+}
+
+/// How often telemetry goes out, in simulated time (as the plant node's default).
+pub const TELEMETRY_PERIOD: Duration = Duration::from_millis(20);
+
+/// Telemetry as every plant node publishes it (`quadhil watch SESSION --connect ENDPOINT`), on
+/// a zenoh session of its own listening on `endpoint`: ROS 2 has the status, a lab's watchers
+/// have zenoh.
+pub fn telemetry(setup: &Setup, endpoint: &str, session: &str) -> Result<Telemetry, RunError> {
+    let zenoh = quadhil_bridge::telemetry::listen(endpoint, setup.scenario.transport.zenoh.config_file.as_deref())?;
+    Ok(Telemetry::declare(&zenoh, session, &setup.scenario.name, &setup.trajectory, setup.timing(), TELEMETRY_PERIOD)?)
 }
 
 /// What a flight did; `link` stays open for the final status.
@@ -101,7 +113,13 @@ impl Flight {
 /// Flies `setup`'s one trial with the controller on ROS 2, every sample into `trace` if given
 /// (with the step each command was computed for, in its command-step column when it has one)
 /// and into `observer`.
-pub fn fly(setup: &Setup, options: &FlightOptions, trace: Option<&mut TraceWriter>, observer: &mut dyn Observer) -> Result<Flight, RunError> {
+pub fn fly(
+    setup: &Setup,
+    options: &FlightOptions,
+    trace: Option<&mut TraceWriter>,
+    mut telemetry: Option<&mut Telemetry>,
+    observer: &mut dyn Observer,
+) -> Result<Flight, RunError> {
     let s = &setup.scenario;
     let link_options = LinkOptions {
         domain_id: options.domain_id,
@@ -114,9 +132,13 @@ pub fn fly(setup: &Setup, options: &FlightOptions, trace: Option<&mut TraceWrite
     };
     let initial = setup.controller().initial_state();
     let mut link = Ros2Controller::open(&s.name, &options.namespace, setup.reference.clone(), initial, link_options)?;
-    let mut recorder = Recorder { trace, applied: link.applied_steps(), inner: observer, stop: &options.stop, judged: None };
+    let mut recorder =
+        Recorder { trace, telemetry: telemetry.as_deref_mut(), applied: link.applied_steps(), inner: observer, stop: &options.stop, judged: None };
     let outcome = quadhil_sim::run(&mut setup.direct_plant(), &mut link, setup.timing(), Some(&setup.reference), &mut recorder);
     let judged = recorder.judged.take();
+    if let Some(t) = telemetry {
+        t.finish(outcome.failure.as_ref());
+    }
     Ok(Flight { outcome, judged, counts: link.counts, deadlines: link.deadlines(), link })
 }
 
@@ -124,7 +146,8 @@ pub fn fly(setup: &Setup, options: &FlightOptions, trace: Option<&mut TraceWrite
 /// on to the caller's observer.
 struct Recorder<'a> {
     trace: Option<&'a mut TraceWriter>,
-    applied: Rc<Cell<i64>>,
+    telemetry: Option<&'a mut Telemetry>,
+    applied: Rc<Cell<(i64, u64)>>,
     inner: &'a mut dyn Observer,
     stop: &'a Stop,
     judged: Option<TrialMetrics>,
@@ -132,11 +155,17 @@ struct Recorder<'a> {
 
 impl Observer for Recorder<'_> {
     fn trial_started(&mut self, trial: u32) -> Result<(), RunError> {
+        if let Some(t) = self.telemetry.as_deref_mut() {
+            t.trial_started(trial);
+        }
         self.inner.trial_started(trial)
     }
     fn state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
         if let Some(t) = self.trace.as_deref_mut() {
             t.record_state(trial, step, time, sample)?;
+        }
+        if let Some(t) = self.telemetry.as_deref_mut() {
+            t.sample(trial, step, &sample.truth, self.applied.get().1);
         }
         self.inner.state(trial, step, time, sample)
     }
@@ -148,7 +177,7 @@ impl Observer for Recorder<'_> {
     }
     fn command(&mut self, trial: u32, step: u64, command: &[f64; 4]) -> Result<(), RunError> {
         if let Some(t) = self.trace.as_deref_mut() {
-            t.record_applied(self.applied.get());
+            t.record_applied(self.applied.get().0);
             t.record_command(command)?;
         }
         self.inner.command(trial, step, command)
@@ -157,6 +186,9 @@ impl Observer for Recorder<'_> {
         self.judged = metrics.cloned();
         if let Some(t) = self.trace.as_deref_mut() {
             t.end_trial(metrics)?;
+        }
+        if let Some(t) = self.telemetry.as_deref_mut() {
+            t.trial_ended(trial);
         }
         self.inner.trial_ended(trial, metrics)
     }

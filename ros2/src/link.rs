@@ -125,8 +125,9 @@ pub struct Ros2Controller {
     /// when a command last came.
     held: (Option<u64>, [f64; 4]),
     heard: Instant,
-    /// The step the command just applied was computed for (-1: the start's rotor speeds).
-    applied: Rc<Cell<i64>>,
+    /// The step the command just applied was computed for (-1: the start's rotor speeds), and
+    /// the late steps so far.
+    applied: Rc<Cell<(i64, u64)>>,
 }
 
 /// The vehicle's mixer: rotor speeds for a thrust-and-torques command (`force.z` the thrust,
@@ -197,7 +198,7 @@ impl Ros2Controller {
             pacer: options.pacing.map(|p| Pacer::new(p, step_ns)),
             held: (None, initial.rotor_speed),
             heard: Instant::now(),
-            applied: Rc::new(Cell::new(-1)),
+            applied: Rc::new(Cell::new((-1, 0))),
             options,
             reference,
             step_ns,
@@ -225,8 +226,9 @@ impl Ros2Controller {
         self.topics.status.publish(Text { data: status.to_string() }).map_err(|e| link_error(STATUS, e))
     }
 
-    /// What a trace records of each command: the step it was computed for (free-run).
-    pub fn applied_steps(&self) -> Rc<Cell<i64>> {
+    /// What a trace records of each command: the step it was computed for (free-run), and
+    /// the late steps so far (telemetry).
+    pub fn applied_steps(&self) -> Rc<Cell<(i64, u64)>> {
         self.applied.clone()
     }
 
@@ -467,7 +469,8 @@ impl Controller for Ros2Controller {
                 (u, Some(step))
             }
         };
-        self.applied.set(applied.map_or(-1, |s| s as i64));
+        let late = self.pacer.as_ref().map_or(0, Pacer::late);
+        self.applied.set((applied.map_or(-1, |s| s as i64), late));
         Ok(Command { rotor_speed })
     }
 

@@ -37,7 +37,7 @@ pub struct Outcome {
 pub fn fly(setup: &Setup, dir: &Path, show: Show, record: &RunRecord, session: &str, stop: &Stop, start: &Start) -> Result<Outcome, CliError> {
     let progress = Progress::new(show, setup.scenario.learning.iterations, start.trials);
     let outcome = match setup.scenario.transport.kind {
-        _ if record.controller == ControllerKind::Ros2 => ros2(setup, dir, &progress, stop, start, record, show.no_traces),
+        _ if record.controller == ControllerKind::Ros2 => ros2(setup, dir, &progress, stop, start, record, session, show.no_traces),
         TransportKind::Direct => direct(setup, dir, &progress, stop, start, show.no_traces),
         TransportKind::InProcess => in_process(setup, dir, &progress, stop, start, record, show.no_traces),
         TransportKind::Iceoryx2 | TransportKind::Zenoh => across_processes(setup, record, session, dir, &progress, stop, start, show.no_traces),
@@ -305,7 +305,17 @@ fn direct(setup: &Setup, dir: &Path, progress: &Progress, stop: &Stop, start: &S
 
 /// A ROS 2 controller (docs/ROS2.md): the dynamics in this thread and the files as in a direct
 /// run, the controller a ROS 2 node on DDS that answers each step in lockstep.
-fn ros2(setup: &Setup, dir: &Path, progress: &Progress, stop: &Stop, start: &Start, record: &RunRecord, no_traces: bool) -> Result<Outcome, CliError> {
+#[allow(clippy::too_many_arguments)]
+fn ros2(
+    setup: &Setup,
+    dir: &Path,
+    progress: &Progress,
+    stop: &Stop,
+    start: &Start,
+    record: &RunRecord,
+    session: &str,
+    no_traces: bool,
+) -> Result<Outcome, CliError> {
     use quadhil_ros2::flight::{self, FlightOptions};
     let options = FlightOptions {
         domain_id: flight::domain_id(None)?,
@@ -319,9 +329,10 @@ fn ros2(setup: &Setup, dir: &Path, progress: &Progress, stop: &Stop, start: &Sta
         EXTERNAL_WAIT.as_secs(),
         options.domain_id
     );
+    let mut telemetry = record.telemetry_listen.as_deref().map(|endpoint| flight::telemetry(setup, endpoint, session)).transpose()?;
     let mut traces = Traces::start(setup, dir, plant_trace(setup, dir, None, start)?, !no_traces);
     let mut iters = iterations(dir, progress, stop)?;
-    let flown = flight::fly(setup, &options, None, &mut Both(&mut traces, &mut iters));
+    let flown = flight::fly(setup, &options, None, telemetry.as_mut(), &mut Both(&mut traces, &mut iters));
     let finished = traces.finish();
     let mut flight = flown?;
     let digest = match finished {

@@ -6,6 +6,7 @@ controller holds hover and follows the paper's helix; what the plant cannot fly 
 import csv
 import json
 import os
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -145,15 +146,33 @@ def test_quadhil_run_with_a_ros2_controller_writes_a_run_directory_with_the_same
     alone, _, max_error, _ = fly(scenario, tmp_path, "alone")
     env = {**os.environ, "ROS_DOMAIN_ID": str(next(DOMAINS))}
     out = tmp_path / "run"
-    run = subprocess.Popen([str(QUADHIL), "run", "--quiet", "--no-plots", "--controller", "ros2", str(scenario), "--out", str(out)],
-                           env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # Watched as any plant node is: telemetry on a zenoh session of its own.
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        endpoint = f"tcp/127.0.0.1:{probe.getsockname()[1]}"
+    session = f"ros2-{os.getpid()}"
+    run = subprocess.Popen([str(QUADHIL), "run", "--quiet", "--no-plots", "--controller", "ros2", str(scenario), "--out", str(out),
+                            "--telemetry-listen", endpoint, "--session", session], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    import time
+    port, up = int(endpoint.rsplit(":", 1)[1]), time.monotonic()
+    while True:  # the telemetry session listens before the plant waits for its controller
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1).close()
+            break
+        except OSError:
+            assert time.monotonic() - up < 30 and run.poll() is None, "the plant never listened for watchers"
+            time.sleep(0.05)
+    watch = subprocess.Popen([str(QUADHIL), "watch", session, "--connect", endpoint, "--silence", "120"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         controller = subprocess.run([sys.executable, str(CONTROLLER), "--timeout", "60"], env=env, capture_output=True, text=True, timeout=300)
         _, err = run.communicate(timeout=120)
+        watched, _ = watch.communicate(timeout=60)
     finally:
-        if run.poll() is None:
-            run.kill()
+        for p in (run, watch):
+            if p.poll() is None:
+                p.kill()
     assert controller.returncode == 0 and run.returncode == 0, controller.stdout + controller.stderr + err
+    assert watch.returncode == 0 and "the run is done (1 trials)" in watched, watched
     summary = json.loads((out / "summary.json").read_text())
     assert summary["controller"] == "ros2" and "scheme" not in summary, summary
     assert summary["trace_digest"] == alone

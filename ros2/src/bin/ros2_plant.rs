@@ -38,6 +38,13 @@ struct Args {
     digest_file: Option<PathBuf>,
     #[command(flatten)]
     pacing: PacingArgs,
+    /// Also publish telemetry on a zenoh session of its own listening here (e.g.
+    /// tcp/0.0.0.0:7450), as every plant node does: `quadhil watch SESSION --connect ENDPOINT`
+    #[arg(long, value_name = "ENDPOINT")]
+    telemetry_listen: Option<String>,
+    /// The telemetry's session name
+    #[arg(long, default_value = "ros2-plant", requires = "telemetry_listen")]
+    session: String,
 }
 
 /// The signals, for the flight's observer.
@@ -64,7 +71,8 @@ fn fly(args: &Args, stop: &Stop) -> Result<String, RunError> {
     if pacing.is_some_and(|p| p.policy == Policy::FreeRun) {
         trace = trace.with_command_steps();
     }
-    let flight = flight::fly(&setup, &options, Some(&mut trace), &mut Signals(stop))?;
+    let mut telemetry = args.telemetry_listen.as_deref().map(|endpoint| flight::telemetry(&setup, endpoint, &args.session)).transpose()?;
+    let flight = flight::fly(&setup, &options, Some(&mut trace), telemetry.as_mut(), &mut Signals(stop))?;
     for line in flight.describe() {
         eprintln!("ros2-plant: {line}");
     }
