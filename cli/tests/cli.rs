@@ -610,3 +610,68 @@ fn a_ros2_controller_run_refuses_what_a_ros2_node_cannot_fly() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("--controller external or ros2"), "{}", stderr(&o));
 }
+
+/// Issue 23, item 4: the robust norm-optimal ILC of scenarios/mismatch-noilc.toml gets below
+/// 0.1 mm within 10 iterations under the shipped mismatch, and it is the terminal weight that
+/// does it (the same scenario without it is still above 0.2 mm at iteration 9).
+#[test]
+fn the_robust_norm_optimal_ilc_is_below_a_tenth_of_a_millimetre_under_the_shipped_mismatch() {
+    let d = dir("noilc-mismatch");
+    let out = d.join("sweep");
+    let o = quadhil()
+        .args(["sweep", "scenarios/mismatch-noilc.toml", "--set", "controller.norm_optimal_terminal_weight=1,1000", "--no-traces", "--no-plots", "--out"])
+        .arg(&out)
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let worst = |point: &str| -> Vec<f64> {
+        let dir = std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().path()).find(|p| p.to_string_lossy().ends_with(point)).unwrap();
+        let text = std::fs::read_to_string(dir.join("iterations.csv")).unwrap();
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let at = |name: &str| header.iter().position(|h| *h == name).unwrap();
+        let xyz = [at("max_x"), at("max_y"), at("max_z")];
+        lines.map(|l| l.split(',').collect::<Vec<_>>()).map(|v| xyz.iter().map(|&i| v[i].parse::<f64>().unwrap()).fold(0.0, f64::max)).collect()
+    };
+    let robust = worst("terminal_weight=1000");
+    let plain = worst("terminal_weight=1");
+    assert_eq!((robust.len(), plain.len()), (10, 10));
+    let first = robust.iter().position(|&e| e < 1e-4).unwrap_or(usize::MAX);
+    assert!(first <= 9, "never below 0.1 mm in 10 iterations: {robust:?}");
+    // And it stays there, still falling.
+    assert!(robust[first..].windows(2).all(|w| w[1] < 1e-4 && w[1] <= w[0] * 1.05), "{robust:?}");
+    assert!(plain[9] > 2e-4, "without the terminal weight: {plain:?}");
+}
+
+/// The terminal weight's fields are checked as every field is: in range, shorter than a trial,
+/// and only where the norm-optimal scheme reads them.
+#[test]
+fn the_terminal_weight_fields_are_checked() {
+    let d = dir("noilc-fields");
+    let shipped = std::fs::read_to_string(root().join("scenarios/mismatch-noilc.toml")).unwrap();
+    let cases = [
+        (
+            "other-scheme",
+            shipped.replace("scheme = \"norm-optimal-ilc\"\nnorm_optimal_weight = 1e-5\n", "scheme = \"pid-ilc\"\n"),
+            "controller.norm_optimal_terminal_weight: has no effect with scheme = \"pid-ilc\"",
+        ),
+        (
+            "too-long",
+            shipped.replace("norm_optimal_terminal_steps = 20", "norm_optimal_terminal_steps = 45000"),
+            "controller.norm_optimal_terminal_steps: 45000 steps is as long as the trial",
+        ),
+        (
+            "too-light",
+            shipped.replace("norm_optimal_terminal_weight = 1000.0", "norm_optimal_terminal_weight = 0.5"),
+            "controller.norm_optimal_terminal_weight: 0.5 is outside its range [1, 1e6]",
+        ),
+    ];
+    for (name, text, expected) in cases {
+        let f = d.join(format!("{name}.toml"));
+        std::fs::write(&f, text).unwrap();
+        let o = quadhil().args(["check"]).arg(&f).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "{name}: {}", stderr(&o));
+        assert!(stderr(&o).contains(expected), "{name}: {}", stderr(&o));
+    }
+}

@@ -59,11 +59,20 @@ pub struct NormOptimal {
     /// r relative to the channel's squared steady-state gain: slow errors shrink by a factor
     /// weight / (1 + weight) per trial, faster ones (where the model's gain is small) less.
     pub weight: f64,
+    /// The error weight of the trial's last `terminal_steps` samples (1: as every other).
+    /// Those samples are the ones the learned input reaches least (only the few inputs just
+    /// before them move them), so the update shrinks their error slowest; where the model is
+    /// wrong that is where the error stays (under the shipped mismatch scenario the largest
+    /// error sits at the trial's last sample from the second iteration on). A robust
+    /// formulation: weighting them more, the update fixes them within a few trials without
+    /// needing a better model (docs/RESULTS.md, "Norm-optimal ILC under a wrong model").
+    pub terminal_weight: f64,
+    pub terminal_steps: usize,
 }
 
 impl Default for NormOptimal {
     fn default() -> Self {
-        NormOptimal { weight: 3e-4 }
+        NormOptimal { weight: 3e-4, terminal_weight: 1.0, terminal_steps: 0 }
     }
 }
 
@@ -80,18 +89,20 @@ pub fn increment(model: &ChannelModel, e: &[f64], settings: &NormOptimal) -> Vec
     let r = settings.weight * model.dc_gain * model.dc_gain;
     let (a, b) = (model.a, model.b);
     let c_c = Matrix2::new(1.0, 0.0, 0.0, 0.0);
+    // The error weight of sample m (of z): heavier over the last `terminal_steps`.
+    let q = |m: usize| if m + settings.terminal_steps > horizon { settings.terminal_weight } else { 1.0 };
     // Backward (anti-causal): V_m(w) = w' S_m w - 2 s_m' w + const; feedback K_m, and the
     // feed-forward g_m = B' s_{m+1} / (B' S_{m+1} B + r).
     let mut gain = vec![(Vector2::zeros(), 0.0); horizon];
-    let mut big_s = c_c;
-    let mut small_s = Vector2::new(z[horizon], 0.0);
+    let mut big_s = c_c * q(horizon);
+    let mut small_s = Vector2::new(z[horizon] * q(horizon), 0.0);
     for m in (0..horizon).rev() {
         let denom = b.dot(&(big_s * b)) + r;
         let k = (a.transpose() * big_s * b) / denom;
         let closed = a - b * k.transpose();
         gain[m] = (k, b.dot(&small_s) / denom);
-        small_s = Vector2::new(z[m], 0.0) + closed.transpose() * small_s;
-        big_s = c_c + a.transpose() * big_s * closed;
+        small_s = Vector2::new(z[m] * q(m), 0.0) + closed.transpose() * small_s;
+        big_s = c_c * q(m) + a.transpose() * big_s * closed;
         // Keep S symmetric against rounding over 45 000 steps.
         big_s = (big_s + big_s.transpose()) * 0.5;
     }
@@ -138,13 +149,24 @@ mod tests {
             }
         }
         let e: Vec<f64> = (0..=n).map(|j| 0.01 * (j as f64 * 0.2).sin() + 0.002).collect();
-        let settings = NormOptimal { weight: 0.1 };
+        let settings = NormOptimal { weight: 0.1, ..NormOptimal::default() };
         let r = settings.weight * 0.04;
         let lifted =
             (g.transpose() * &g + DMatrix::identity(n, n) * r).lu().solve(&(g.transpose() * DVector::from_vec(e.clone()))).unwrap_or_else(|| DVector::zeros(n));
         let du = increment(&m, &e, &settings);
         let err = du.iter().zip(lifted.iter()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
         assert!(err < 1e-8 * lifted.amax(), "largest difference {err}");
+        // With the last 7 samples weighted 50 times: the lifted (G' Q G + r I)^-1 G' Q e.
+        let weighted = NormOptimal { terminal_weight: 50.0, terminal_steps: 7, ..settings };
+        let q = DMatrix::from_diagonal(&DVector::from_fn(n + 1, |j, _| if j + 7 > n { 50.0 } else { 1.0 }));
+        let lifted_q = (g.transpose() * &q * &g + DMatrix::identity(n, n) * r)
+            .lu()
+            .solve(&(g.transpose() * &q * DVector::from_vec(e.clone())))
+            .unwrap_or_else(|| DVector::zeros(n));
+        let du_q = increment(&m, &e, &weighted);
+        let err_q = du_q.iter().zip(lifted_q.iter()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(err_q < 1e-8 * lifted_q.amax(), "weighted: largest difference {err_q}");
+        assert!((du_q[n - 4] - du[n - 4]).abs() > 1e-6 * lifted.amax(), "the terminal weight changes the update");
         // And it lowers the modelled cost from the trial's error.
         let after: Vec<f64> = e.iter().zip(m.forward(&du)).map(|(a, b)| a - b).collect();
         let cost = |x: &[f64]| x.iter().map(|v| v * v).sum::<f64>();

@@ -293,6 +293,9 @@ impl Scenario {
         if let Some(s) = c.shift.and_then(|s| s.into_iter().find(|&s| s as u64 >= steps)) {
             return fail("controller.shift", format!("{s} steps is as long as the trial ({steps} steps) or longer"));
         }
+        if let Some(n) = c.norm_optimal_terminal_steps.filter(|&n| u64::from(n) >= steps) {
+            return fail("controller.norm_optimal_terminal_steps", format!("{n} steps is as long as the trial ({steps} steps) or longer"));
+        }
         // The reference, at up to 10^4 instants spread over the trial and at its end.
         let trajectory = Trajectory { path: self.trajectory.clone(), yaw: self.heading.psi, yaw_rate: self.heading.psi_rate };
         let samples = steps.min(10_000);
@@ -516,6 +519,12 @@ impl Scenario {
         if let Some(w) = c.norm_optimal_weight {
             positive("controller.norm_optimal_weight", w)?;
         }
+        if let Some(w) = c.norm_optimal_terminal_weight {
+            if !(w.is_finite() && (1.0..=1e6).contains(&w)) {
+                return fail("controller.norm_optimal_terminal_weight", format!("{w}: want a weight in [1, 1e6] (1: as every other sample)"));
+            }
+        }
+
         if let Some(d) = c.sensor_delay_steps {
             if d > MAX_DELAY_STEPS {
                 return fail("controller.sensor_delay_steps", format!("{d} steps; at most {MAX_DELAY_STEPS}"));
@@ -532,7 +541,11 @@ impl Scenario {
             ("fuzzy_law", c.fuzzy_law.is_some()),
         ];
         let pid_type = [("error_rate", c.error_rate.is_some())];
-        let norm_optimal = [("norm_optimal_weight", c.norm_optimal_weight.is_some())];
+        let norm_optimal = [
+            ("norm_optimal_weight", c.norm_optimal_weight.is_some()),
+            ("norm_optimal_terminal_weight", c.norm_optimal_terminal_weight.is_some()),
+            ("norm_optimal_terminal_steps", c.norm_optimal_terminal_steps.is_some()),
+        ];
         let set = |keys: &[(&'static str, bool)]| -> Vec<&'static str> { keys.iter().filter(|(_, set)| *set).map(|(k, _)| *k).collect() };
         let unused: Vec<&str> = match c.scheme {
             Scheme::Backstepping => [set(&learns), set(&fuzzy), set(&pid_type), set(&norm_optimal)].concat(),
@@ -658,6 +671,12 @@ impl Setup {
         }
         if let Some(w) = c.norm_optimal_weight {
             learning.norm_optimal.weight = w;
+        }
+        if let Some(w) = c.norm_optimal_terminal_weight {
+            learning.norm_optimal.terminal_weight = w;
+        }
+        if let Some(n) = c.norm_optimal_terminal_steps {
+            learning.norm_optimal.terminal_steps = n as usize;
         }
         if let Some(r) = c.later_rate {
             learning.later_rate = r;

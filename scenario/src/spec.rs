@@ -168,6 +168,10 @@ pub struct ControllerSpec {
     /// Norm-optimal scheme: the input-change weight r relative to each channel's squared
     /// steady-state gain (slow errors shrink by weight / (1 + weight) per trial).
     pub norm_optimal_weight: Option<f64>,
+    /// Norm-optimal scheme: the error weight of the trial's last `norm_optimal_terminal_steps`
+    /// samples, which the learned input reaches least (1: as every other sample).
+    pub norm_optimal_terminal_weight: Option<f64>,
+    pub norm_optimal_terminal_steps: Option<u32>,
     /// The sensor delay the controller believes in [steps] (the [sensor] section says what it
     /// is): it learns from the error against the reference that many steps back.
     pub sensor_delay_steps: Option<usize>,
