@@ -122,11 +122,12 @@ fn learning(c: &mut Criterion) {
     let mut g = c.benchmark_group("learning");
     let sets = FuzzySets::default();
     for (name, method) in [("fuzzy inference, centroid", Defuzzification::Centroid), ("fuzzy inference, weighted average", Defuzzification::WeightedAverage)] {
+        let tuner = fuzzy::Tuner::new(&sets, method);
         g.bench_function(name, |b| {
             let mut x = 0.0f64;
             b.iter(|| {
                 x = (x + 0.137) % 2.0;
-                fuzzy::infer_with(&sets, black_box(x - 1.0), black_box(0.6 - x * 0.5), method)
+                tuner.infer(black_box(x - 1.0), black_box(0.6 - x * 0.5))
             });
         });
     }

@@ -108,6 +108,17 @@ fn two_point_sweeps_run_two_at_once_over_every_transport_with_the_digests_of_run
             assert_eq!(p["trace_digest"].as_str(), Some(alone[mass].as_str()), "{transport}, mass {mass}: {p}");
         }
     }
+    // Without trace files two runs at once hash their samples on their own threads (no writer
+    // thread): the same digests.
+    let out = d.join("bare");
+    let o =
+        quadhil().args(["sweep", "--jobs", "2", "--no-plots", "--no-traces", "--set", "plant.mass=0.9,1.1"]).arg(&f).arg("--out").arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let sweep: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    for p in sweep["points"].as_array().unwrap() {
+        let mass = p["values"][0][1].as_str().unwrap();
+        assert_eq!(p["trace_digest"].as_str(), Some(alone[mass].as_str()), "without traces, mass {mass}: {p}");
+    }
     // Several files over zenoh, two at once.
     let out = d.join("files");
     let g = d.join("zenoh.toml");

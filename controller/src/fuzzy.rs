@@ -165,50 +165,97 @@ fn aggregated(sets: &FuzzySets, strength: &[f64; 3], y: f64) -> f64 {
 /// max(min(t, s_rise), min(1 - t, s_fall)) = min(t, s_rise) + min(1 - t, s_fall) - min(t, 1 - t, c)
 /// with c = min(s_rise, s_fall), and each term's area and first moment have a closed form. The
 /// outer pieces hold one side each, cut at 0 and 1. About 60 flops for the whole set.
-fn exact_centroid(sets: &FuzzySets, strength: &[f64; 3]) -> f64 {
-    let [p0, p1, p2] = sets.output_peaks;
-    let [s0, s1, s2] = *strength;
-    let (mut area, mut moment) = (0.0, 0.0);
-    // Adds a piece's (area, moment) in t over [start, start + length].
-    let mut add = |start: f64, length: f64, (a, m): (f64, f64)| {
-        area += length * a;
-        moment += length * (start * a + length * m);
-    };
-    let (left, right) = (p1 - p0, p2 - p1);
-    // PS rising from 2 p0 - p1 to its peak p0, cut at 0.
-    let from = p0 - left;
-    add(from, left, ramp(((0.0 - from) / left).clamp(0.0, 1.0), 1.0, s0));
-    for (start, length, rise, fall) in [(p0, left, s1, s0), (p1, right, s2, s1)] {
-        let (ra, rm) = ramp(0.0, 1.0, rise);
-        let (fa, fm) = falling(0.0, 1.0, fall);
-        let (ta, tm) = tent(rise.min(fall));
-        add(start, length, (ra + fa - ta, rm + fm - tm));
+///
+/// [`Shape`] holds what depends on the sets alone, and computes the three outputs' centroids side
+/// by side (a lane each): every lane does exactly the scalar operations in the same order, so the
+/// results are those of one output at a time bit for bit, without a data-dependent branch (the
+/// clips are selects), which is what made the inference costly: one fuzzy update of a 45 s trial
+/// is 270 000 inferences.
+#[derive(Clone, Copy, Debug)]
+struct Shape {
+    peaks: [f64; 3],
+    /// p1 - p0 and p2 - p1.
+    left: f64,
+    right: f64,
+    /// Where PS's rising side starts (2 p0 - p1) and where 0 and 1 cut the outer pieces, in t.
+    from: f64,
+    cut_low: f64,
+    cut_high: f64,
+}
+
+/// One value per output (zeta, gamma, eta), and a fourth lane that keeps the vectors whole.
+type Lanes = [f64; 4];
+
+impl Shape {
+    fn new(sets: &FuzzySets) -> Shape {
+        let [p0, p1, p2] = sets.output_peaks;
+        let (left, right) = (p1 - p0, p2 - p1);
+        let from = p0 - left;
+        Shape { peaks: sets.output_peaks, left, right, from, cut_low: ((0.0 - from) / left).clamp(0.0, 1.0), cut_high: ((1.0 - p2) / right).clamp(0.0, 1.0) }
     }
-    // PB falling from its peak p2 to 2 p2 - p1, cut at 1.
-    add(p2, right, falling(0.0, ((1.0 - p2) / right).clamp(0.0, 1.0), s2));
-    if area > 0.0 {
-        moment / area
-    } else {
-        0.0
+
+    /// The centroids of the sets whose strengths are `strength[set]` (PS, PM, PB), a lane per output.
+    fn centroids(&self, strength: &[Lanes; 3]) -> Lanes {
+        let [p0, p1, p2] = self.peaks;
+        let [s0, s1, s2] = strength;
+        let (mut area, mut moment) = ([0.0; 4], [0.0; 4]);
+        // Adds a piece's (area, moment) in t over [start, start + length].
+        let mut add = |start: f64, length: f64, (a, m): (Lanes, Lanes)| {
+            for i in 0..4 {
+                area[i] += length * a[i];
+                moment[i] += length * (start * a[i] + length * m[i]);
+            }
+        };
+        // PS rising from 2 p0 - p1 to its peak p0, cut at 0.
+        add(self.from, self.left, ramp(self.cut_low, 1.0, s0));
+        for (start, length, rise, fall) in [(p0, self.left, s1, s0), (p1, self.right, s2, s1)] {
+            let (ra, rm) = ramp(0.0, 1.0, rise);
+            let (fa, fm) = falling(0.0, 1.0, fall);
+            let (ta, tm) = tent(&std::array::from_fn(|i| rise[i].min(fall[i])));
+            add(start, length, (std::array::from_fn(|i| ra[i] + fa[i] - ta[i]), std::array::from_fn(|i| rm[i] + fm[i] - tm[i])));
+        }
+        // PB falling from its peak p2 to 2 p2 - p1, cut at 1.
+        add(p2, self.right, falling(0.0, self.cut_high, s2));
+        std::array::from_fn(|i| if area[i] > 0.0 { moment[i] / area[i] } else { 0.0 })
     }
 }
 
-/// (area, first moment) of min(t, s) over [ta, tb] within [0, 1].
-fn ramp(ta: f64, tb: f64, s: f64) -> (f64, f64) {
-    let m = s.clamp(ta, tb);
-    ((m * m - ta * ta) / 2.0 + s * (tb - m), (m * m * m - ta * ta * ta) / 3.0 + s * (tb * tb - m * m) / 2.0)
+/// `s` clipped to [lo, hi] as `f64::clamp` does it (NaN stays NaN), written as selects.
+fn clip(s: f64, lo: f64, hi: f64) -> f64 {
+    let s = if s < lo { lo } else { s };
+    if s > hi {
+        hi
+    } else {
+        s
+    }
+}
+
+/// (area, first moment) of min(t, s) over [ta, tb] within [0, 1], per lane.
+fn ramp(ta: f64, tb: f64, s: &Lanes) -> (Lanes, Lanes) {
+    let (mut area, mut moment) = ([0.0; 4], [0.0; 4]);
+    for i in 0..4 {
+        let m = clip(s[i], ta, tb);
+        area[i] = (m * m - ta * ta) / 2.0 + s[i] * (tb - m);
+        moment[i] = (m * m * m - ta * ta * ta) / 3.0 + s[i] * (tb * tb - m * m) / 2.0;
+    }
+    (area, moment)
 }
 
 /// (area, first moment) of min(1 - t, s) over [ta, tb]: the ramp mirrored (u = 1 - t).
-fn falling(ta: f64, tb: f64, s: f64) -> (f64, f64) {
+fn falling(ta: f64, tb: f64, s: &Lanes) -> (Lanes, Lanes) {
     let (a, m) = ramp(1.0 - tb, 1.0 - ta, s);
-    (a, a - m)
+    (a, std::array::from_fn(|i| a[i] - m[i]))
 }
 
 /// (area, first moment) of min(t, 1 - t, c) over [0, 1]: a tent cut at c, symmetric about 1/2.
-fn tent(c: f64) -> (f64, f64) {
-    let a = if c < 0.5 { c - c * c } else { 0.25 };
-    (a, a / 2.0)
+fn tent(c: &Lanes) -> (Lanes, Lanes) {
+    let a: Lanes = std::array::from_fn(|i| if c[i] < 0.5 { c[i] - c[i] * c[i] } else { 0.25 });
+    (a, std::array::from_fn(|i| a[i] / 2.0))
+}
+
+/// The centroid of one aggregated set (strengths of PS, PM, PB).
+fn exact_centroid(sets: &FuzzySets, strength: &[f64; 3]) -> f64 {
+    Shape::new(sets).centroids(&strength.map(|s| [s, 0.0, 0.0, 0.0]))[0]
 }
 
 /// (zeta_m, gamma_m, eta_m) in [0, 1] for normalised error `e` and error rate `de`, default sets.
@@ -218,37 +265,55 @@ pub fn infer(e: f64, de: f64, method: Defuzzification) -> [f64; 3] {
 
 /// As `infer`, with the given sets (`e` and `de` already divided by their trial maxima).
 pub fn infer_with(sets: &FuzzySets, e: f64, de: f64, method: Defuzzification) -> [f64; 3] {
-    let (e, de) = (e / sets.input_scale, de / sets.input_scale);
-    let input_sets = [Input::Nb, Input::Zo, Input::Pb];
-    // strengths[output index][set] = max over rules firing that set for that output.
-    let mut strength = [[0.0f64; 3]; 3];
-    for (i, &de_set) in input_sets.iter().enumerate() {
-        for (j, &e_set) in input_sets.iter().enumerate() {
-            let w = input_membership(de_set, de).min(input_membership(e_set, e));
-            let (z, g, n) = RULES[i][j];
-            for (k, out) in [z, g, n].into_iter().enumerate() {
-                let slot = out as usize;
-                strength[k][slot] = strength[k][slot].max(w);
+    Tuner::new(sets, method).infer(e, de)
+}
+
+/// The fuzzy tuner of one set of sets and one defuzzification, prepared once for the many
+/// inferences of an update.
+#[derive(Clone, Copy, Debug)]
+pub struct Tuner {
+    sets: FuzzySets,
+    method: Defuzzification,
+    shape: Shape,
+}
+
+impl Tuner {
+    pub fn new(sets: &FuzzySets, method: Defuzzification) -> Tuner {
+        Tuner { sets: *sets, method, shape: Shape::new(sets) }
+    }
+
+    /// (zeta_m, gamma_m, eta_m) in [0, 1] for `e` and `de` divided by their trial maxima.
+    pub fn infer(&self, e: f64, de: f64) -> [f64; 3] {
+        let (e, de) = (e / self.sets.input_scale, de / self.sets.input_scale);
+        let memberships = |x: f64| [Input::Nb, Input::Zo, Input::Pb].map(|set| input_membership(set, x));
+        let (of_e, of_de) = (memberships(e), memberships(de));
+        // strength[set][output] = max over the rules firing that set for that output.
+        let mut strength = [[0.0f64; 4]; 3];
+        for (i, rules) in RULES.iter().enumerate() {
+            for (j, &(z, g, n)) in rules.iter().enumerate() {
+                let w = of_de[i].min(of_e[j]);
+                for (k, out) in [z, g, n].into_iter().enumerate() {
+                    let slot = &mut strength[out as usize][k];
+                    *slot = slot.max(w);
+                }
             }
         }
-    }
-    let outs = [Output::Ps, Output::Pm, Output::Pb];
-    let mut result = [0.0; 3];
-    for k in 0..3 {
-        result[k] = match method {
-            Defuzzification::WeightedAverage => {
-                let total: f64 = strength[k].iter().sum();
-                let weighted: f64 = outs.iter().map(|&o| strength[k][o as usize] * sets.output_peaks[o as usize]).sum();
+        match self.method {
+            Defuzzification::Centroid => {
+                let c = self.shape.centroids(&strength);
+                [c[0], c[1], c[2]]
+            }
+            Defuzzification::WeightedAverage => std::array::from_fn(|k| {
+                let total: f64 = strength.iter().map(|s| s[k]).sum();
+                let weighted: f64 = strength.iter().zip(self.sets.output_peaks).map(|(s, p)| s[k] * p).sum();
                 if total > 0.0 {
                     weighted / total
                 } else {
                     0.0
                 }
-            }
-            Defuzzification::Centroid => exact_centroid(sets, &strength[k]),
-        };
+            }),
+        }
     }
-    result
 }
 
 #[cfg(test)]
@@ -289,6 +354,94 @@ mod tests {
             }
         }
         assert_eq!(exact_centroid(&FuzzySets::default(), &[0.0; 3]), 0.0);
+    }
+
+    /// One output at a time in scalar code, the inference as it was before the lanes: the lanes
+    /// must give its results bit for bit (the trace digests of every run depend on them).
+    fn scalar_infer(sets: &FuzzySets, e: f64, de: f64, method: Defuzzification) -> [f64; 3] {
+        fn ramp(ta: f64, tb: f64, s: f64) -> (f64, f64) {
+            let m = s.clamp(ta, tb);
+            ((m * m - ta * ta) / 2.0 + s * (tb - m), (m * m * m - ta * ta * ta) / 3.0 + s * (tb * tb - m * m) / 2.0)
+        }
+        fn falling(ta: f64, tb: f64, s: f64) -> (f64, f64) {
+            let (a, m) = ramp(1.0 - tb, 1.0 - ta, s);
+            (a, a - m)
+        }
+        let centroid = |[s0, s1, s2]: [f64; 3]| {
+            let [p0, p1, p2] = sets.output_peaks;
+            let (mut area, mut moment) = (0.0, 0.0);
+            let mut add = |start: f64, length: f64, (a, m): (f64, f64)| {
+                area += length * a;
+                moment += length * (start * a + length * m);
+            };
+            let (left, right) = (p1 - p0, p2 - p1);
+            let from = p0 - left;
+            add(from, left, ramp(((0.0 - from) / left).clamp(0.0, 1.0), 1.0, s0));
+            for (start, length, rise, fall) in [(p0, left, s1, s0), (p1, right, s2, s1)] {
+                let (ra, rm) = ramp(0.0, 1.0, rise);
+                let (fa, fm) = falling(0.0, 1.0, fall);
+                let c = rise.min(fall);
+                let ta = if c < 0.5 { c - c * c } else { 0.25 };
+                add(start, length, (ra + fa - ta, rm + fm - ta / 2.0));
+            }
+            add(p2, right, falling(0.0, ((1.0 - p2) / right).clamp(0.0, 1.0), s2));
+            if area > 0.0 {
+                moment / area
+            } else {
+                0.0
+            }
+        };
+        let (e, de) = (e / sets.input_scale, de / sets.input_scale);
+        let sets_in = [Input::Nb, Input::Zo, Input::Pb];
+        let mut strength = [[0.0f64; 3]; 3];
+        for (i, &de_set) in sets_in.iter().enumerate() {
+            for (j, &e_set) in sets_in.iter().enumerate() {
+                let w = input_membership(de_set, de).min(input_membership(e_set, e));
+                let (z, g, n) = RULES[i][j];
+                for (k, out) in [z, g, n].into_iter().enumerate() {
+                    strength[k][out as usize] = strength[k][out as usize].max(w);
+                }
+            }
+        }
+        strength.map(|s| match method {
+            Defuzzification::Centroid => centroid(s),
+            Defuzzification::WeightedAverage => {
+                let total: f64 = s.iter().sum();
+                let weighted: f64 = s.iter().zip(sets.output_peaks).map(|(s, p)| s * p).sum();
+                if total > 0.0 {
+                    weighted / total
+                } else {
+                    0.0
+                }
+            }
+        })
+    }
+
+    #[test]
+    fn the_lanes_are_the_scalar_inference_bit_for_bit() {
+        let sets = [
+            FuzzySets::default(),
+            FuzzySets { input_scale: 1.7, output_peaks: [0.1, 0.4, 0.9] },
+            FuzzySets { input_scale: 0.6, output_peaks: [0.0, 0.3, 0.8] },
+        ];
+        let mut x: u64 = 7;
+        let mut next = || {
+            x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (x >> 11) as f64 / (1u64 << 53) as f64 * 3.0 - 1.5
+        };
+        // The edges and kinks of the sets, beyond them, signed zeros, NaN; then random points.
+        let special = [-2.0, -1.0, -0.5, -0.0, 0.0, 1e-300, 0.25, 0.5, 1.0, 3.0, f64::NAN, f64::INFINITY];
+        let mut points: Vec<(f64, f64)> = special.iter().flat_map(|&e| special.iter().map(move |&de| (e, de))).collect();
+        points.extend((0..20_000).map(|_| (next(), next())));
+        for sets in &sets {
+            for method in [Defuzzification::Centroid, Defuzzification::WeightedAverage] {
+                let tuner = Tuner::new(sets, method);
+                for &(e, de) in &points {
+                    let (fast, slow) = (tuner.infer(e, de), scalar_infer(sets, e, de, method));
+                    assert_eq!(fast.map(f64::to_bits), slow.map(f64::to_bits), "{sets:?} {method:?} at e {e}, de {de}: {fast:?} vs {slow:?}");
+                }
+            }
+        }
     }
 
     #[test]

@@ -70,14 +70,15 @@ pub fn update(u: &[f64], e: &[f64], rates: ErrorRates, h: f64, law: &ChannelLaw,
     let (e_max, de_max) = (peak(e), peak(&de));
     let norm = |x: f64, m: f64| if m > 0.0 { x / m } else { 0.0 };
     let last = e.len().saturating_sub(1);
+    let tuner = fuzzy.filter(|_| law.fuzzy_max.iter().any(|&g| g != 0.0)).map(|(method, sets)| fuzzy::Tuner::new(&sets, method));
     u.iter()
         .enumerate()
         .map(|(j, &uj)| {
             // The last `shift` inputs act after the trial's last sample: they learn from it.
             let s = (j + law.shift).min(last);
             let mut gains = law.base;
-            if let Some((method, sets)) = fuzzy.filter(|_| law.fuzzy_max.iter().any(|&g| g != 0.0)) {
-                let inc = fuzzy::infer_with(&sets, norm(e[s], e_max), norm(de[s], de_max), method);
+            if let Some(tuner) = &tuner {
+                let inc = tuner.infer(norm(e[s], e_max), norm(de[s], de_max));
                 for i in 0..3 {
                     gains[i] += law.fuzzy_max[i] * inc[i];
                 }

@@ -20,6 +20,11 @@ static SHARED_CORES: AtomicBool = AtomicBool::new(false);
 pub fn share_cores(shared: bool) {
     SHARED_CORES.store(shared, Ordering::Relaxed);
 }
+
+/// Whether [`share_cores`] said so: a run then keeps its work on its own thread.
+pub fn cores_shared() -> bool {
+    SHARED_CORES.load(Ordering::Relaxed)
+}
 use quadrotor::dynamics;
 
 /// Channel order of eq 18's vectors.
@@ -543,7 +548,7 @@ impl LearningController {
         // 45 s trial) is the only costly one: its channels are independent, so the odd ones go
         // to a second thread where there is a second core the other runs of this process do
         // not need ([`share_cores`]). Same results bit for bit.
-        let parallel = fuzzy.is_some() && !SHARED_CORES.load(Ordering::Relaxed) && std::thread::available_parallelism().is_ok_and(|n| n.get() > 1);
+        let parallel = fuzzy.is_some() && !cores_shared() && std::thread::available_parallelism().is_ok_and(|n| n.get() > 1);
         let updates: [Option<Vec<f64>>; 6] = if parallel {
             std::thread::scope(|scope| {
                 let odd = scope.spawn(|| [1, 3, 5].map(update));

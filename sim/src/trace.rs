@@ -50,17 +50,23 @@ impl TraceDigest {
             self.end_trial();
         }
         let (_, h) = self.open.get_or_insert_with(|| (trial, Sha256::new()));
-        h.update(time.to_le_bytes());
-        for v in sample.truth.to_array().iter().chain(&sample.measured.to_array()) {
-            h.update(v.to_le_bytes());
+        // One update of the whole state: the hash's per-call bookkeeping, paid for each of 33
+        // values, cost as much as the compression itself.
+        let mut bytes = [0u8; 8 * (1 + 2 * PlantOutputs::LEN)];
+        let values = std::iter::once(time).chain(sample.truth.to_array()).chain(sample.measured.to_array());
+        for (chunk, v) in bytes.chunks_exact_mut(8).zip(values) {
+            chunk.copy_from_slice(&v.to_le_bytes());
         }
+        h.update(bytes);
     }
 
     pub fn add_command(&mut self, command: &[f64; 4]) {
         if let Some((_, h)) = self.open.as_mut() {
-            for v in command {
-                h.update(v.to_le_bytes());
+            let mut bytes = [0u8; 32];
+            for (chunk, v) in bytes.chunks_exact_mut(8).zip(command) {
+                chunk.copy_from_slice(&v.to_le_bytes());
             }
+            h.update(bytes);
         }
     }
 

@@ -12,7 +12,7 @@ use quadhil_bridge::lock::NODES_LOCK_FILE;
 use quadhil_bridge::lockstep::{LearningFiles, NodeOptions};
 use quadhil_bridge::pacing::DeadlineReport;
 use quadhil_bridge::supervise::{run_processes, NodePrograms, Nodes};
-use quadhil_controller::learning::TrialMetrics;
+use quadhil_controller::learning::{self, TrialMetrics};
 use quadhil_scenario::{Setup, TransportKind, ZenohMode};
 use quadhil_sim::checkpoint::{Checkpoint, CheckpointFile};
 use quadhil_sim::trace::{hex, ChainLog, Line, Lines, TraceWriter, MEASURED_SUFFIX};
@@ -98,11 +98,87 @@ fn iterations<'a>(dir: &Path, progress: &'a Progress, stop: &'a Stop) -> Result<
 }
 
 /// The plant's side of a direct run: the digest of every sample and the per-iteration traces.
-/// The simulation's thread only copies each step into a batch; a writer thread hashes the samples
-/// (in order: the digest is the same as in one thread) and formats the CSV files, so the output
-/// runs on the second core while the first flies. At a trial's end the runner waits until the
-/// writer has closed the trial's file and chain entry (the checkpoint comes after them).
-struct Traces {
+/// A run alone hands them to a writer thread ([`TraceThread`]), which hashes and formats them on
+/// the second core while the first flies. A run that shares the cores with others (a sweep's,
+/// [`learning::cores_shared`]) and writes no trace files hashes each sample on its own thread:
+/// the hand-over (a copy of each sample into a batch) costs about what the hash does, so the
+/// thread would only take a share of a core the other runs need. One digest either way.
+enum Traces {
+    Inline(Option<TraceWriter>),
+    Thread(TraceThread),
+}
+
+impl Traces {
+    /// `digest` hashes every step, and unless `files` is false every `decimation`th step goes to
+    /// traces/iteration-NNN.csv.
+    fn start(setup: &Setup, dir: &Path, digest: TraceWriter, files: bool) -> Traces {
+        if files || !learning::cores_shared() {
+            Traces::Thread(TraceThread::start(setup, dir, digest, files))
+        } else {
+            Traces::Inline(Some(digest))
+        }
+    }
+
+    /// Waits for what is still being written and returns the digest.
+    fn finish(&mut self) -> Result<TraceWriter, RunError> {
+        match self {
+            Traces::Inline(digest) => digest.take().ok_or_else(|| RunError::other("the trace digest was already taken")),
+            Traces::Thread(thread) => thread.finish(),
+        }
+    }
+}
+
+/// Records into an inline digest.
+fn hash(digest: &mut Option<TraceWriter>, record: impl FnOnce(&mut TraceWriter) -> Result<(), FileError>) -> Result<(), RunError> {
+    match digest {
+        Some(writer) => record(writer).map_err(RunError::from),
+        None => Err(RunError::other("the trace digest was already taken")),
+    }
+}
+
+impl Observer for Traces {
+    fn trial_started(&mut self, trial: u32) -> Result<(), RunError> {
+        match self {
+            Traces::Inline(_) => Ok(()),
+            Traces::Thread(thread) => thread.trial_started(trial),
+        }
+    }
+
+    fn state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
+        match self {
+            Traces::Thread(thread) => thread.state(trial, step, time, sample),
+            Traces::Inline(digest) => hash(digest, |d| d.record_state(trial, step, time, sample)),
+        }
+    }
+
+    fn command(&mut self, trial: u32, step: u64, command: &[f64; 4]) -> Result<(), RunError> {
+        match self {
+            Traces::Thread(thread) => thread.command(trial, step, command),
+            Traces::Inline(digest) => hash(digest, |d| d.record_command(command)),
+        }
+    }
+
+    fn final_state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
+        match self {
+            Traces::Thread(thread) => thread.final_state(trial, step, time, sample),
+            Traces::Inline(digest) => hash(digest, |d| d.record_final(trial, step, time, sample)),
+        }
+    }
+
+    fn trial_ended(&mut self, trial: u32, metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
+        match self {
+            Traces::Thread(thread) => thread.trial_ended(trial, metrics),
+            Traces::Inline(digest) => hash(digest, |d| d.end_trial_with(&[0; 32], metrics)),
+        }
+    }
+}
+
+/// The trace files' writer thread: the simulation's thread only copies each step into a batch;
+/// the writer hashes the samples (in order: the digest is the same as in one thread) and formats
+/// the CSV files, so the output runs on the second core while the first flies. At a trial's end
+/// the runner waits until the writer has closed the trial's file and chain entry (the
+/// checkpoint comes after them).
+struct TraceThread {
     /// Steps not yet handed to the writer.
     batch: Vec<TraceRow>,
     pending: Option<(u32, u64, f64, Sample)>,
@@ -130,10 +206,10 @@ enum TraceEvent {
 /// Steps per batch: about 1 MB, a few hand-overs per trial.
 const TRACE_BATCH: usize = 4096;
 
-impl Traces {
+impl TraceThread {
     /// Starts the writer: `digest` hashes every step, and unless `files` is false every
     /// `decimation`th step goes to traces/iteration-NNN.csv.
-    fn start(setup: &Setup, dir: &Path, mut digest: TraceWriter, files: bool) -> Traces {
+    fn start(setup: &Setup, dir: &Path, mut digest: TraceWriter, files: bool) -> TraceThread {
         let (tx, rx) = std::sync::mpsc::sync_channel::<TraceEvent>(4);
         let (closed_tx, closed) = std::sync::mpsc::sync_channel::<()>(1);
         let (dir, trajectory, decimation) = (dir.to_path_buf(), setup.trajectory.clone(), u64::from(setup.scenario.output.decimation));
@@ -178,7 +254,7 @@ impl Traces {
             }
             Ok(digest)
         });
-        Traces { batch: Vec::with_capacity(TRACE_BATCH), pending: None, to_writer: Some(tx), closed, writer: Some(writer) }
+        TraceThread { batch: Vec::with_capacity(TRACE_BATCH), pending: None, to_writer: Some(tx), closed, writer: Some(writer) }
     }
 
     fn send(&mut self, event: TraceEvent) -> Result<(), RunError> {
@@ -214,7 +290,7 @@ impl Traces {
     }
 }
 
-impl Observer for Traces {
+impl Observer for TraceThread {
     fn trial_started(&mut self, trial: u32) -> Result<(), RunError> {
         self.flush()?;
         self.send(TraceEvent::TrialStarted(trial))
