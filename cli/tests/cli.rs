@@ -196,6 +196,20 @@ fn flags_override_the_file_and_the_transports_agree() {
         assert_eq!(traces, 0, "{transport}: no trace files");
         assert!(!n.join("trace.csv").exists() && !n.join("plots/path_3d.png").exists(), "{transport}");
     }
+    // On one core a run hashes its samples itself (no writer thread): the same digest.
+    let n = d.join("bare-one-core");
+    let o = std::process::Command::new("taskset")
+        .args(["-c", "0"])
+        .arg(assert_cmd::cargo::cargo_bin("quadhil"))
+        .args(["run", "--quiet", "--iterations", "2", "--no-traces", "--no-plots"])
+        .arg(&f)
+        .arg("--out")
+        .arg(&n)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let sn: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(n.join("summary.json")).unwrap()).unwrap();
+    assert_eq!((&sa["trace_digest"], &sa["iterations"]), (&sn["trace_digest"], &sn["iterations"]), "on one core");
 }
 
 #[test]

@@ -21,9 +21,11 @@ pub fn share_cores(shared: bool) {
     SHARED_CORES.store(shared, Ordering::Relaxed);
 }
 
-/// Whether [`share_cores`] said so: a run then keeps its work on its own thread.
-pub fn cores_shared() -> bool {
-    SHARED_CORES.load(Ordering::Relaxed)
+/// Whether a run has a core to itself beside the one it flies on: the process may use more than
+/// one ([`std::thread::available_parallelism`], which heeds `taskset` and cgroup limits) and
+/// flies no other run at once ([`share_cores`]). Only then is work worth a second thread.
+pub fn spare_core() -> bool {
+    !SHARED_CORES.load(Ordering::Relaxed) && std::thread::available_parallelism().is_ok_and(|n| n.get() > 1)
 }
 use quadrotor::dynamics;
 
@@ -544,11 +546,11 @@ impl LearningController {
         };
         let this = &*self;
         let update = |c: usize| this.channel_update(c, scale, fuzzy, rate_scale[c]);
-        // The fuzzy update (one inference per sample and channel, about 5 ms per channel of a
+        // The fuzzy update (one inference per sample and channel, about 4.5 ms per channel of a
         // 45 s trial) is the only costly one: its channels are independent, so the odd ones go
-        // to a second thread where there is a second core the other runs of this process do
-        // not need ([`share_cores`]). Same results bit for bit.
-        let parallel = fuzzy.is_some() && !cores_shared() && std::thread::available_parallelism().is_ok_and(|n| n.get() > 1);
+        // to a second thread where the run has a core to spare ([`spare_core`]). Same results
+        // bit for bit.
+        let parallel = fuzzy.is_some() && spare_core();
         let updates: [Option<Vec<f64>>; 6] = if parallel {
             std::thread::scope(|scope| {
                 let odd = scope.spawn(|| [1, 3, 5].map(update));

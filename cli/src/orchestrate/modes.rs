@@ -98,11 +98,12 @@ fn iterations<'a>(dir: &Path, progress: &'a Progress, stop: &'a Stop) -> Result<
 }
 
 /// The plant's side of a direct run: the digest of every sample and the per-iteration traces.
-/// A run alone hands them to a writer thread ([`TraceThread`]), which hashes and formats them on
-/// the second core while the first flies. A run that shares the cores with others (a sweep's,
-/// [`learning::cores_shared`]) and writes no trace files hashes each sample on its own thread:
-/// the hand-over (a copy of each sample into a batch) costs about what the hash does, so the
-/// thread would only take a share of a core the other runs need. One digest either way.
+/// A run with a core to spare hands them to a writer thread ([`TraceThread`]), which hashes and
+/// formats them on the second core while the first flies. A run without one (a sweep's runs
+/// share the cores, or the process has one, [`learning::spare_core`]) that writes no trace files
+/// hashes each sample on its own thread: the hand-over (a copy of each sample into a batch) costs
+/// about what the hash does, so the thread would only take a share of a core the other runs
+/// need. One digest either way.
 enum Traces {
     Inline(Option<TraceWriter>),
     Thread(TraceThread),
@@ -112,7 +113,7 @@ impl Traces {
     /// `digest` hashes every step, and unless `files` is false every `decimation`th step goes to
     /// traces/iteration-NNN.csv.
     fn start(setup: &Setup, dir: &Path, digest: TraceWriter, files: bool) -> Traces {
-        if files || !learning::cores_shared() {
+        if files || learning::spare_core() {
             Traces::Thread(TraceThread::start(setup, dir, digest, files))
         } else {
             Traces::Inline(Some(digest))
