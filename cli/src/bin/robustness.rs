@@ -351,6 +351,8 @@ fn run_on_ray(texts: &[String], args: &Args) -> Result<Vec<Option<Result<Outcome
 fn run_here(texts: &[String], jobs: usize) -> Vec<Option<Result<Outcome, RunError>>> {
     let next = std::sync::atomic::AtomicUsize::new(0);
     let results: std::sync::Mutex<Vec<Option<Result<Outcome, RunError>>>> = std::sync::Mutex::new((0..texts.len()).map(|_| None).collect());
+    // Several runs at once fill the cores: each keeps its fuzzy update on its own thread.
+    quadhil_controller::learning::share_cores(jobs > 1);
     std::thread::scope(|scope| {
         for _ in 0..jobs.max(1) {
             scope.spawn(|| loop {
