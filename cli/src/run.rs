@@ -24,6 +24,11 @@ pub struct RunArgs {
     /// With several files: runs at once (default: one per core for direct runs, else 1)
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=64))]
     pub jobs: Option<u32>,
+    /// Keep each run to one core: no writer thread for its trace digest without trace files,
+    /// no second thread for its fuzzy update (for runs that share a machine with others, as
+    /// every task of --engine ray does)
+    #[arg(long)]
+    pub one_core: bool,
     #[command(flatten)]
     pub show: Show,
     #[command(flatten)]
@@ -62,6 +67,9 @@ pub struct ResumeArgs {
 }
 
 pub fn run(args: &RunArgs, stop: &Stop) -> ExitCode {
+    if args.one_core {
+        quadhil_controller::learning::share_cores(true);
+    }
     match plan(args) {
         Ok(Plan::One(p)) => orchestrate::single(&p, args.show, stop),
         Ok(Plan::Many(b)) => batch::run_batch(b, args.show, stop),

@@ -210,6 +210,12 @@ fn flags_override_the_file_and_the_transports_agree() {
     assert!(o.status.success(), "{}", stderr(&o));
     let sn: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(n.join("summary.json")).unwrap()).unwrap();
     assert_eq!((&sa["trace_digest"], &sa["iterations"]), (&sn["trace_digest"], &sn["iterations"]), "on one core");
+    // Told to keep to one core (as a Ray task is), likewise.
+    let n = d.join("bare-one-core-flag");
+    let o = quadhil().args(["run", "--quiet", "--iterations", "2", "--no-traces", "--no-plots", "--one-core"]).arg(&f).arg("--out").arg(&n).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let sn: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(n.join("summary.json")).unwrap()).unwrap();
+    assert_eq!((&sa["trace_digest"], &sa["iterations"]), (&sn["trace_digest"], &sn["iterations"]), "--one-core");
 }
 
 #[test]

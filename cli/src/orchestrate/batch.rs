@@ -218,7 +218,9 @@ fn fly_here(batch: &Batch, show: Show, stop: &Stop, campaign: &Campaign) -> Vec<
     let slots = !matches!(batch.kind, Kind::Fleet { .. });
     let at_once = batch.jobs.clamp(1, batch.runs.len().max(1));
     // Runs side by side fill the cores themselves: none takes a second thread of its own.
-    quadhil_controller::learning::share_cores(at_once > 1);
+    if at_once > 1 {
+        quadhil_controller::learning::share_cores(true);
+    }
     let next = AtomicUsize::new(0);
     let results: Vec<std::sync::Mutex<Option<Result<Finished, CliError>>>> = batch.runs.iter().map(|_| std::sync::Mutex::new(None)).collect();
     std::thread::scope(|scope| {

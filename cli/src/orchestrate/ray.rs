@@ -100,7 +100,8 @@ pub fn fly(batch: &Batch, engine: &RayEngine, show: Show, stop: &Stop, campaign:
     let mut points = Vec::new();
     for (index, p) in batch.runs.iter().enumerate() {
         let Work::Fresh { scenario, .. } = &p.work else { continue };
-        let mut flags = Vec::new();
+        // A task shares its node with the node's other tasks (one CPU each).
+        let mut flags = vec!["--one-core"];
         if show.no_traces {
             flags.push("--no-traces");
         }
