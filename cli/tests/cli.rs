@@ -179,43 +179,34 @@ fn flags_override_the_file_and_the_transports_agree() {
             std::fs::read_to_string(a.join("traces/iteration-001.csv")).unwrap()
         );
     }
-    // Without trace files and plots: the same digest and metrics, and neither written.
-    for transport in ["direct", "in-process"] {
-        let n = d.join(format!("bare-{transport}"));
-        let o = quadhil()
-            .args(["run", "--quiet", "--iterations", "2", "--no-traces", "--no-plots", "--transport", transport])
-            .arg(&f)
-            .arg("--out")
-            .arg(&n)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", stderr(&o));
+    // Without trace files and plots: the same digest and metrics, and neither written. Also on
+    // one core (taskset), where a run hashes its samples itself (no writer thread), and told to
+    // keep to one core (as a Ray task is).
+    let bin = assert_cmd::cargo::cargo_bin("quadhil");
+    let variants: [(&str, &[&str], &[&str]); 4] = [
+        ("direct", &[], &["--transport", "direct"]),
+        ("in-process", &[], &["--transport", "in-process"]),
+        ("on-one-core", &["taskset", "-c", "0"], &[]),
+        ("one-core-flag", &[], &["--one-core"]),
+    ];
+    for (name, wrapper, flags) in variants {
+        let n = d.join(format!("bare-{name}"));
+        let mut c = match wrapper.split_first() {
+            Some((w, rest)) => {
+                let mut c = std::process::Command::new(w);
+                c.args(rest).arg(&bin);
+                c
+            }
+            None => std::process::Command::new(&bin),
+        };
+        let o = c.args(["run", "--quiet", "--iterations", "2", "--no-traces", "--no-plots"]).args(flags).arg(&f).arg("--out").arg(&n).output().unwrap();
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
         let sn: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(n.join("summary.json")).unwrap()).unwrap();
-        assert_eq!((&sa["trace_digest"], &sa["iterations"]), (&sn["trace_digest"], &sn["iterations"]), "{transport}");
+        assert_eq!((&sa["trace_digest"], &sa["iterations"]), (&sn["trace_digest"], &sn["iterations"]), "{name}");
         let traces = std::fs::read_dir(n.join("traces")).map(|d| d.count()).unwrap_or(0);
-        assert_eq!(traces, 0, "{transport}: no trace files");
-        assert!(!n.join("trace.csv").exists() && !n.join("plots/path_3d.png").exists(), "{transport}");
+        assert_eq!(traces, 0, "{name}: no trace files");
+        assert!(!n.join("trace.csv").exists() && !n.join("plots/path_3d.png").exists(), "{name}");
     }
-    // On one core a run hashes its samples itself (no writer thread): the same digest.
-    let n = d.join("bare-one-core");
-    let o = std::process::Command::new("taskset")
-        .args(["-c", "0"])
-        .arg(assert_cmd::cargo::cargo_bin("quadhil"))
-        .args(["run", "--quiet", "--iterations", "2", "--no-traces", "--no-plots"])
-        .arg(&f)
-        .arg("--out")
-        .arg(&n)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
-    let sn: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(n.join("summary.json")).unwrap()).unwrap();
-    assert_eq!((&sa["trace_digest"], &sa["iterations"]), (&sn["trace_digest"], &sn["iterations"]), "on one core");
-    // Told to keep to one core (as a Ray task is), likewise.
-    let n = d.join("bare-one-core-flag");
-    let o = quadhil().args(["run", "--quiet", "--iterations", "2", "--no-traces", "--no-plots", "--one-core"]).arg(&f).arg("--out").arg(&n).output().unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
-    let sn: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(n.join("summary.json")).unwrap()).unwrap();
-    assert_eq!((&sa["trace_digest"], &sa["iterations"]), (&sn["trace_digest"], &sn["iterations"]), "--one-core");
 }
 
 #[test]
