@@ -11,12 +11,13 @@ use crate::Measurement;
 use nalgebra::Vector3;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-/// Whether this process's runs share the cores with each other (a sweep flying several at
-/// once): then the fuzzy update keeps to its run's own thread, as the other runs fill the rest.
+/// Whether this process's runs share the cores with other work (a sweep flying several at once,
+/// or `quadhil run --one-core` beside a machine's other tasks): then each run keeps to its own
+/// thread ([`spare_core`]), as the other work fills the rest.
 static SHARED_CORES: AtomicBool = AtomicBool::new(false);
 
-/// Says that the process flies several runs at once (or no longer does). The learning is the
-/// same bit for bit either way: only which thread computes which channel changes.
+/// Says that the process's runs share the cores (or no longer do). The learning and the digest
+/// are the same bit for bit either way: only which thread computes what changes.
 pub fn share_cores(shared: bool) {
     SHARED_CORES.store(shared, Ordering::Relaxed);
 }
