@@ -105,7 +105,7 @@ fn iterations<'a>(dir: &Path, progress: &'a Progress, stop: &'a Stop) -> Result<
 /// about what the hash does, so the thread would only take a share of a core the other runs
 /// need. One digest either way.
 enum Traces {
-    Inline(Option<TraceWriter>),
+    Inline(TraceWriter),
     Thread(TraceThread),
 }
 
@@ -116,24 +116,16 @@ impl Traces {
         if files || learning::spare_core() {
             Traces::Thread(TraceThread::start(setup, dir, digest, files))
         } else {
-            Traces::Inline(Some(digest))
+            Traces::Inline(digest)
         }
     }
 
     /// Waits for what is still being written and returns the digest.
-    fn finish(&mut self) -> Result<TraceWriter, RunError> {
+    fn finish(self) -> Result<TraceWriter, RunError> {
         match self {
-            Traces::Inline(digest) => digest.take().ok_or_else(|| RunError::other("the trace digest was already taken")),
-            Traces::Thread(thread) => thread.finish(),
+            Traces::Inline(digest) => Ok(digest),
+            Traces::Thread(mut thread) => thread.finish(),
         }
-    }
-}
-
-/// Records into an inline digest.
-fn hash(digest: &mut Option<TraceWriter>, record: impl FnOnce(&mut TraceWriter) -> Result<(), FileError>) -> Result<(), RunError> {
-    match digest {
-        Some(writer) => record(writer).map_err(RunError::from),
-        None => Err(RunError::other("the trace digest was already taken")),
     }
 }
 
@@ -148,28 +140,28 @@ impl Observer for Traces {
     fn state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
         match self {
             Traces::Thread(thread) => thread.state(trial, step, time, sample),
-            Traces::Inline(digest) => hash(digest, |d| d.record_state(trial, step, time, sample)),
+            Traces::Inline(d) => Ok(d.record_state(trial, step, time, sample)?),
         }
     }
 
     fn command(&mut self, trial: u32, step: u64, command: &[f64; 4]) -> Result<(), RunError> {
         match self {
             Traces::Thread(thread) => thread.command(trial, step, command),
-            Traces::Inline(digest) => hash(digest, |d| d.record_command(command)),
+            Traces::Inline(d) => Ok(d.record_command(command)?),
         }
     }
 
     fn final_state(&mut self, trial: u32, step: u64, time: f64, sample: &Sample) -> Result<(), RunError> {
         match self {
             Traces::Thread(thread) => thread.final_state(trial, step, time, sample),
-            Traces::Inline(digest) => hash(digest, |d| d.record_final(trial, step, time, sample)),
+            Traces::Inline(d) => Ok(d.record_final(trial, step, time, sample)?),
         }
     }
 
     fn trial_ended(&mut self, trial: u32, metrics: Option<&TrialMetrics>) -> Result<(), RunError> {
         match self {
             Traces::Thread(thread) => thread.trial_ended(trial, metrics),
-            Traces::Inline(digest) => hash(digest, |d| d.end_trial_with(&[0; 32], metrics)),
+            Traces::Inline(d) => Ok(d.end_trial_with(&[0; 32], metrics)?),
         }
     }
 }
